@@ -1,0 +1,68 @@
+//! Command-line definitions and dispatch.
+
+mod demo;
+mod doctor;
+mod output;
+mod robot;
+mod tools;
+
+use clap::{Parser, Subcommand};
+
+pub use output::Failure;
+
+/// P2P-T workstation: learn robot tool use from the tool's 6D pose trajectory.
+#[derive(Debug, Parser)]
+#[command(name = "p2pt", version, about, long_about = None, propagate_version = true)]
+pub struct Cli {
+    /// More logging (-v info, -vv debug, -vvv trace); RUST_LOG overrides.
+    #[arg(short, long, global = true, action = clap::ArgAction::Count)]
+    pub verbose: u8,
+    /// Only errors on stderr.
+    #[arg(short, long, global = true)]
+    pub quiet: bool,
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Robot model: forward/inverse kinematics, limits and collision checks, the URDF.
+    #[command(subcommand)]
+    Robot(robot::RobotCommand),
+    /// The tool library: the 17 tool categories of the P2P-T corpus.
+    #[command(subcommand)]
+    Tools(tools::ToolsCommand),
+    /// Scripted UR10e demo: pick a tool and move it along a short trajectory.
+    Demo(demo::DemoArgs),
+    /// Check the installation: assets, libtorch (runs a tiny training loop), threads.
+    Doctor(doctor::DoctorArgs),
+}
+
+/// Sets up `tracing` on stderr.
+pub fn init_tracing(verbose: u8, quiet: bool) {
+    use tracing_subscriber::EnvFilter;
+    let level = if quiet {
+        "error"
+    } else {
+        match verbose {
+            0 => "warn",
+            1 => "info",
+            2 => "debug",
+            _ => "trace",
+        }
+    };
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new(level));
+    let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_target(false).try_init();
+}
+
+/// Runs a parsed command line.
+pub fn run(cli: Cli) -> Result<(), Failure> {
+    match cli.command {
+        Command::Robot(cmd) => robot::run(cmd),
+        Command::Tools(cmd) => tools::run(cmd),
+        Command::Demo(args) => demo::run(args),
+        Command::Doctor(args) => doctor::run(args),
+    }
+}

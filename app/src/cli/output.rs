@@ -1,0 +1,65 @@
+//! Output conventions shared by every subcommand: JSON or human text, exit codes.
+
+use serde::Serialize;
+
+/// Why a command failed, which decides its exit code.
+#[derive(Debug)]
+pub enum Failure {
+    /// Bad input or arguments (exit code 2).
+    BadInput(anyhow::Error),
+    /// Anything else (exit code 1).
+    Other(anyhow::Error),
+}
+
+impl Failure {
+    /// The error to print.
+    pub fn error(&self) -> &anyhow::Error {
+        match self {
+            Failure::BadInput(e) | Failure::Other(e) => e,
+        }
+    }
+
+    /// The process exit code.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            Failure::BadInput(_) => 2,
+            Failure::Other(_) => 1,
+        }
+    }
+}
+
+/// Shorthand for a bad-input failure.
+pub fn bad_input(error: impl Into<anyhow::Error>) -> Failure {
+    Failure::BadInput(error.into())
+}
+
+/// Shorthand for another failure.
+pub fn other(error: impl Into<anyhow::Error>) -> Failure {
+    Failure::Other(error.into())
+}
+
+/// Prints `value` as pretty JSON on stdout.
+pub fn print_json(value: &impl Serialize) -> Result<(), Failure> {
+    let text = serde_json::to_string_pretty(value).map_err(other)?;
+    println!("{text}");
+    Ok(())
+}
+
+/// Formats numbers with a fixed precision, space separated.
+pub fn fmt_numbers(values: &[f64], precision: usize) -> String {
+    values.iter().map(|v| format!("{v:.precision$}")).collect::<Vec<_>>().join(" ")
+}
+
+/// Parses numbers given as separate arguments or comma/space separated inside them.
+pub fn parse_numbers(args: &[String], what: &str) -> Result<Vec<f64>, Failure> {
+    let mut out = Vec::new();
+    for arg in args {
+        for token in arg.split(|c: char| c == ',' || c.is_whitespace()).filter(|t| !t.is_empty()) {
+            let value: f64 = token
+                .parse()
+                .map_err(|_| bad_input(anyhow::anyhow!("{what}: '{token}' is not a number")))?;
+            out.push(value);
+        }
+    }
+    Ok(out)
+}
