@@ -1,3 +1,5 @@
+//! Build script: embeds the libtorch rpath (see build-support/rpath.rs).
+
 include!("../build-support/rpath.rs");
 
 fn main() {

@@ -53,7 +53,9 @@ pub fn selftest(device: Device, steps: usize) -> Result<SelfTest, DeviceError> {
     tch::manual_seed(0);
     let vs = nn::VarStore::new(device);
     let model = nn::linear(vs.root() / "probe", 4, 2, Default::default());
-    let true_w = Tensor::from_slice(&[1.0f32, -2.0, 0.5, 3.0, 0.0, 1.5, -1.0, 2.0]).reshape([2, 4]).to_device(device);
+    let true_w = Tensor::from_slice(&[1.0f32, -2.0, 0.5, 3.0, 0.0, 1.5, -1.0, 2.0])
+        .reshape([2, 4])
+        .to_device(device);
     let true_b = Tensor::from_slice(&[0.3f32, -0.7]).to_device(device);
     let x = Tensor::randn([256, 4], (Kind::Float, device));
     let y = x.matmul(&true_w.tr()) + &true_b;
@@ -70,8 +72,11 @@ pub fn selftest(device: Device, steps: usize) -> Result<SelfTest, DeviceError> {
         .get("probe.weight")
         .map(|w| (w - &true_w).abs().max().double_value(&[]))
         .unwrap_or(f64::INFINITY);
-    if !(last < initial_loss * 1e-3) || weight_error > 1e-2 {
-        return Err(DeviceError::NoConvergence { initial: initial_loss, last });
+    if last.is_nan() || last >= initial_loss * 1e-3 || weight_error > 1e-2 {
+        return Err(DeviceError::NoConvergence {
+            initial: initial_loss,
+            last,
+        });
     }
     Ok(SelfTest {
         device: format!("{device:?}"),

@@ -43,11 +43,20 @@ pub fn run(args: DoctorArgs) -> Result<(), Failure> {
     }
     println!("p2pt {}", out.version);
     println!("assets     {}", out.assets);
-    println!("robot      {} ({} DoF) from {}", out.robot, out.robot_dof, urdf.display());
+    println!(
+        "robot      {} ({} DoF) from {}",
+        out.robot,
+        out.robot_dof,
+        urdf.display()
+    );
     println!(
         "libtorch   ok on {} (CUDA {}; {} threads): probe loss {:.2e} -> {:.2e} in {} steps",
         out.libtorch.device,
-        if out.libtorch.cuda_available { "available" } else { "not available" },
+        if out.libtorch.cuda_available {
+            "available"
+        } else {
+            "not available"
+        },
         out.libtorch.threads,
         out.libtorch.initial_loss,
         out.libtorch.final_loss,

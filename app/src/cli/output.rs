@@ -47,14 +47,21 @@ pub fn print_json(value: &impl Serialize) -> Result<(), Failure> {
 
 /// Formats numbers with a fixed precision, space separated.
 pub fn fmt_numbers(values: &[f64], precision: usize) -> String {
-    values.iter().map(|v| format!("{v:.precision$}")).collect::<Vec<_>>().join(" ")
+    values
+        .iter()
+        .map(|v| format!("{v:.precision$}"))
+        .collect::<Vec<_>>()
+        .join(" ")
 }
 
 /// Parses numbers given as separate arguments or comma/space separated inside them.
 pub fn parse_numbers(args: &[String], what: &str) -> Result<Vec<f64>, Failure> {
     let mut out = Vec::new();
     for arg in args {
-        for token in arg.split(|c: char| c == ',' || c.is_whitespace()).filter(|t| !t.is_empty()) {
+        for token in arg
+            .split(|c: char| c == ',' || c.is_whitespace())
+            .filter(|t| !t.is_empty())
+        {
             let value: f64 = token
                 .parse()
                 .map_err(|_| bad_input(anyhow::anyhow!("{what}: '{token}' is not a number")))?;

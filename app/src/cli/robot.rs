@@ -6,7 +6,7 @@ use anyhow::{Context, anyhow};
 use clap::{Args, Subcommand, ValueEnum};
 use serde::Serialize;
 
-use p2pt_engine::collision::{Environment, RobotCollider};
+use p2pt_engine::collision::{CollisionFilter, Environment, RobotCollider};
 use p2pt_engine::pose::{DecodeTolerance, Pose};
 use p2pt_engine::robot::ik::{DlsSolver, IkError};
 use p2pt_engine::robot::ur::{UrIk, UrParams};
@@ -95,8 +95,8 @@ pub struct IkArgs {
     /// How the pose is written.
     #[arg(long, value_enum, default_value_t = PoseFormat::Auto)]
     pub format: PoseFormat,
-    /// Seed configuration: solutions are sorted by distance to it (default: zeros).
-    #[arg(long, num_args = 1.., value_delimiter = ',')]
+    /// Seed configuration, comma separated: solutions are sorted by distance to it (default: zeros).
+    #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
     pub seed: Vec<f64>,
     /// IK method.
     #[arg(long, value_enum, default_value_t = IkMethod::Auto)]
@@ -151,7 +151,10 @@ fn robot_failure(e: RobotError) -> Failure {
 fn load(args: &ModelArgs) -> Result<(RobotModel, SerialChain), Failure> {
     let path = args.urdf.clone().unwrap_or_else(p2pt_engine::assets::ur10e_urdf);
     let model = RobotModel::from_urdf_file(&path).map_err(robot_failure)?;
-    let base = args.base.clone().unwrap_or_else(|| model.links[model.root].name.clone());
+    let base = args
+        .base
+        .clone()
+        .unwrap_or_else(|| model.links[model.root].name.clone());
     let chain = SerialChain::new(&model, &base, &args.tip).map_err(robot_failure)?;
     Ok((model, chain))
 }
@@ -184,7 +187,10 @@ impl PoseReport {
     fn print(&self, name: &str) {
         println!("{name}");
         println!("  xyz (m)              {}", fmt_numbers(&self.xyz, 6));
-        println!("  rotation vector (rad){}", fmt_numbers(&self.rotation_vector, 6).replacen("", " ", 1));
+        println!(
+            "  rotation vector (rad){}",
+            fmt_numbers(&self.rotation_vector, 6).replacen("", " ", 1)
+        );
         println!("  rpy (rad)            {}", fmt_numbers(&self.rpy, 6));
         println!("  quaternion w x y z   {}", fmt_numbers(&self.quaternion_wxyz, 6));
         println!("  matrix (row-major)");
@@ -196,7 +202,11 @@ impl PoseReport {
 
 fn joint_values(raw: &[String], deg: bool) -> Result<Vec<f64>, Failure> {
     let q = parse_numbers(raw, "joint values")?;
-    Ok(if deg { q.iter().map(|v| v.to_radians()).collect() } else { q })
+    Ok(if deg {
+        q.iter().map(|v| v.to_radians()).collect()
+    } else {
+        q
+    })
 }
 
 fn fk(args: FkArgs) -> Result<(), Failure> {
@@ -240,7 +250,10 @@ fn parse_pose(raw: &[String], format: PoseFormat) -> Result<Pose, Failure> {
     };
     let need = if matches!(format, PoseFormat::Vec16) { 16 } else { 6 };
     if v.len() != need {
-        return Err(bad_input(anyhow!("pose: expected {need} numbers for this --format, got {}", v.len())));
+        return Err(bad_input(anyhow!(
+            "pose: expected {need} numbers for this --format, got {}",
+            v.len()
+        )));
     }
     if let Some((i, x)) = v.iter().enumerate().find(|(_, x)| !x.is_finite()) {
         return Err(bad_input(anyhow!("pose value {i} is not finite ({x})")));
@@ -264,7 +277,11 @@ fn matches_ur10e(chain: &SerialChain) -> bool {
         return false;
     }
     let params = UrParams::UR10E;
-    let samples = [[0.0; 6], [0.3, -1.1, 1.4, -0.7, 1.9, 0.5], [-2.0, 0.4, -0.9, 2.2, -1.3, 3.0]];
+    let samples = [
+        [0.0; 6],
+        [0.3, -1.1, 1.4, -0.7, 1.9, 0.5],
+        [-2.0, 0.4, -0.9, 2.2, -1.3, 3.0],
+    ];
     samples.iter().all(|q| {
         chain
             .forward_kinematics(q)
@@ -287,9 +304,18 @@ struct IkSolutionOut {
 fn ik(args: IkArgs) -> Result<(), Failure> {
     let (_, chain) = load(&args.model)?;
     let target = parse_pose(&args.pose, args.format)?;
-    let seed = if args.seed.is_empty() { vec![0.0; chain.dof()] } else { args.seed.clone() };
+    let seed = if args.seed.is_empty() {
+        vec![0.0; chain.dof()]
+    } else {
+        args.seed.clone()
+    };
     if seed.len() != chain.dof() {
-        return Err(bad_input(anyhow!("--seed needs {} values ({}), got {}", chain.dof(), chain.dof_names().join(", "), seed.len())));
+        return Err(bad_input(anyhow!(
+            "--seed needs {} values ({}), got {}",
+            chain.dof(),
+            chain.dof_names().join(", "),
+            seed.len()
+        )));
     }
     let closed_form = match args.method {
         IkMethod::Dls => false,
@@ -322,7 +348,11 @@ fn ik(args: IkArgs) -> Result<(), Failure> {
                     q: s.q.to_vec(),
                     branch: Some(format!(
                         "{} {} {}{}",
-                        if s.branch.shoulder_left { "shoulder-left" } else { "shoulder-right" },
+                        if s.branch.shoulder_left {
+                            "shoulder-left"
+                        } else {
+                            "shoulder-right"
+                        },
                         if s.branch.wrist_up { "wrist-up" } else { "wrist-down" },
                         if s.branch.elbow_up { "elbow-up" } else { "elbow-down" },
                         if s.wrist_singular { " (wrist singular)" } else { "" }
@@ -361,7 +391,11 @@ fn ik(args: IkArgs) -> Result<(), Failure> {
             solutions.len(),
             chain.base(),
             chain.tip(),
-            if closed_form { "closed form" } else { "damped least squares" },
+            if closed_form {
+                "closed form"
+            } else {
+                "damped least squares"
+            },
             chain.dof_names().join(", ")
         );
         for (i, s) in solutions.iter().enumerate() {
@@ -385,12 +419,12 @@ fn check(args: CheckArgs) -> Result<(), Failure> {
     }
     model.check_dof(&q).map_err(robot_failure)?;
     let limits = model.check_limits(&q).err().map(|e| e.to_string());
-    let allowed: Vec<(&str, &str)> = if model.link_id("left_inner_finger").is_ok() {
-        vec![("left_inner_finger", "right_inner_finger")]
+    let filter = if args.model.urdf.is_none() {
+        CollisionFilter::ur10e_2f140()
     } else {
-        Vec::new()
+        CollisionFilter::default()
     };
-    let collider = RobotCollider::new(&model, &allowed).map_err(bad_input)?;
+    let collider = RobotCollider::new(&model, &filter).map_err(bad_input)?;
     let poses = model.forward_kinematics(&q).map_err(robot_failure)?;
     let root = model.links[model.root].name.clone();
     let env = Environment::default().with_table(args.table_height, [0.0, 0.0], [3.0, 3.0], &root);
@@ -419,12 +453,30 @@ fn check(args: CheckArgs) -> Result<(), Failure> {
     } else {
         println!("q = {}  [{}]", fmt_numbers(&q, 4), model.dof_names().join(", "));
         println!("limits:          {}", limits.as_deref().unwrap_or("ok"));
-        println!("self-collision:  {}", if self_contacts.is_empty() { "none".to_owned() } else {
-            self_contacts.iter().map(|c| format!("{}-{} ({:.1} mm)", c.a, c.b, c.depth * 1e3)).collect::<Vec<_>>().join(", ")
-        });
-        println!("table:           {}", if env_contacts.is_empty() { "clear".to_owned() } else {
-            env_contacts.iter().map(|c| format!("{} ({:.1} mm)", c.a, c.depth * 1e3)).collect::<Vec<_>>().join(", ")
-        });
+        println!(
+            "self-collision:  {}",
+            if self_contacts.is_empty() {
+                "none".to_owned()
+            } else {
+                self_contacts
+                    .iter()
+                    .map(|c| format!("{}-{} ({:.1} mm)", c.a, c.b, c.depth * 1e3))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            }
+        );
+        println!(
+            "table:           {}",
+            if env_contacts.is_empty() {
+                "clear".to_owned()
+            } else {
+                env_contacts
+                    .iter()
+                    .map(|c| format!("{} ({:.1} mm)", c.a, c.depth * 1e3))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            }
+        );
         if let Some(c) = clearance {
             println!("min clearance:   {:.1} mm ({} - {})", c.distance * 1e3, c.a, c.b);
         }
@@ -457,7 +509,9 @@ fn info(args: ModelArgs) -> Result<(), Failure> {
             lower: j.limits.lower,
             upper: j.limits.upper,
             velocity: j.limits.velocity,
-            mimic: j.mimic.map(|m| format!("{} x{} {:+}", model.joints[m.joint].name, m.multiplier, m.offset)),
+            mimic: j
+                .mimic
+                .map(|m| format!("{} x{} {:+}", model.joints[m.joint].name, m.multiplier, m.offset)),
         })
         .collect();
     if args.json {
@@ -481,13 +535,29 @@ fn info(args: ModelArgs) -> Result<(), Failure> {
             joints,
         })
     } else {
-        println!("{} ({} links, {} joints, {} DoF, {:.2} kg)", model.name, model.links.len(), model.joints.len(), model.dof(), model.total_mass());
+        println!(
+            "{} ({} links, {} joints, {} DoF, {:.2} kg)",
+            model.name,
+            model.links.len(),
+            model.joints.len(),
+            model.dof(),
+            model.total_mass()
+        );
         if let Some(src) = &model.source {
             println!("from {}", src.display());
         }
-        println!("chain {} -> {}: {}", chain.base(), chain.tip(), chain.dof_names().join(", "));
+        println!(
+            "chain {} -> {}: {}",
+            chain.base(),
+            chain.tip(),
+            chain.dof_names().join(", ")
+        );
         for j in joints {
-            let range = if j.lower.is_finite() { format!("[{:.4}, {:.4}]", j.lower, j.upper) } else { "unlimited".into() };
+            let range = if j.lower.is_finite() {
+                format!("[{:.4}, {:.4}]", j.lower, j.upper)
+            } else {
+                "unlimited".into()
+            };
             println!(
                 "  {:<28} {:<10} {} -> {}  {}  v {:.3}{}",
                 j.name,
@@ -504,10 +574,14 @@ fn info(args: ModelArgs) -> Result<(), Failure> {
 }
 
 fn write_urdf(args: WriteUrdfArgs) -> Result<(), Failure> {
-    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display())).map_err(other)?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))
+        .map_err(other)?;
     for (name, text) in ur10e::generated_files().map_err(|e| other(anyhow!(e)))? {
         let path = args.out.join(name);
-        std::fs::write(&path, text).with_context(|| format!("writing {}", path.display())).map_err(other)?;
+        std::fs::write(&path, text)
+            .with_context(|| format!("writing {}", path.display()))
+            .map_err(other)?;
         println!("wrote {}", path.display());
     }
     Ok(())

@@ -47,6 +47,26 @@ pub enum CollisionError {
     Robot(#[from] RobotError),
 }
 
+/// Which link pairs self-collision checks leave out, beyond the automatic rules.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize)]
+pub struct CollisionFilter {
+    /// Link pairs never checked.
+    pub allowed_pairs: Vec<(String, String)>,
+    /// Links whose whole subtree is one mechanism: pairs inside it are never checked (a
+    /// gripper's linkage touches by design and its pads meet when it closes on nothing).
+    pub mechanisms: Vec<String>,
+}
+
+impl CollisionFilter {
+    /// The filter for the project's UR10e + Robotiq 2F-140.
+    pub fn ur10e_2f140() -> Self {
+        Self {
+            allowed_pairs: Vec::new(),
+            mechanisms: vec!["gripper_base_link".into()],
+        }
+    }
+}
+
 /// One parry shape of a link, in the link frame.
 #[derive(Clone)]
 struct LinkShape {
@@ -95,9 +115,7 @@ impl std::fmt::Debug for RobotCollider {
 
 fn shape_of(geometry: &Geometry, link: &str) -> Result<SharedShape, CollisionError> {
     Ok(match geometry {
-        Geometry::Box { size } => {
-            SharedShape::cuboid(size[0] as f32 / 2.0, size[1] as f32 / 2.0, size[2] as f32 / 2.0)
-        }
+        Geometry::Box { size } => SharedShape::cuboid(size[0] as f32 / 2.0, size[1] as f32 / 2.0, size[2] as f32 / 2.0),
         // URDF cylinders and capsules run along z; parry's along y: see `axis_fix`.
         Geometry::Cylinder { radius, length } => SharedShape::cylinder(*length as f32 / 2.0, *radius as f32),
         Geometry::Capsule { radius, length } => SharedShape::capsule_y(*length as f32 / 2.0, *radius as f32),
@@ -131,9 +149,9 @@ fn axis_fix(geometry: &Geometry) -> Pose {
 }
 
 impl RobotCollider {
-    /// Builds the shapes of `model` and its self-collision pairs; `allowed` names extra link
-    /// pairs never to check (e.g. gripper pads that touch when closed on nothing).
-    pub fn new(model: &RobotModel, allowed: &[(&str, &str)]) -> Result<Self, CollisionError> {
+    /// Builds the shapes of `model` and its self-collision pairs; `filter` names pairs and
+    /// mechanisms never to check.
+    pub fn new(model: &RobotModel, filter: &CollisionFilter) -> Result<Self, CollisionError> {
         let mut shapes = Vec::with_capacity(model.links.len());
         for link in &model.links {
             let mut list = Vec::new();
@@ -146,9 +164,22 @@ impl RobotCollider {
             shapes.push(list);
         }
         let mut excluded = std::collections::HashSet::new();
-        for (a, b) in allowed {
+        for (a, b) in &filter.allowed_pairs {
             let (a, b) = (model.link_id(a)?, model.link_id(b)?);
             excluded.insert((a.min(b), a.max(b)));
+        }
+        for root in &filter.mechanisms {
+            let root = model.link_id(root)?;
+            let inside: Vec<LinkId> = (0..model.links.len())
+                .filter(|&l| model.path_to_root(l).contains(&root))
+                .collect();
+            for &a in &inside {
+                for &b in &inside {
+                    if a < b {
+                        excluded.insert((a, b));
+                    }
+                }
+            }
         }
         // Adjacent links, looking through links without geometry.
         let geometric_parent = |mut link: LinkId| -> Option<LinkId> {
@@ -186,7 +217,10 @@ impl RobotCollider {
 
     /// The link pairs checked for self-collision, by name.
     pub fn checked_pairs(&self) -> Vec<(&str, &str)> {
-        self.pairs.iter().map(|&(a, b)| (self.link_names[a].as_str(), self.link_names[b].as_str())).collect()
+        self.pairs
+            .iter()
+            .map(|&(a, b)| (self.link_names[a].as_str(), self.link_names[b].as_str()))
+            .collect()
     }
 
     /// True when the link has collision geometry.
@@ -297,12 +331,7 @@ impl RobotCollider {
 }
 
 /// Penetration depth when the shapes overlap (touching counts, with depth 0).
-fn depth_between(
-    pa: &parry3d::math::Pose,
-    a: &SharedShape,
-    pb: &parry3d::math::Pose,
-    b: &SharedShape,
-) -> Option<f64> {
+fn depth_between(pa: &parry3d::math::Pose, a: &SharedShape, pb: &parry3d::math::Pose, b: &SharedShape) -> Option<f64> {
     match query::contact(pa, a.as_ref(), pb, b.as_ref(), 0.0) {
         Ok(Some(c)) if c.dist <= 0.0 => Some(-(c.dist as f64)),
         Ok(_) => None,
@@ -329,7 +358,10 @@ pub struct Obstacle {
 
 impl std::fmt::Debug for Obstacle {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Obstacle").field("name", &self.name).field("pose", &self.root_from_obstacle).finish()
+        f.debug_struct("Obstacle")
+            .field("name", &self.name)
+            .field("pose", &self.root_from_obstacle)
+            .finish()
     }
 }
 

@@ -61,9 +61,24 @@ pub enum PoseError {
 }
 
 /// A rigid transform in SE(3): rotation then translation, `p_parent = R · p_child + t`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(transparent)]
+///
+/// Serialized (JSON, TOML, …) as `vec(P)`, the 16 numbers of the row-major 4×4 matrix;
+/// deserializing checks that they describe a rigid transform.
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Pose(pub Isometry3<f64>);
+
+impl Serialize for Pose {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        self.to_vec16().serialize(serializer)
+    }
+}
+
+impl<'de> Deserialize<'de> for Pose {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        let values = Vec::<f64>::deserialize(deserializer)?;
+        Pose::from_vec16(&values).map_err(serde::de::Error::custom)
+    }
+}
 
 /// Result of decoding a 16-vector that may not be exactly rigid (e.g. a network's prediction).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -239,8 +254,7 @@ impl Pose {
     }
 
     /// Geodesic interpolation: translation linearly, rotation by slerp; `t = 0` gives `self`,
-    /// `t = 1` gives `other`. Antipodal rotations (exactly 180° apart) have no unique shortest
-    /// path; the one nalgebra picks is used.
+    /// `t = 1` gives `other`.
     pub fn interpolate(&self, other: &Pose, t: f64) -> Pose {
         let translation = self.translation().lerp(&other.translation(), t);
         let rotation = self
@@ -248,11 +262,9 @@ impl Pose {
             .rotation
             .try_slerp(&other.0.rotation, t, 1e-12)
             .unwrap_or_else(|| {
-                // 180° apart: slerp through the geodesic about the relative axis.
+                // nalgebra declines (nearly) identical rotations: step along the relative axis.
                 let relative = self.0.rotation.inverse() * other.0.rotation;
-                let (axis, angle) = relative
-                    .axis_angle()
-                    .unwrap_or((Vector3::z_axis(), 0.0));
+                let (axis, angle) = relative.axis_angle().unwrap_or((Vector3::z_axis(), 0.0));
                 self.0.rotation * UnitQuaternion::from_axis_angle(&axis, angle * t)
             });
         Pose::from_parts(translation, rotation)
@@ -305,7 +317,7 @@ pub fn project_to_so3(m: &Matrix3<f64>, max_residual: f64) -> Result<(UnitQuater
     correction[(2, 2)] = (u * v_t).determinant().signum();
     let r = u * correction * v_t;
     let residual = (m - r).norm();
-    if !(largest > 0.0) || smallest / largest < 1e-3 {
+    if largest.is_nan() || largest <= 0.0 || smallest / largest < 1e-3 {
         return Err(PoseError::NotRigid {
             reason: format!("degenerate (singular values {:.3e} .. {:.3e})", smallest, largest),
             distance: residual,

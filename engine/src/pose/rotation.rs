@@ -23,10 +23,21 @@ impl Euler {
         UnitQuaternion::from_euler_angles(self.roll, self.pitch, self.yaw)
     }
 
-    /// Angles of a rotation; at gimbal lock (pitch = ±90°) roll is set to 0 and yaw carries the
-    /// combined angle.
+    /// Angles of a rotation, pitch in `[−90°, 90°]`, that always reproduce it, also at and near
+    /// gimbal lock (pitch = ±90°), where only `roll ∓ yaw` is determined and the split between
+    /// the two is arbitrary.
+    ///
+    /// Uses Mike Day's stable extraction ("Extracting Euler Angles from a Rotation Matrix",
+    /// Insomniac Games, 2012): yaw from the first column, then roll and pitch from
+    /// `Rz(yaw)ᵀ · R = Ry(pitch) · Rx(roll)`. nalgebra's `euler_angles` takes roll and yaw from
+    /// entries that are pure rounding noise at lock, and lost the rotation by degrees there.
     pub fn from_rotation(rotation: &UnitQuaternion<f64>) -> Self {
-        let (roll, pitch, yaw) = rotation.euler_angles();
+        let m = rotation.to_rotation_matrix();
+        let r = m.matrix();
+        let yaw = r[(1, 0)].atan2(r[(0, 0)]);
+        let (sy, cy) = yaw.sin_cos();
+        let pitch = (-r[(2, 0)]).atan2(cy * r[(0, 0)] + sy * r[(1, 0)]);
+        let roll = (sy * r[(0, 2)] - cy * r[(1, 2)]).atan2(cy * r[(1, 1)] - sy * r[(0, 1)]);
         Self { roll, pitch, yaw }
     }
 }
@@ -65,7 +76,9 @@ pub fn rotation_from_6d(values: &[f64; 6]) -> Result<UnitQuaternion<f64>, PoseEr
     let b2 = a2_perp / n2;
     let b3 = b1.cross(&b2);
     let m = Matrix3::from_columns(&[b1, b2, b3]);
-    Ok(UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(m)))
+    Ok(UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(
+        m,
+    )))
 }
 
 impl Pose {
@@ -129,12 +142,18 @@ impl Pose {
     pub fn from_9d(values: &[f64; 9]) -> Result<Self, PoseError> {
         let r = [values[3], values[4], values[5], values[6], values[7], values[8]];
         let rotation = rotation_from_6d(&r).map_err(|e| match e {
-            PoseError::NotFinite { index, value } => PoseError::NotFinite { index: index + 3, value },
+            PoseError::NotFinite { index, value } => PoseError::NotFinite {
+                index: index + 3,
+                value,
+            },
             other => other,
         })?;
         if let Some((index, &value)) = values[..3].iter().enumerate().find(|(_, v)| !v.is_finite()) {
             return Err(PoseError::NotFinite { index, value });
         }
-        Ok(Self::from_parts(Vector3::new(values[0], values[1], values[2]), rotation))
+        Ok(Self::from_parts(
+            Vector3::new(values[0], values[1], values[2]),
+            rotation,
+        ))
     }
 }

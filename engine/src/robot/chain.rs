@@ -3,8 +3,8 @@
 
 use nalgebra::{DMatrix, UnitQuaternion, Vector3};
 
-use super::model::{JointKind, RobotModel};
 use super::RobotError;
+use super::model::{JointKind, RobotModel};
 use crate::pose::Pose;
 
 #[derive(Debug, Clone)]
@@ -43,21 +43,24 @@ impl SerialChain {
         let base_id = model.link_id(base)?;
         let tip_id = model.link_id(tip)?;
         let path = model.path_to_root(tip_id);
-        let start = path.iter().position(|&l| l == base_id).ok_or_else(|| RobotError::NotAChain {
-            robot: model.name.clone(),
-            base: base.to_owned(),
-            tip: tip.to_owned(),
-        })?;
+        let start = path
+            .iter()
+            .position(|&l| l == base_id)
+            .ok_or_else(|| RobotError::NotAChain {
+                robot: model.name.clone(),
+                base: base.to_owned(),
+                tip: tip.to_owned(),
+            })?;
         let joint_ids: Vec<usize> = path[start + 1..]
             .iter()
             .filter_map(|&l| model.links[l].parent_joint)
             .collect();
         let mut model_dofs: Vec<usize> = Vec::new();
         for &j in &joint_ids {
-            if let Some((dof, _, _)) = model.joint_source[j] {
-                if !model_dofs.contains(&dof) {
-                    model_dofs.push(dof);
-                }
+            if let Some((dof, _, _)) = model.joint_source[j]
+                && !model_dofs.contains(&dof)
+            {
+                model_dofs.push(dof);
             }
         }
         model_dofs.sort_unstable();
@@ -154,7 +157,10 @@ impl SerialChain {
 
     /// The chain variables taken from a full model joint vector.
     pub fn from_model_positions(&self, q_model: &[f64]) -> Vec<f64> {
-        self.model_dofs.iter().map(|&d| q_model.get(d).copied().unwrap_or(0.0)).collect()
+        self.model_dofs
+            .iter()
+            .map(|&d| q_model.get(d).copied().unwrap_or(0.0))
+            .collect()
     }
 
     /// Writes chain variables into a full model joint vector.
@@ -223,7 +229,10 @@ impl SerialChain {
         let mut pose = Pose::identity();
         for joint in &self.joints {
             let base_from_joint = pose * joint.prev_from_joint;
-            frames.push((base_from_joint.transform_vector(&joint.axis), base_from_joint.translation()));
+            frames.push((
+                base_from_joint.transform_vector(&joint.axis),
+                base_from_joint.translation(),
+            ));
             pose = base_from_joint * Self::joint_motion(joint, q);
         }
         let tcp = pose * self.last_from_tip * self.tip_from_tcp;

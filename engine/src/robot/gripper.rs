@@ -59,7 +59,9 @@ impl Robotiq2F140 {
     pub fn open_knuckle_angle(&self) -> f64 {
         // L (sin β0 − sin(β0 − θc)) = stroke / 2  ⇔  2 L cos(β0 − θc/2) sin(θc/2) = stroke / 2
         let half = self.closed_angle / 2.0;
-        half + (self.stroke / 2.0 / (2.0 * self.knuckle_length * half.sin())).clamp(-1.0, 1.0).acos()
+        half + (self.stroke / 2.0 / (2.0 * self.knuckle_length * half.sin()))
+            .clamp(-1.0, 1.0)
+            .acos()
     }
 
     /// How far the pad face sits inward of the outer knuckle's tip (m).
@@ -152,7 +154,7 @@ impl Robotiq2F140 {
                 [0.027, 0.03, 0.07],
                 &[
                     cuboid([0.027, inset - bar, 0.016], [0.0, -s * (inset - bar) / 2.0, 0.0]),
-                    cuboid([0.027, bar, 0.07], [0.0, -s * (inset - bar / 2.0), 0.027]),
+                    cuboid([0.027, bar, 0.061], [0.0, -s * (inset - bar / 2.0), 0.0225]),
                 ],
                 "gripper_pad",
             ));

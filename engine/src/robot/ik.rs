@@ -107,7 +107,11 @@ impl DlsSolver {
         let attempts = self.restarts + 1;
         for attempt in 0..attempts {
             let start: Vec<f64> = if attempt == 0 {
-                seed_q.iter().zip(chain.lower().iter().zip(chain.upper())).map(|(v, (lo, hi))| v.clamp(*lo, *hi)).collect()
+                seed_q
+                    .iter()
+                    .zip(chain.lower().iter().zip(chain.upper()))
+                    .map(|(v, (lo, hi))| v.clamp(*lo, *hi))
+                    .collect()
             } else {
                 chain
                     .lower()
@@ -131,7 +135,9 @@ impl DlsSolver {
             }
         }
         match best {
-            Some(mut b) if b.position_error <= self.position_tolerance && b.rotation_error <= self.rotation_tolerance => {
+            Some(mut b)
+                if b.position_error <= self.position_tolerance && b.rotation_error <= self.rotation_tolerance =>
+            {
                 b.iterations = iterations;
                 Ok(b)
             }
@@ -183,7 +189,11 @@ impl DlsSolver {
             };
             let scale = {
                 let largest = step.amax();
-                if largest > self.max_step { self.max_step / largest } else { 1.0 }
+                if largest > self.max_step {
+                    self.max_step / largest
+                } else {
+                    1.0
+                }
             };
             let trial: Vec<f64> = q
                 .iter()

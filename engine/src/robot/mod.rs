@@ -15,16 +15,16 @@ mod chain;
 pub mod gripper;
 pub mod ik;
 mod model;
-mod urdf;
-mod urdf_writer;
 pub mod ur;
 pub mod ur10e;
+mod urdf;
+mod urdf_writer;
 
 pub use chain::SerialChain;
-pub use urdf::resolve_uri;
 pub use model::{
     Geometry, Inertial, Joint, JointId, JointKind, JointLimits, Link, LinkId, LinkPoses, Mimic, RobotModel, Shape,
 };
+pub use urdf::resolve_uri;
 
 use std::path::PathBuf;
 
@@ -59,7 +59,9 @@ pub enum RobotError {
         message: String,
     },
     /// A mesh the URDF references does not exist.
-    #[error("URDF {urdf}: link '{link}' references mesh '{uri}', which resolves to {resolved}, a file that does not exist")]
+    #[error(
+        "URDF {urdf}: link '{link}' references mesh '{uri}', which resolves to {resolved}, a file that does not exist"
+    )]
     MissingMesh {
         /// The URDF file.
         urdf: PathBuf,

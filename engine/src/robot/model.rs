@@ -230,27 +230,36 @@ impl RobotModel {
 
     /// The id of a link by name.
     pub fn link_id(&self, name: &str) -> Result<LinkId, RobotError> {
-        self.link_by_name.get(name).copied().ok_or_else(|| RobotError::UnknownLink {
-            robot: self.name.clone(),
-            name: name.to_owned(),
-        })
+        self.link_by_name
+            .get(name)
+            .copied()
+            .ok_or_else(|| RobotError::UnknownLink {
+                robot: self.name.clone(),
+                name: name.to_owned(),
+            })
     }
 
     /// The id of a joint by name.
     pub fn joint_id(&self, name: &str) -> Result<JointId, RobotError> {
-        self.joint_by_name.get(name).copied().ok_or_else(|| RobotError::UnknownJoint {
-            robot: self.name.clone(),
-            name: name.to_owned(),
-        })
+        self.joint_by_name
+            .get(name)
+            .copied()
+            .ok_or_else(|| RobotError::UnknownJoint {
+                robot: self.name.clone(),
+                name: name.to_owned(),
+            })
     }
 
     /// Index in [`JointPositions`] of an actuated joint by name.
     pub fn dof_index(&self, joint_name: &str) -> Result<usize, RobotError> {
         let id = self.joint_id(joint_name)?;
-        self.dofs.iter().position(|&j| j == id).ok_or_else(|| RobotError::UnknownJoint {
-            robot: self.name.clone(),
-            name: format!("{joint_name} (exists but is not actuated)"),
-        })
+        self.dofs
+            .iter()
+            .position(|&j| j == id)
+            .ok_or_else(|| RobotError::UnknownJoint {
+                robot: self.name.clone(),
+                name: format!("{joint_name} (exists but is not actuated)"),
+            })
     }
 
     /// Limits of the actuated joints, in [`JointPositions`] order.
@@ -260,16 +269,23 @@ impl RobotModel {
 
     /// A zero vector of the right length, clamped into the limits.
     pub fn neutral_positions(&self) -> JointPositions {
-        self.dof_limits().iter().map(|l| 0.0_f64.clamp(l.lower, l.upper)).collect()
+        self.dof_limits()
+            .iter()
+            .map(|l| 0.0_f64.clamp(l.lower, l.upper))
+            .collect()
     }
 
     /// The value of every joint (mimics resolved; fixed joints 0) for actuated values `q`.
     pub fn joint_values(&self, q: &[f64]) -> Result<Vec<f64>, RobotError> {
         self.check_dof(q)?;
-        Ok(self.joint_source.iter().map(|src| match src {
-            Some((dof, multiplier, offset)) => multiplier * q[*dof] + offset,
-            None => 0.0,
-        }).collect())
+        Ok(self
+            .joint_source
+            .iter()
+            .map(|src| match src {
+                Some((dof, multiplier, offset)) => multiplier * q[*dof] + offset,
+                None => 0.0,
+            })
+            .collect())
     }
 
     /// Checks length and finiteness of a joint vector.
@@ -359,7 +375,11 @@ impl RobotModel {
 
     /// Total mass of all links with inertial data (kg).
     pub fn total_mass(&self) -> f64 {
-        self.links.iter().filter_map(|l| l.inertial.as_ref()).map(|i| i.mass).sum()
+        self.links
+            .iter()
+            .filter_map(|l| l.inertial.as_ref())
+            .map(|i| i.mass)
+            .sum()
     }
 
     /// Centre of mass of the whole robot in the root frame at `q`.

@@ -85,7 +85,9 @@ impl UrParams {
 
     /// True when every joint is within its position limit (with `tolerance`).
     pub fn within_limits(&self, q: &[f64; 6], tolerance: f64) -> bool {
-        q.iter().zip(&self.position_limit).all(|(v, l)| v.abs() <= l + tolerance)
+        q.iter()
+            .zip(&self.position_limit)
+            .all(|(v, l)| v.abs() <= l + tolerance)
     }
 }
 
@@ -124,7 +126,7 @@ pub struct UrIk {
 /// Clamp for arguments of acos/asin that rounding pushed just past ±1.
 const EDGE: f64 = 1e-9;
 /// |sin θ5| below this is treated as a wrist singularity.
-const WRIST_SINGULAR: f64 = 1e-9;
+const WRIST_SINGULAR: f64 = 1e-10;
 
 fn wrap(angle: f64) -> f64 {
     let a = (angle + PI).rem_euclid(TAU) - PI;
@@ -178,11 +180,15 @@ impl UrIk {
             // v = R06ᵀ z1 = (s5 c6, -s5 s6, c5).
             let z1 = Vector3::new(s1, -c1, 0.0);
             let v = r.transpose() * z1;
-            let c5 = v.z.clamp(-1.0, 1.0);
+            // atan2 keeps θ5 accurate near the singularity, where acos(c5) loses half the digits.
+            let s5_abs = v.x.hypot(v.y);
             for wrist_up in [true, false] {
-                let t5_abs = c5.acos();
-                let t5 = if wrist_up { t5_abs } else { -t5_abs };
-                let s5 = t5.sin();
+                let t5 = if wrist_up {
+                    s5_abs.atan2(v.z)
+                } else {
+                    (-s5_abs).atan2(v.z)
+                };
+                let s5 = if wrist_up { s5_abs } else { -s5_abs };
                 let (t6, wrist_singular) = if s5.abs() < WRIST_SINGULAR {
                     (seed[5], true)
                 } else {
@@ -246,7 +252,10 @@ impl UrIk {
         let mut best_residual = (f64::INFINITY, f64::INFINITY);
         for s in &all {
             let reached = self.forward_kinematics(&s.q);
-            let (dp, dr) = (reached.translation_distance(target), reached.rotation_distance_deg(target));
+            let (dp, dr) = (
+                reached.translation_distance(target),
+                reached.rotation_distance_deg(target),
+            );
             if dp < 1e-6 && dr < 1e-4 {
                 return Ok(*s);
             }

@@ -57,13 +57,23 @@ pub fn arm_description(p: &UrParams) -> u::Robot {
     let [_, a2, a3, _, _, _] = p.a;
     let m = p.mass;
     let links = vec![
-        link("base", 4.0, [0.0, 0.0, 0.02], [0.15, 0.15, 0.04], &[cylinder_z(0.075, 0.0, 0.0, 0.0, 0.04)], "ur_grey"),
+        link(
+            "base",
+            4.0,
+            [0.0, 0.0, 0.02],
+            [0.15, 0.15, 0.04],
+            &[cylinder_z(0.075, 0.0, 0.0, 0.0, 0.04)],
+            "ur_grey",
+        ),
         link(
             "shoulder_link",
             m[0],
             [0.0, 0.0, d1 - 0.03],
             [0.15, 0.15, 0.18],
-            &[cylinder_z(0.075, 0.0, 0.0, 0.04, d1), cylinder_y(0.075, 0.15, [0.0, 0.0, d1])],
+            &[
+                cylinder_z(0.075, 0.0, 0.0, 0.04, d1),
+                cylinder_y(0.075, 0.15, [0.0, 0.0, d1]),
+            ],
             "ur_blue",
         ),
         link(
@@ -86,7 +96,7 @@ pub fn arm_description(p: &UrParams) -> u::Robot {
             &[
                 cylinder_z(0.06, 0.0, 0.0, -0.02, 0.10),
                 cylinder_x(0.045, a3.abs() - 0.12, [a3 / 2.0, 0.0, ELBOW_OFFSET]),
-                cylinder_z(0.046, a3, 0.0, 0.0, 0.12),
+                cylinder_z(0.046, a3, 0.0, -0.01, 0.10),
             ],
             "ur_grey",
         ),
@@ -95,7 +105,7 @@ pub fn arm_description(p: &UrParams) -> u::Robot {
             m[3],
             [0.0, 0.0, d4],
             [0.092, 0.092, 0.1],
-            &[cylinder_z(0.046, 0.0, 0.0, 0.125, d4 + 0.046)],
+            &[cylinder_z(0.046, 0.0, 0.0, 0.105, d4 + 0.046)],
             "ur_blue",
         ),
         link(
@@ -103,7 +113,7 @@ pub fn arm_description(p: &UrParams) -> u::Robot {
             m[4],
             [0.0, 0.0, d5],
             [0.092, 0.092, 0.116],
-            &[cylinder_z(0.046, 0.0, 0.0, 0.05, d5 + 0.046)],
+            &[cylinder_z(0.046, 0.0, 0.0, 0.06, d5 + 0.046)],
             "ur_blue",
         ),
         link(
@@ -111,7 +121,10 @@ pub fn arm_description(p: &UrParams) -> u::Robot {
             m[5],
             [0.0, 0.0, d6 - 0.03],
             [0.092, 0.092, 0.06],
-            &[cylinder_z(0.046, 0.0, 0.0, 0.05, d6 - 0.01), cylinder_z(0.0315, 0.0, 0.0, d6 - 0.01, d6)],
+            &[
+                cylinder_z(0.046, 0.0, 0.0, 0.05, d6 - 0.01),
+                cylinder_z(0.0315, 0.0, 0.0, d6 - 0.01, d6),
+            ],
             "ur_grey",
         ),
         frame("tool0"),
@@ -131,7 +144,12 @@ pub fn arm_description(p: &UrParams) -> u::Robot {
             LINK_NAMES[i + 1],
             at,
             [0.0, 0.0, 1.0],
-            limit(-p.position_limit[i], p.position_limit[i], p.velocity_limit[i], p.effort_limit[i]),
+            limit(
+                -p.position_limit[i],
+                p.position_limit[i],
+                p.velocity_limit[i],
+                p.effort_limit[i],
+            ),
             None,
         ));
     }
@@ -183,6 +201,9 @@ pub fn generated_files() -> Result<Vec<(&'static str, String)>, String> {
     let p = UrParams::UR10E;
     Ok(vec![
         ("ur10e.urdf", to_urdf_string(&arm_description(&p))?),
-        ("ur10e_2f140.urdf", to_urdf_string(&arm_with_gripper(&p, &Robotiq2F140::default()))?),
+        (
+            "ur10e_2f140.urdf",
+            to_urdf_string(&arm_with_gripper(&p, &Robotiq2F140::default()))?,
+        ),
     ])
 }

@@ -11,8 +11,8 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::{Matrix3, Unit, Vector3};
 
-use super::model::{Geometry, Inertial, Joint, JointKind, JointLimits, Link, Mimic, RobotModel, Shape};
 use super::RobotError;
+use super::model::{Geometry, Inertial, Joint, JointKind, JointLimits, Link, Mimic, RobotModel, Shape};
 use crate::pose::Pose;
 
 impl RobotModel {
@@ -70,7 +70,10 @@ fn build(robot: urdf_rs::Robot, path: &Path, base: &Path) -> Result<RobotModel, 
         let mut visuals = Vec::new();
         for v in &l.visual {
             let rgba = v.material.as_ref().and_then(|m| {
-                m.color.as_ref().map(|c| c.rgba.0).or_else(|| materials.get(&m.name).copied())
+                m.color
+                    .as_ref()
+                    .map(|c| c.rgba.0)
+                    .or_else(|| materials.get(&m.name).copied())
             });
             visuals.push(Shape {
                 link_from_shape: pose_of(&v.origin),
@@ -91,8 +94,15 @@ fn build(robot: urdf_rs::Robot, path: &Path, base: &Path) -> Result<RobotModel, 
             mass: i.mass.value,
             link_from_com: pose_of(&i.origin),
             inertia: Matrix3::new(
-                i.inertia.ixx, i.inertia.ixy, i.inertia.ixz, i.inertia.ixy, i.inertia.iyy, i.inertia.iyz,
-                i.inertia.ixz, i.inertia.iyz, i.inertia.izz,
+                i.inertia.ixx,
+                i.inertia.ixy,
+                i.inertia.ixz,
+                i.inertia.ixy,
+                i.inertia.iyy,
+                i.inertia.iyz,
+                i.inertia.ixz,
+                i.inertia.iyz,
+                i.inertia.izz,
             ),
         });
         links.push(Link {
@@ -116,15 +126,21 @@ fn build(robot: urdf_rs::Robot, path: &Path, base: &Path) -> Result<RobotModel, 
         }
         let find = |role: &str, name: &str| {
             link_by_name.get(name).copied().ok_or_else(|| {
-                invalid(path, format!("joint '{}' names {role} link '{name}', which is not defined", j.name))
+                invalid(
+                    path,
+                    format!("joint '{}' names {role} link '{name}', which is not defined", j.name),
+                )
             })
         };
         let parent = find("parent", &j.parent.link)?;
         let child = find("child", &j.child.link)?;
         if parent == child {
-            return Err(invalid(path, format!("joint '{}' connects link '{}' to itself", j.name, j.parent.link)));
+            return Err(invalid(
+                path,
+                format!("joint '{}' connects link '{}' to itself", j.name, j.parent.link),
+            ));
         }
-        let kind = match j.joint_type {
+        let kind = match &j.joint_type {
             urdf_rs::JointType::Fixed => JointKind::Fixed,
             urdf_rs::JointType::Revolute => JointKind::Revolute,
             urdf_rs::JointType::Continuous => JointKind::Continuous,
@@ -132,13 +148,19 @@ fn build(robot: urdf_rs::Robot, path: &Path, base: &Path) -> Result<RobotModel, 
             other => {
                 return Err(invalid(
                     path,
-                    format!("joint '{}' has type {other:?}, which is not supported (fixed, revolute, continuous, prismatic)", j.name),
+                    format!(
+                        "joint '{}' has type {other:?}, which is not supported (fixed, revolute, continuous, prismatic)",
+                        j.name
+                    ),
                 ));
             }
         };
         let axis = Vector3::from(j.axis.xyz.0);
         if kind.is_movable() && (!axis.iter().all(|v| v.is_finite()) || axis.norm() < 1e-12) {
-            return Err(invalid(path, format!("joint '{}' has a zero or non-finite axis {:?}", j.name, j.axis.xyz.0)));
+            return Err(invalid(
+                path,
+                format!("joint '{}' has a zero or non-finite axis {:?}", j.name, j.axis.xyz.0),
+            ));
         }
         let axis = Unit::try_new(axis, 1e-12).unwrap_or(Vector3::z_axis());
         let finite_or_inf = |v: f64| if v > 0.0 && v.is_finite() { v } else { f64::INFINITY };
@@ -183,10 +205,16 @@ fn build(robot: urdf_rs::Robot, path: &Path, base: &Path) -> Result<RobotModel, 
     for (id, j) in robot.joints.iter().enumerate() {
         if let Some(m) = &j.mimic {
             let master = *joint_by_name.get(&m.joint).ok_or_else(|| {
-                invalid(path, format!("joint '{}' mimics joint '{}', which is not defined", j.name, m.joint))
+                invalid(
+                    path,
+                    format!("joint '{}' mimics joint '{}', which is not defined", j.name, m.joint),
+                )
             })?;
             if !joints[id].kind.is_movable() {
-                return Err(invalid(path, format!("fixed joint '{}' cannot mimic '{}'", j.name, m.joint)));
+                return Err(invalid(
+                    path,
+                    format!("fixed joint '{}' cannot mimic '{}'", j.name, m.joint),
+                ));
             }
             joints[id].mimic = Some(Mimic {
                 joint: master,
@@ -214,10 +242,21 @@ fn build(robot: urdf_rs::Robot, path: &Path, base: &Path) -> Result<RobotModel, 
     let roots: Vec<usize> = (0..links.len()).filter(|&l| links[l].parent_joint.is_none()).collect();
     let root = match roots.as_slice() {
         [root] => *root,
-        [] => return Err(invalid(path, "the joints form a cycle: no link is without a parent".into())),
+        [] => {
+            return Err(invalid(
+                path,
+                "the joints form a cycle: no link is without a parent".into(),
+            ));
+        }
         many => {
             let names: Vec<&str> = many.iter().map(|&l| links[l].name.as_str()).collect();
-            return Err(invalid(path, format!("the robot has several root links ({}); a URDF is one tree", names.join(", "))));
+            return Err(invalid(
+                path,
+                format!(
+                    "the robot has several root links ({}); a URDF is one tree",
+                    names.join(", ")
+                ),
+            ));
         }
     };
     let mut topo_order = Vec::with_capacity(joints.len());
@@ -229,7 +268,10 @@ fn build(robot: urdf_rs::Robot, path: &Path, base: &Path) -> Result<RobotModel, 
         }
     }
     if topo_order.len() != joints.len() {
-        return Err(invalid(path, "some links are not connected to the root (a cycle)".into()));
+        return Err(invalid(
+            path,
+            "some links are not connected to the root (a cycle)".into(),
+        ));
     }
 
     // Degrees of freedom and how each joint derives from them (mimic chains resolved).
@@ -250,14 +292,26 @@ fn build(robot: urdf_rs::Robot, path: &Path, base: &Path) -> Result<RobotModel, 
             current = m.joint;
             steps += 1;
             if steps > joints.len() {
-                return Err(invalid(path, format!("mimic joints form a cycle through '{}'", joint.name)));
+                return Err(invalid(
+                    path,
+                    format!("mimic joints form a cycle through '{}'", joint.name),
+                ));
             }
         }
         if !joints[current].kind.is_movable() {
-            return Err(invalid(path, format!("joint '{}' mimics fixed joint '{}'", joint.name, joints[current].name)));
+            return Err(invalid(
+                path,
+                format!("joint '{}' mimics fixed joint '{}'", joint.name, joints[current].name),
+            ));
         }
         let dof = dofs.iter().position(|&d| d == current).ok_or_else(|| {
-            invalid(path, format!("joint '{}' mimics '{}', which is not actuated", joint.name, joints[current].name))
+            invalid(
+                path,
+                format!(
+                    "joint '{}' mimics '{}', which is not actuated",
+                    joint.name, joints[current].name
+                ),
+            )
         })?;
         joint_source[id] = Some((dof, multiplier, offset));
     }
@@ -281,12 +335,19 @@ fn geometry(g: &urdf_rs::Geometry, link: &str, urdf: &Path, base: &Path) -> Resu
         if v.is_finite() && v > 0.0 {
             Ok(v)
         } else {
-            Err(invalid(urdf, format!("link '{link}': {what} must be positive and finite, got {v}")))
+            Err(invalid(
+                urdf,
+                format!("link '{link}': {what} must be positive and finite, got {v}"),
+            ))
         }
     };
     Ok(match g {
         urdf_rs::Geometry::Box { size } => Geometry::Box {
-            size: [positive("box size", size[0])?, positive("box size", size[1])?, positive("box size", size[2])?],
+            size: [
+                positive("box size", size[0])?,
+                positive("box size", size[1])?,
+                positive("box size", size[2])?,
+            ],
         },
         urdf_rs::Geometry::Cylinder { radius, length } => Geometry::Cylinder {
             radius: positive("cylinder radius", *radius)?,

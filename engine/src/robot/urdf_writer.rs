@@ -36,7 +36,14 @@ pub(crate) fn cuboid(size: [f64; 3], center: [f64; 3]) -> Part {
 
 /// A link whose visual and collision geometry are the same parts, with mass at `com` and the
 /// inertia of a solid box of the parts' rough extent `inertia_box` (m).
-pub(crate) fn link(name: &str, mass: f64, com: [f64; 3], inertia_box: [f64; 3], parts: &[Part], material: &str) -> u::Link {
+pub(crate) fn link(
+    name: &str,
+    mass: f64,
+    com: [f64; 3],
+    inertia_box: [f64; 3],
+    parts: &[Part],
+    material: &str,
+) -> u::Link {
     let [x, y, z] = inertia_box;
     let k = mass / 12.0;
     u::Link {
@@ -114,7 +121,9 @@ pub(crate) fn joint(
         name: name.to_owned(),
         joint_type: kind,
         origin: at,
-        parent: u::LinkName { link: parent.to_owned() },
+        parent: u::LinkName {
+            link: parent.to_owned(),
+        },
         child: u::LinkName { link: child.to_owned() },
         axis: u::Axis { xyz: u::Vec3(axis) },
         limit,

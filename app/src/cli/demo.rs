@@ -1,0 +1,129 @@
+//! `p2pt demo`: the scripted pick-and-move on the UR10e + 2F-140.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, anyhow};
+use clap::Args;
+use serde::Serialize;
+
+use p2pt_engine::demo::{self, DemoConfig, DemoError};
+use p2pt_engine::robot::RobotModel;
+use p2pt_engine::tool::{ToolCategory, ToolLibrary};
+
+use super::output::{Failure, bad_input, fmt_numbers, other, print_json};
+
+/// Arguments of `demo`.
+#[derive(Debug, Args)]
+pub struct DemoArgs {
+    /// TOML settings (default: assets/configs/demo.toml; missing fields take built-in defaults).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Tool to pick (overrides the config), e.g. hammer, spoon, screwdriver.
+    #[arg(long)]
+    pub tool: Option<ToolCategory>,
+    /// Write every control step (time, joints, TCP and tool poses) as JSON to this file.
+    #[arg(long)]
+    pub trajectory: Option<PathBuf>,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn load_config(path: Option<&PathBuf>) -> Result<DemoConfig, Failure> {
+    let default_path = p2pt_engine::assets::asset_path("configs/demo.toml");
+    let path = match path {
+        Some(p) => p.clone(),
+        None if default_path.is_file() => default_path,
+        None => return Ok(DemoConfig::default()),
+    };
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("cannot read demo config {}", path.display()))
+        .map_err(bad_input)?;
+    toml::from_str(&text).map_err(|e| bad_input(anyhow!("demo config {}: {e}", path.display())))
+}
+
+/// Runs the demo and prints its summary.
+pub fn run(args: DemoArgs) -> Result<(), Failure> {
+    let mut config = load_config(args.config.as_ref())?;
+    if let Some(tool) = args.tool {
+        config.tool = tool;
+    }
+    let model = RobotModel::from_urdf_file(p2pt_engine::assets::ur10e_urdf()).map_err(other)?;
+    let library = ToolLibrary::builtin();
+    tracing::info!(tool = %config.tool, "running the demo");
+    let report = demo::run(&config, &model, &library).map_err(|e| match e {
+        DemoError::Config { .. } | DemoError::UnknownTool(_) => bad_input(e),
+        e => other(e),
+    })?;
+    if let Some(path) = &args.trajectory {
+        let text = serde_json::to_string(&report.steps).map_err(other)?;
+        std::fs::write(path, text)
+            .with_context(|| format!("writing {}", path.display()))
+            .map_err(other)?;
+    }
+    let first = report.steps.first().map(|s| s.tool).unwrap_or_default();
+    let last = report.steps.last().map(|s| s.tool).unwrap_or_default();
+    if args.json {
+        #[derive(Serialize)]
+        struct Out<'a> {
+            tool: ToolCategory,
+            steps: usize,
+            duration_s: f64,
+            phases: &'a [(String, f64)],
+            max_speed_fraction: f64,
+            min_clearance_m: f64,
+            min_clearance_between: &'a (String, String),
+            tool_path_length_m: f64,
+            grasp_width_m: f64,
+            tool_start: [f64; 16],
+            tool_end: [f64; 16],
+        }
+        return print_json(&Out {
+            tool: report.tool,
+            steps: report.steps.len(),
+            duration_s: report.duration(),
+            phases: &report.phases,
+            max_speed_fraction: report.max_speed_fraction,
+            min_clearance_m: report.min_clearance,
+            min_clearance_between: &report.min_clearance_between,
+            tool_path_length_m: report.tool_path_length,
+            grasp_width_m: report.grasp_width,
+            tool_start: first.to_vec16(),
+            tool_end: last.to_vec16(),
+        });
+    }
+    println!("UR10e + Robotiq 2F-140 picks the {} and carries it", report.tool);
+    println!(
+        "  {} steps at {:.0} Hz, {:.2} s",
+        report.steps.len(),
+        config.rate_hz,
+        report.duration()
+    );
+    for (name, duration) in &report.phases {
+        println!("    {name:<10} {duration:6.2} s");
+    }
+    println!("  grasp width        {:.1} mm", report.grasp_width * 1e3);
+    println!(
+        "  peak joint speed   {:.0}% of its limit",
+        report.max_speed_fraction * 100.0
+    );
+    println!(
+        "  min clearance      {:.1} mm ({} - {})",
+        report.min_clearance * 1e3,
+        report.min_clearance_between.0,
+        report.min_clearance_between.1
+    );
+    println!("  tool path          {:.3} m", report.tool_path_length);
+    println!(
+        "  tool start xyz     {} m",
+        fmt_numbers(first.translation().as_slice(), 3)
+    );
+    println!(
+        "  tool end xyz       {} m",
+        fmt_numbers(last.translation().as_slice(), 3)
+    );
+    if let Some(path) = &args.trajectory {
+        println!("  trajectory         {}", path.display());
+    }
+    Ok(())
+}

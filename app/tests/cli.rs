@@ -1,0 +1,235 @@
+//! The `p2pt` binary end to end: help texts, JSON output, exit codes on bad input.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic, missing_docs)]
+
+use assert_cmd::Command;
+use serde_json::Value;
+
+fn p2pt() -> Command {
+    Command::cargo_bin("p2pt").unwrap()
+}
+
+fn json(args: &[&str]) -> Value {
+    let out = p2pt().args(args).output().unwrap();
+    assert!(
+        out.status.success(),
+        "{args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+/// Runs and expects exit code 2 with `needle` in the error message; never a panic.
+fn bad_input(args: &[&str], needle: &str) {
+    let out = p2pt().args(args).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+    assert!(stderr.contains(needle), "{args:?}: expected '{needle}' in: {stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}
+
+#[test]
+fn every_subcommand_has_help() {
+    let commands: &[&[&str]] = &[
+        &[],
+        &["robot"],
+        &["robot", "fk"],
+        &["robot", "ik"],
+        &["robot", "check"],
+        &["robot", "info"],
+        &["robot", "write-urdf"],
+        &["tools"],
+        &["tools", "list"],
+        &["tools", "show"],
+        &["demo"],
+        &["doctor"],
+    ];
+    for cmd in commands {
+        let mut args = cmd.to_vec();
+        args.push("--help");
+        let out = p2pt().args(&args).output().unwrap();
+        assert!(out.status.success(), "{args:?}");
+        let text = String::from_utf8_lossy(&out.stdout);
+        assert!(text.contains("Usage:"), "{args:?}: {text}");
+        // Every option and argument is followed by its description (long help layout).
+        let lines: Vec<&str> = text.lines().collect();
+        for (i, line) in lines.iter().enumerate() {
+            let item = line.trim_start();
+            let indent = line.len() - item.len();
+            // Entries are indented by 2 (or 6 for long-only options); descriptions by more.
+            if !(indent == 2 || indent == 6) || !(item.starts_with('-') || item.starts_with('<')) {
+                continue;
+            }
+            let next = lines.get(i + 1).map(|l| l.trim()).unwrap_or("");
+            let inline = item.split_once("  ").is_some_and(|(_, d)| !d.trim().is_empty());
+            assert!(
+                inline || (!next.is_empty() && !next.starts_with('-')),
+                "{args:?}: '{item}' has no description"
+            );
+        }
+    }
+}
+
+#[test]
+fn fk_then_ik_round_trip_in_json() {
+    let q = ["0.3", "-1.1", "1.4", "-0.7", "1.9", "0.5"];
+    let mut args = vec!["robot", "fk", "--json"];
+    args.extend(q);
+    let fk = json(&args);
+    let pose: Vec<String> = fk["pose"]["matrix"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.to_string())
+        .collect();
+    assert_eq!(pose.len(), 16);
+    let mut args = vec![
+        "robot".to_owned(),
+        "ik".to_owned(),
+        "--json".to_owned(),
+        "--seed".to_owned(),
+        q.join(","),
+    ];
+    args.extend(pose);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let ik = json(&args);
+    assert_eq!(ik["method"], "closed-form");
+    let solutions = ik["solutions"].as_array().unwrap();
+    assert_eq!(solutions.len(), 8);
+    // Nearest to the seed first: the original configuration.
+    let first: Vec<f64> = solutions[0]["q"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    for (a, b) in first.iter().zip(q) {
+        assert!((a - b.parse::<f64>().unwrap()).abs() < 1e-6);
+    }
+    // The same target through DLS.
+    let mut dls = args.clone();
+    dls.extend(["--method", "dls"]);
+    let out = json(&dls);
+    assert_eq!(out["solutions"].as_array().unwrap().len(), 1);
+    assert!(out["solutions"][0]["position_error"].as_f64().unwrap() < 1e-6);
+}
+
+#[test]
+fn fk_prints_pendant_frames() {
+    // Zero configuration: tool0 at x = a2 + a3, y = -(d4 + d6), z = d1 - d5.
+    let out = json(&["robot", "fk", "--json", "0", "0", "0", "0", "0", "0"]);
+    let xyz: Vec<f64> = out["pose"]["xyz"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    assert!(
+        (xyz[0] + 1.18425).abs() < 1e-9 && (xyz[1] + 0.2907).abs() < 1e-9 && (xyz[2] - 0.06085).abs() < 1e-9,
+        "{xyz:?}"
+    );
+    let deg = json(&["robot", "fk", "--json", "--deg", "90", "0", "0", "0", "0", "0"]);
+    let xyz: Vec<f64> = deg["pose"]["xyz"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    assert!(
+        (xyz[0] - 0.2907).abs() < 1e-9 && (xyz[1] + 1.18425).abs() < 1e-9,
+        "{xyz:?}"
+    );
+}
+
+#[test]
+fn bad_input_exits_with_2() {
+    let dir = tempfile::tempdir().unwrap();
+    // Unreadable URDF.
+    bad_input(
+        &["robot", "fk", "--urdf", "/nonexistent/robot.urdf", "0", "0"],
+        "/nonexistent/robot.urdf",
+    );
+    // A URDF whose joint names a missing parent.
+    let orphan = dir.path().join("orphan.urdf");
+    std::fs::write(
+        &orphan,
+        r#"<robot name="r"><link name="a"/><link name="b"/><joint name="j" type="fixed"><parent link="ghost"/><child link="b"/></joint></robot>"#,
+    )
+    .unwrap();
+    bad_input(&["robot", "info", "--urdf", orphan.to_str().unwrap()], "ghost");
+    // Wrong number of joints, NaN joint.
+    bad_input(&["robot", "fk", "0", "0", "0"], "expected 6 joint values");
+    bad_input(&["robot", "fk", "0", "0", "nan", "0", "0", "0"], "not finite");
+    // A non-rigid 16-vector (scaled rotation), a NaN one, one of the wrong length.
+    let mut scaled = vec![
+        "2", "0", "0", "0.5", "0", "2", "0", "0", "0", "0", "2", "0.5", "0", "0", "0", "1",
+    ];
+    let mut args = vec!["robot", "ik"];
+    args.append(&mut scaled);
+    bad_input(&args, "not a rotation");
+    let mut args = vec![
+        "robot", "ik", "1", "0", "0", "0.5", "0", "1", "0", "0", "0", "0", "1", "NaN", "0", "0", "0", "1",
+    ];
+    bad_input(&args, "not finite");
+    args.truncate(10);
+    bad_input(&args, "expected 16 numbers");
+    // Unreachable IK target.
+    bad_input(&["robot", "ik", "3", "0", "0", "0", "0", "0"], "unreachable");
+    // Unknown tool; bad demo config.
+    bad_input(&["tools", "show", "lightsaber"], "lightsaber");
+    let config = dir.path().join("demo.toml");
+    std::fs::write(&config, "rate_hz = -5.0\n").unwrap();
+    bad_input(&["demo", "--config", config.to_str().unwrap()], "rate_hz");
+    std::fs::write(&config, "speed_of_light = 1\n").unwrap();
+    bad_input(&["demo", "--config", config.to_str().unwrap()], "speed_of_light");
+    // Clap's own usage errors are 2 as well.
+    let out = p2pt().args(["robot", "frobnicate"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+}
+
+#[test]
+fn check_reports_collisions() {
+    let free = json(&["robot", "check", "--json", "0", "-1.57", "1.57", "-1.57", "-1.57", "0"]);
+    assert_eq!(free["ok"], true, "{free}");
+    let folded = json(&["robot", "check", "--json", "0", "-1.57", "3.1", "0", "0", "0"]);
+    assert_eq!(folded["ok"], false);
+    assert!(!folded["self_collisions"].as_array().unwrap().is_empty());
+    let table = json(&["robot", "check", "--json", "0", "1.0", "0", "0", "0", "0"]);
+    assert!(!table["environment_collisions"].as_array().unwrap().is_empty());
+}
+
+#[test]
+fn tools_list_and_show() {
+    let list = json(&["tools", "list", "--json"]);
+    let tools = list.as_array().unwrap();
+    assert_eq!(tools.len(), 17);
+    let show = json(&["tools", "show", "screwdriver", "--json"]);
+    assert_eq!(show["symmetry"]["kind"], "continuous", "{show}");
+    assert_eq!(show["tool_from_grasp"].as_array().unwrap().len(), 16);
+}
+
+#[test]
+fn demo_picks_and_moves_the_tool() {
+    let out = json(&["demo", "--json"]);
+    assert_eq!(out["tool"], "hammer");
+    assert!(out["steps"].as_u64().unwrap() > 100);
+    assert!(out["max_speed_fraction"].as_f64().unwrap() <= 1.0);
+    assert!(out["min_clearance_m"].as_f64().unwrap() >= 0.0);
+    // The tool moved: the arc carries it 0.2 m * 60° plus lift and place.
+    assert!(out["tool_path_length_m"].as_f64().unwrap() > 0.3, "{out}");
+    let start: Vec<f64> = out["tool_start"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    let end: Vec<f64> = out["tool_end"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    let moved = ((start[3] - end[3]).powi(2) + (start[7] - end[7]).powi(2)).sqrt();
+    assert!(moved > 0.1, "{moved}");
+    // Put back down on the table.
+    assert!((start[11] - end[11]).abs() < 0.01);
+}
