@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::collision::{CollisionError, CollisionFilter, Environment, RobotCollider};
 use crate::pose::Pose;
+use crate::progress::Progress;
 use crate::robot::gripper::{DRIVEN_JOINT, Robotiq2F140};
 use crate::robot::ik::IkError;
 use crate::robot::ur::{UrIk, UrParams};
@@ -204,11 +205,11 @@ fn smooth(tau: f64) -> f64 {
 
 struct Planner<'a> {
     config: &'a DemoConfig,
+    progress: &'a dyn Progress,
     model: &'a RobotModel,
     ik: UrIk,
     collider: RobotCollider,
     env: Environment,
-    gripper: Robotiq2F140,
     steps: Vec<DemoStep>,
     phases: Vec<(String, f64)>,
     q: [f64; 6],
@@ -289,6 +290,7 @@ impl Planner<'_> {
 
     fn phase_done(&mut self, name: &str, start: f64) {
         self.phases.push((name.to_owned(), self.time() - start));
+        self.progress.advance(1);
     }
 
     /// Joint-space move with quintic timing, its duration set by the slowest joint.
@@ -349,9 +351,24 @@ impl Planner<'_> {
     }
 }
 
-/// Runs the demo on `model` (the UR10e + 2F-140 description) with a tool from `library`.
-pub fn run(config: &DemoConfig, model: &RobotModel, library: &ToolLibrary) -> Result<DemoReport, DemoError> {
+/// Smallest gap kept between the fingertips and the table when grasping from above (m).
+pub const FINGERTIP_CLEARANCE: f64 = 0.003;
+
+/// The motion phases, in order.
+pub const PHASES: [&str; 8] = [
+    "approach", "descend", "close", "lift", "carry", "place", "release", "retreat",
+];
+
+/// Runs the demo on `model` (the UR10e + 2F-140 description) with a tool from `library`,
+/// reporting each finished phase to `progress`.
+pub fn run(
+    config: &DemoConfig,
+    model: &RobotModel,
+    library: &ToolLibrary,
+    progress: &dyn Progress,
+) -> Result<DemoReport, DemoError> {
     config.validate()?;
+    progress.begin("planning the demo", PHASES.len() as u64);
     let tool = library
         .get(config.tool)
         .ok_or_else(|| DemoError::UnknownTool(config.tool.to_string()))?;
@@ -376,18 +393,45 @@ pub fn run(config: &DemoConfig, model: &RobotModel, library: &ToolLibrary) -> Re
     if flipped.rotation_distance_deg(&home_tcp) < base_from_grasp.rotation_distance_deg(&home_tcp) {
         base_from_grasp = flipped;
     }
-    let approach = base_from_grasp.transform_vector(&Vector3::z());
     let offset = |p: &Pose, v: Vector3<f64>| Pose::from_parts(p.translation() + v, p.rotation());
+    // Thin tools lie lower than the fingertips reach past the grasp point: grasp them with the
+    // fingertips instead, raised so the tips clear the table by `FINGERTIP_CLEARANCE`.
+    let closed = gripper.angle_for_width(tool.grasp_width_m);
+    let approach = base_from_grasp.transform_vector(&Vector3::z());
+    let tip_reach = gripper.fingertip_beyond_tcp(closed) * -approach.z;
+    let tip_height = base_from_grasp.translation().z - tip_reach;
+    if approach.z < -0.5 && tip_height < FINGERTIP_CLEARANCE {
+        base_from_grasp = offset(&base_from_grasp, Vector3::z() * (FINGERTIP_CLEARANCE - tip_height));
+    }
+    // Tilted grasps: check the closed fingers against the table and raise until they clear.
+    for _ in 0..5 {
+        let Ok(at_grasp) = ik.solve_nearest(&base_from_grasp, &config.home) else {
+            break;
+        };
+        let q = at_grasp.q;
+        // The fingertips sweep while closing: check along the way, not just at the end.
+        let mut deepest: Option<f64> = None;
+        for fraction in [0.25, 0.5, 0.75, 1.0] {
+            let poses = model.forward_kinematics(&[q[0], q[1], q[2], q[3], q[4], q[5], closed * fraction])?;
+            for c in collider.environment_collisions(&poses, &env) {
+                deepest = Some(deepest.map_or(c.depth, |d| d.max(c.depth)));
+            }
+        }
+        match deepest {
+            Some(depth) => base_from_grasp = offset(&base_from_grasp, Vector3::z() * (depth + FINGERTIP_CLEARANCE)),
+            None => break,
+        }
+    }
     let pre_grasp = offset(&base_from_grasp, -approach * config.approach_distance);
     let lifted = offset(&base_from_grasp, Vector3::z() * config.lift_height);
 
     let mut planner = Planner {
         config,
+        progress,
         model,
         ik,
         collider,
         env,
-        gripper,
         steps: Vec::new(),
         phases: Vec::new(),
         q: config.home,
@@ -408,7 +452,6 @@ pub fn run(config: &DemoConfig, model: &RobotModel, library: &ToolLibrary) -> Re
         .q;
     planner.joint_move("approach", pre_q)?;
     planner.cartesian_move("descend", &[base_from_grasp])?;
-    let closed = planner.gripper.angle_for_width(tool.grasp_width_m);
     planner.gripper_move("close", closed, 0.6)?;
     let tcp = planner.ik.forward_kinematics(&planner.q);
     planner.held = Some(tcp.inverse() * planner.tool);
@@ -450,4 +493,76 @@ pub fn run(config: &DemoConfig, model: &RobotModel, library: &ToolLibrary) -> Re
         grasp_width: tool.grasp_width_m,
         steps: planner.steps,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn model() -> RobotModel {
+        RobotModel::from_urdf_file(crate::assets::ur10e_urdf()).unwrap()
+    }
+
+    #[test]
+    fn the_tool_moves_with_the_tcp_while_held() {
+        let report = run(
+            &DemoConfig::default(),
+            &model(),
+            &ToolLibrary::builtin(),
+            &crate::progress::NoProgress,
+        )
+        .unwrap();
+        let names: Vec<&str> = report.phases.iter().map(|(n, _)| n.as_str()).collect();
+        assert_eq!(names, PHASES);
+        let held: Vec<&DemoStep> = report
+            .steps
+            .iter()
+            .filter(|s| ["lift", "carry", "place"].contains(&s.phase))
+            .collect();
+        let tcp_from_tool = held[0].tcp.inverse() * held[0].tool;
+        for s in &held {
+            let expected = s.tcp * tcp_from_tool;
+            assert!(expected.translation_distance(&s.tool) < 1e-9);
+        }
+        // Before the grasp the tool lies still.
+        let before: Vec<&DemoStep> = report.steps.iter().filter(|s| s.phase == "approach").collect();
+        assert!(before.windows(2).all(|w| w[0].tool == w[1].tool));
+        // Evenly timed at the control rate.
+        for w in report.steps.windows(2) {
+            assert!((w[1].time - w[0].time - 1.0 / 30.0).abs() < 1e-9);
+        }
+        assert!(report.max_speed_fraction <= 1.0 && report.min_clearance > 0.0);
+    }
+
+    #[test]
+    fn every_tool_can_be_demonstrated_or_fails_with_a_reason() {
+        let library = ToolLibrary::builtin();
+        let model = model();
+        let mut picked = 0;
+        for category in ToolCategory::ALL {
+            let config = DemoConfig {
+                tool: category,
+                ..DemoConfig::default()
+            };
+            match run(&config, &model, &library, &crate::progress::NoProgress) {
+                Ok(report) => {
+                    assert!(report.tool_path_length > 0.3, "{category}");
+                    picked += 1;
+                }
+                // A failure names its phase and cause, e.g. fingers reaching the table under a flat tool.
+                Err(e) => assert!(!e.to_string().is_empty()),
+            }
+        }
+        assert!(picked >= 15, "only {picked} of 17 tools could be picked");
+    }
+
+    #[test]
+    fn bad_configs_name_the_field() {
+        let config = DemoConfig {
+            rate_hz: 0.0,
+            ..DemoConfig::default()
+        };
+        let e = run(&config, &model(), &ToolLibrary::builtin(), &crate::progress::NoProgress).unwrap_err();
+        assert!(e.to_string().contains("rate_hz"), "{e}");
+    }
 }

@@ -22,6 +22,7 @@ pub mod device;
 pub mod mesh;
 pub mod metrics;
 pub mod pose;
+pub mod progress;
 pub mod robot;
 pub mod symmetry;
 pub mod tool;

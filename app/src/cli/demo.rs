@@ -43,7 +43,7 @@ fn load_config(path: Option<&PathBuf>) -> Result<DemoConfig, Failure> {
 }
 
 /// Runs the demo and prints its summary.
-pub fn run(args: DemoArgs) -> Result<(), Failure> {
+pub fn run(args: DemoArgs, quiet: bool) -> Result<(), Failure> {
     let mut config = load_config(args.config.as_ref())?;
     if let Some(tool) = args.tool {
         config.tool = tool;
@@ -51,7 +51,8 @@ pub fn run(args: DemoArgs) -> Result<(), Failure> {
     let model = RobotModel::from_urdf_file(p2pt_engine::assets::ur10e_urdf()).map_err(other)?;
     let library = ToolLibrary::builtin();
     tracing::info!(tool = %config.tool, "running the demo");
-    let report = demo::run(&config, &model, &library).map_err(|e| match e {
+    let progress = super::progress::TerminalProgress::new(quiet || args.json);
+    let report = demo::run(&config, &model, &library, &progress).map_err(|e| match e {
         DemoError::Config { .. } | DemoError::UnknownTool(_) => bad_input(e),
         e => other(e),
     })?;

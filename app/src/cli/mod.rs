@@ -3,6 +3,7 @@
 mod demo;
 mod doctor;
 mod output;
+mod progress;
 mod robot;
 mod tools;
 
@@ -66,7 +67,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
     match cli.command {
         Command::Robot(cmd) => robot::run(cmd),
         Command::Tools(cmd) => tools::run(cmd),
-        Command::Demo(args) => demo::run(args),
+        Command::Demo(args) => demo::run(args, cli.quiet),
         Command::Doctor(args) => doctor::run(args),
     }
 }

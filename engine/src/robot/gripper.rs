@@ -35,6 +35,8 @@ pub struct Robotiq2F140 {
     pub inner_pivot: [f64; 2],
     /// Height of the pad centre above the outer knuckle's tip (m).
     pub pad_height: f64,
+    /// How far the fingertips reach beyond the pad centre along the approach axis (m).
+    pub fingertip_beyond_pad: f64,
     /// Mass of the whole gripper (kg).
     pub mass: f64,
 }
@@ -48,6 +50,7 @@ impl Default for Robotiq2F140 {
             outer_pivot: [0.030, 0.055],
             inner_pivot: [0.013, 0.062],
             pad_height: 0.045,
+            fingertip_beyond_pad: 0.008,
             mass: 1.025,
         }
     }
@@ -87,6 +90,12 @@ impl Robotiq2F140 {
     pub fn pad_height_at(&self, theta: f64) -> f64 {
         let beta = self.open_knuckle_angle() - theta;
         self.outer_pivot[1] + self.knuckle_length * beta.cos() + self.pad_height
+    }
+
+    /// How far the fingertips reach beyond the fixed `tcp` frame along the approach axis at
+    /// angle `theta` (m): the depth below a top-down grasp point the fingers need clear.
+    pub fn fingertip_beyond_tcp(&self, theta: f64) -> f64 {
+        self.pad_height_at(theta) + self.fingertip_beyond_pad - self.tcp_height()
     }
 
     /// Height of the fixed `tcp` frame above the flange: the pad centre when fully closed (m).
@@ -154,7 +163,14 @@ impl Robotiq2F140 {
                 [0.027, 0.03, 0.07],
                 &[
                     cuboid([0.027, inset - bar, 0.016], [0.0, -s * (inset - bar) / 2.0, 0.0]),
-                    cuboid([0.027, bar, 0.061], [0.0, -s * (inset - bar / 2.0), 0.0225]),
+                    {
+                        // The bar runs from just below the hinge to the fingertip.
+                        let (bottom, top) = (-0.008, self.pad_height + self.fingertip_beyond_pad);
+                        cuboid(
+                            [0.027, bar, top - bottom],
+                            [0.0, -s * (inset - bar / 2.0), (top + bottom) / 2.0],
+                        )
+                    },
                 ],
                 "gripper_pad",
             ));
