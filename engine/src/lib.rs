@@ -13,12 +13,15 @@
 //!   [`robot::ur`] (the UR10e, closed-form IK) and [`robot::ik`] (damped least squares).
 //! - [`collision`]: parry3d collision and distance queries for robots, tools and the table.
 //! - [`tool::ToolLibrary`]: the 17 tool categories of the P2P-T corpus, and user meshes.
+//! - [`episode`]: episodes as MCAP files (Foxglove schemas): streaming writer, reader,
+//!   crash recovery, datasets.
 //! - [`demo`]: the scripted pick-and-move that `p2pt demo` runs.
 
 pub mod assets;
 pub mod collision;
 pub mod demo;
 pub mod device;
+pub mod episode;
 pub mod mesh;
 pub mod metrics;
 pub mod pose;
