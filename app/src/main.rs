@@ -5,6 +5,7 @@
 //! 1 on other failures.
 
 mod cli;
+mod rerun_log;
 
 use std::process::ExitCode;
 

@@ -42,6 +42,9 @@ fn every_subcommand_has_help() {
         &["tools", "show"],
         &["demo"],
         &["doctor"],
+        &["info"],
+        &["recover"],
+        &["verify"],
     ];
     for cmd in commands {
         let mut args = cmd.to_vec();
@@ -209,7 +212,22 @@ fn tools_list_and_show() {
 
 #[test]
 fn demo_picks_and_moves_the_tool() {
-    let out = json(&["demo", "--json"]);
+    let dir = tempfile::tempdir().unwrap();
+    let out = json(&["demo", "--json", "--out-dir", dir.path().to_str().unwrap()]);
+    // The demo records its episode; `info` reads it back.
+    let episode = out["episode"].as_str().unwrap().to_owned();
+    assert!(episode.ends_with(".mcap") && std::path::Path::new(&episode).starts_with(dir.path()));
+    let info = json(&["info", "--json", &episode]);
+    assert_eq!(info["meta"]["tool"], "hammer");
+    assert_eq!(info["meta"]["source"], "robot");
+    let steps = out["steps"].as_u64().unwrap();
+    let poses = info["channels"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["topic"] == "/tool/pose")
+        .unwrap();
+    assert_eq!(poses["count"].as_u64().unwrap(), steps);
     assert_eq!(out["tool"], "hammer");
     assert!(out["steps"].as_u64().unwrap() > 100);
     assert!(out["max_speed_fraction"].as_f64().unwrap() <= 1.0);
@@ -232,4 +250,61 @@ fn demo_picks_and_moves_the_tool() {
     assert!(moved > 0.1, "{moved}");
     // Put back down on the table.
     assert!((start[11] - end[11]).abs() < 0.01);
+}
+
+#[test]
+fn info_verify_and_recover_episodes() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = json(&[
+        "demo",
+        "--json",
+        "--tool",
+        "screwdriver",
+        "--out-dir",
+        dir.path().to_str().unwrap(),
+    ]);
+    let episode = out["episode"].as_str().unwrap().to_owned();
+    let before = std::fs::read(&episode).unwrap();
+    let status = p2pt()
+        .args(["verify", &episode, "--status", "rejected", "--note", "spins"])
+        .output()
+        .unwrap();
+    assert!(status.status.success(), "{}", String::from_utf8_lossy(&status.stderr));
+    assert_eq!(
+        std::fs::read(&episode).unwrap(),
+        before,
+        "verification never rewrites the media"
+    );
+    let ds = json(&["info", "--json", dir.path().to_str().unwrap()]);
+    assert_eq!(ds["episodes"][0]["verification"], "rejected");
+    assert_eq!(
+        ds["stats"]["discard_per_tool"]["screwdriver"],
+        serde_json::json!([1, 1])
+    );
+    let only_accepted = json(&["info", "--json", "--status", "accepted", dir.path().to_str().unwrap()]);
+    assert_eq!(only_accepted["episodes"].as_array().unwrap().len(), 0);
+
+    // A recording cut short: `info` says to recover, `recover` restores what was complete.
+    let cut = dir.path().join("cut.mcap");
+    std::fs::write(&cut, &before[..before.len() - 100]).unwrap();
+    bad_input(&["info", cut.to_str().unwrap()], "recover");
+    let fixed = dir.path().join("fixed.mcap");
+    let report = json(&[
+        "recover",
+        "--json",
+        cut.to_str().unwrap(),
+        "-o",
+        fixed.to_str().unwrap(),
+    ]);
+    assert_eq!(report["metadata"], 1);
+    let info = json(&["info", "--json", fixed.to_str().unwrap()]);
+    assert_eq!(info["messages"], report["messages"]);
+    // Garbage and missing files are bad input naming the file.
+    let junk = dir.path().join("junk.mcap");
+    std::fs::write(&junk, b"definitely not mcap").unwrap();
+    bad_input(&["info", junk.to_str().unwrap()], "junk.mcap");
+    bad_input(
+        &["recover", dir.path().join("none.mcap").to_str().unwrap()],
+        "none.mcap",
+    );
 }

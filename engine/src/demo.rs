@@ -495,6 +495,66 @@ pub fn run(
     })
 }
 
+/// Writes a demo run as a robot episode (`<dir>/demo_<tool>_<timestamp>.mcap`): joint states,
+/// gripper, per-step actions (the next step's joint targets), the tool pose and the base frame.
+pub fn write_episode(
+    report: &DemoReport,
+    config: &DemoConfig,
+    dir: &std::path::Path,
+) -> Result<(std::path::PathBuf, crate::episode::WriterStats), crate::episode::EpisodeError> {
+    use crate::episode::{EpisodeMeta, EpisodeWriter, Record, Source, WriterOptions};
+    std::fs::create_dir_all(dir).map_err(|source| crate::episode::EpisodeError::Io {
+        path: dir.to_owned(),
+        source,
+    })?;
+    let meta = EpisodeMeta::new(
+        "demo",
+        report.tool,
+        format!("pick up the {} and carry it", report.tool),
+        Source::Robot,
+        config.rate_hz,
+    );
+    let stamp = meta.start_unix_ns / 1_000_000;
+    let path = dir.join(format!("demo_{}_{stamp}.mcap", report.tool));
+    let writer = EpisodeWriter::create(&path, &meta, WriterOptions::default())?;
+    let gripper = Robotiq2F140::default();
+    writer.write(Record::Transform {
+        t: 0.0,
+        parent: "world".into(),
+        child: "base".into(),
+        parent_from_child: Pose::identity(),
+    })?;
+    let dt = 1.0 / config.rate_hz;
+    for (k, step) in report.steps.iter().enumerate() {
+        let t = step.time;
+        let next = report.steps.get(k + 1).unwrap_or(step);
+        let velocities = step.q.iter().zip(&next.q).map(|(a, b)| (b - a) / dt).collect();
+        writer.write(Record::JointState {
+            t,
+            positions: step.q.to_vec(),
+            velocities,
+        })?;
+        writer.write(Record::Gripper {
+            t,
+            width: gripper.width_at(step.q[6]),
+            angle: step.q[6],
+        })?;
+        writer.write(Record::Action {
+            t,
+            joint_targets: next.q[..6].to_vec(),
+            gripper: gripper.width_at(next.q[6]),
+        })?;
+        writer.write(Record::ToolPose {
+            t,
+            frame: "world".into(),
+            frame_from_tool: step.tool,
+            ground_truth: false,
+        })?;
+    }
+    let stats = writer.finish()?;
+    Ok((path, stats))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

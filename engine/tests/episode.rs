@@ -549,3 +549,45 @@ fn datasets_index_filter_and_verify_without_touching_media() {
     assert_eq!(stats.per_verification["needs_review"], 1);
     assert!((stats.total_duration_s - 3.0 * 9.0 / 30.0).abs() < 1e-6);
 }
+
+/// Bounded fuzzing: truncations and byte flips of a valid episode never panic the reader or
+/// the recovery (each gives a result or an error naming the file).
+#[test]
+fn mutated_files_never_panic() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = dir.path().join("good.mcap");
+    write_episode(&good, 20, 8);
+    let bytes = std::fs::read(&good).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    for case in 0..300 {
+        let mut data = bytes.clone();
+        match case % 3 {
+            0 => data.truncate(rng.random_range(0..bytes.len())),
+            1 => {
+                for _ in 0..rng.random_range(1..20) {
+                    let i = rng.random_range(0..data.len());
+                    data[i] ^= 1 << rng.random_range(0..8);
+                }
+            }
+            _ => {
+                let i = rng.random_range(8..data.len());
+                let n = rng.random_range(1..64).min(data.len() - i);
+                rng.fill(&mut data[i..i + n]);
+            }
+        }
+        let path = dir.path().join(format!("m{case}.mcap"));
+        std::fs::write(&path, &data).unwrap();
+        match EpisodeReader::open(&path) {
+            Ok(reader) => {
+                let _ = reader.info();
+                for r in reader.records() {
+                    if let Err(e) = r {
+                        assert!(e.to_string().contains(&format!("m{case}.mcap")), "{e}");
+                    }
+                }
+            }
+            Err(e) => assert!(e.to_string().contains(&format!("m{case}.mcap")), "{e}"),
+        }
+        let _ = recover(&path, dir.path().join(format!("m{case}.fixed.mcap")));
+    }
+}

@@ -24,6 +24,12 @@ pub struct DemoArgs {
     /// Write every control step (time, joints, TCP and tool poses) as JSON to this file.
     #[arg(long)]
     pub trajectory: Option<PathBuf>,
+    /// Folder the episode is recorded into.
+    #[arg(long, default_value = "recordings")]
+    pub out_dir: PathBuf,
+    /// Do not record an episode.
+    #[arg(long)]
+    pub no_record: bool,
     /// Print JSON.
     #[arg(long)]
     pub json: bool,
@@ -62,6 +68,13 @@ pub fn run(args: DemoArgs, quiet: bool) -> Result<(), Failure> {
             .with_context(|| format!("writing {}", path.display()))
             .map_err(other)?;
     }
+    let episode = if args.no_record {
+        None
+    } else {
+        let (path, stats) = demo::write_episode(&report, &config, &args.out_dir).map_err(other)?;
+        tracing::info!(path = %path.display(), messages = stats.written, "episode written");
+        Some(path)
+    };
     let first = report.steps.first().map(|s| s.tool).unwrap_or_default();
     let last = report.steps.last().map(|s| s.tool).unwrap_or_default();
     if args.json {
@@ -78,6 +91,7 @@ pub fn run(args: DemoArgs, quiet: bool) -> Result<(), Failure> {
             grasp_width_m: f64,
             tool_start: [f64; 16],
             tool_end: [f64; 16],
+            episode: Option<&'a std::path::Path>,
         }
         return print_json(&Out {
             tool: report.tool,
@@ -91,6 +105,7 @@ pub fn run(args: DemoArgs, quiet: bool) -> Result<(), Failure> {
             grasp_width_m: report.grasp_width,
             tool_start: first.to_vec16(),
             tool_end: last.to_vec16(),
+            episode: episode.as_deref(),
         });
     }
     println!("UR10e + Robotiq 2F-140 picks the {} and carries it", report.tool);
@@ -125,6 +140,9 @@ pub fn run(args: DemoArgs, quiet: bool) -> Result<(), Failure> {
     );
     if let Some(path) = &args.trajectory {
         println!("  trajectory         {}", path.display());
+    }
+    if let Some(path) = &episode {
+        println!("  episode            {}", path.display());
     }
     Ok(())
 }

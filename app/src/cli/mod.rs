@@ -2,6 +2,8 @@
 
 mod demo;
 mod doctor;
+mod episode;
+mod log_rerun;
 mod output;
 mod progress;
 mod robot;
@@ -39,6 +41,14 @@ pub enum Command {
     Demo(demo::DemoArgs),
     /// Check the installation: assets, libtorch (runs a tiny training loop), threads.
     Doctor(doctor::DoctorArgs),
+    /// What a recording holds (channels, counts, duration, fps, metadata), or a dataset summary.
+    Info(episode::InfoArgs),
+    /// Restore a crashed recording: every message up to the last completed chunk.
+    Recover(episode::RecoverArgs),
+    /// Accept, reject or mark an episode for review (written to the dataset's sidecar).
+    Verify(episode::VerifyArgs),
+    /// Log episodes to Rerun: write an .rrd or stream to a running viewer.
+    LogRerun(log_rerun::LogRerunArgs),
 }
 
 /// Sets up `tracing` on stderr.
@@ -69,5 +79,9 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         Command::Tools(cmd) => tools::run(cmd),
         Command::Demo(args) => demo::run(args, cli.quiet),
         Command::Doctor(args) => doctor::run(args),
+        Command::Info(args) => episode::info(args),
+        Command::Recover(args) => episode::run_recover(args),
+        Command::Verify(args) => episode::verify(args),
+        Command::LogRerun(args) => log_rerun::run(args),
     }
 }

@@ -12,6 +12,104 @@ use super::{EpisodeError, EpisodeMeta, Record};
 
 const MAGIC: &[u8] = b"\x89MCAP0\r\n";
 
+/// Largest chunk decompressed (1 GiB): a corrupt size field must not drive a huge allocation.
+pub(crate) const MAX_CHUNK_BYTES: u64 = 1 << 30;
+
+/// A decompressed chunk and where its messages are: `(channel id, log time, byte range)`.
+struct ChunkMessages {
+    buffer: Vec<u8>,
+    messages: Vec<(u16, u64, std::ops::Range<usize>)>,
+}
+
+/// Reads one chunk defensively (the mcap crate trusts the size fields of a file, so a corrupt
+/// file could make it allocate without bound): sizes are checked against the file and
+/// [`MAX_CHUNK_BYTES`], the CRC is verified, and the records are parsed here.
+fn read_chunk(data: &[u8], index: &mcap::records::ChunkIndex) -> Result<ChunkMessages, String> {
+    let start = index.chunk_start_offset as usize;
+    let end = start
+        .checked_add(index.chunk_length as usize)
+        .filter(|&e| e <= data.len());
+    let Some(end) = end else {
+        return Err(format!("chunk at byte {start} runs past the end of the file"));
+    };
+    let record = &data[start..end];
+    let u64_at = |o: usize| {
+        record
+            .get(o..o + 8)
+            .and_then(|b| b.try_into().ok())
+            .map(u64::from_le_bytes)
+    };
+    let u32_at = |o: usize| {
+        record
+            .get(o..o + 4)
+            .and_then(|b| b.try_into().ok())
+            .map(u32::from_le_bytes)
+    };
+    if record.first() != Some(&0x06) || u64_at(1) != Some((end - start - 9) as u64) {
+        return Err(format!("no chunk record at byte {start}"));
+    }
+    let bad = |what: &str| format!("chunk at byte {start}: {what}");
+    let short = || bad("header cut short");
+    let uncompressed = u64_at(25).ok_or_else(short)?;
+    let crc = u32_at(33).ok_or_else(short)?;
+    let name_len = u32_at(37).ok_or_else(short)? as usize;
+    let name = record.get(41..41usize.saturating_add(name_len)).ok_or_else(short)?;
+    let compressed = u64_at(41 + name_len).ok_or_else(short)?;
+    let body = record
+        .get(49 + name_len..)
+        .filter(|b| b.len() as u64 == compressed)
+        .ok_or_else(|| bad("wrong compressed size"))?;
+    if uncompressed > MAX_CHUNK_BYTES {
+        return Err(bad(&format!("claims {uncompressed} uncompressed bytes")));
+    }
+    let buffer = match name {
+        b"zstd" => zstd::bulk::decompress(body, uncompressed as usize).map_err(|e| bad(&format!("zstd: {e}")))?,
+        b"" => body.to_vec(),
+        other => {
+            return Err(bad(&format!(
+                "compression '{}' is not supported",
+                String::from_utf8_lossy(other)
+            )));
+        }
+    };
+    if buffer.len() as u64 != uncompressed {
+        return Err(bad(&format!(
+            "decompressed to {} bytes, header says {uncompressed}",
+            buffer.len()
+        )));
+    }
+    if crc != 0 && crc32fast::hash(&buffer) != crc {
+        return Err(bad("CRC mismatch (the chunk is damaged)"));
+    }
+    let mut messages = Vec::new();
+    let mut pos = 0;
+    while pos < buffer.len() {
+        let opcode = buffer[pos];
+        let len = buffer
+            .get(pos + 1..pos + 9)
+            .and_then(|b| b.try_into().ok())
+            .map(u64::from_le_bytes)
+            .ok_or_else(|| bad("record cut short"))?;
+        let body_start = pos + 9;
+        let body_end = usize::try_from(len)
+            .ok()
+            .and_then(|l| body_start.checked_add(l))
+            .filter(|&e| e <= buffer.len())
+            .ok_or_else(|| bad("record runs past the chunk"))?;
+        if opcode == 0x05 {
+            let b = &buffer[body_start..body_end];
+            if b.len() < 22 {
+                return Err(bad("message record too short"));
+            }
+            let channel = u16::from_le_bytes([b[0], b[1]]);
+            let log_time = u64::from_le_bytes([b[6], b[7], b[8], b[9], b[10], b[11], b[12], b[13]]);
+            messages.push((channel, log_time, body_start + 22..body_end));
+        }
+        pos = body_end;
+    }
+    Ok(ChunkMessages { buffer, messages })
+}
+
 /// One channel of an episode.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ChannelInfo {
@@ -185,18 +283,22 @@ impl EpisodeReader {
         topics
     }
 
-    fn to_record(&self, message: &mcap::Message) -> Result<Record, EpisodeError> {
-        decode(
-            &message.channel.topic,
-            &message.data,
-            message.log_time,
-            self.meta.start_unix_ns,
-        )
-        .map_err(|m| EpisodeError::Decode {
+    fn decode_message(&self, channel: u16, log_time: u64, data: &[u8]) -> Result<Record, EpisodeError> {
+        let topic = self
+            .summary
+            .channels
+            .get(&channel)
+            .map(|c| c.topic.clone())
+            .ok_or_else(|| EpisodeError::Corrupt {
+                path: self.path.clone(),
+                offset: None,
+                message: format!("message at log time {log_time} names unknown channel {channel}"),
+            })?;
+        decode(&topic, data, log_time, self.meta.start_unix_ns).map_err(|message| EpisodeError::Decode {
             path: self.path.clone(),
-            topic: message.channel.topic.clone(),
-            log_time: message.log_time,
-            message: m,
+            topic,
+            log_time,
+            message,
         })
     }
 
@@ -243,26 +345,21 @@ impl EpisodeReader {
                 .collect::<Vec<_>>()
         });
         chunks.into_iter().flat_map(move |index| {
-            let messages: Vec<Result<Record, EpisodeError>> = match self.summary.stream_chunk(&self.data, index) {
-                Ok(stream) => stream
-                    .filter_map(|m| match m {
-                        Ok(m) => {
-                            let keep = m.log_time >= lo
-                                && m.log_time < hi
-                                && wanted.as_ref().is_none_or(|ids| ids.contains(&m.channel.id));
-                            keep.then(|| self.to_record(&m))
-                        }
-                        Err(e) => Some(Err(EpisodeError::Corrupt {
-                            path: self.path.clone(),
-                            offset: Some(index.chunk_start_offset),
-                            message: e.to_string(),
-                        })),
+            let messages: Vec<Result<Record, EpisodeError>> = match read_chunk(&self.data, index) {
+                Ok(chunk) => chunk
+                    .messages
+                    .iter()
+                    .filter(|(channel, log_time, _)| {
+                        *log_time >= lo && *log_time < hi && wanted.as_ref().is_none_or(|ids| ids.contains(channel))
+                    })
+                    .map(|(channel, log_time, range)| {
+                        self.decode_message(*channel, *log_time, &chunk.buffer[range.clone()])
                     })
                     .collect(),
-                Err(e) => vec![Err(EpisodeError::Corrupt {
+                Err(message) => vec![Err(EpisodeError::Corrupt {
                     path: self.path.clone(),
                     offset: Some(index.chunk_start_offset),
-                    message: e.to_string(),
+                    message,
                 })],
             };
             messages
@@ -289,22 +386,20 @@ impl EpisodeReader {
         let mut messages = 0;
         let mut duration: f64 = 0.0;
         for index in &self.summary.chunk_indexes {
-            let stream = self
-                .summary
-                .stream_chunk(&self.data, index)
-                .map_err(|e| EpisodeError::Corrupt {
-                    path: self.path.clone(),
-                    offset: Some(index.chunk_start_offset),
-                    message: e.to_string(),
-                })?;
-            for m in stream {
-                let m = m.map_err(|e| EpisodeError::Corrupt {
-                    path: self.path.clone(),
-                    offset: Some(index.chunk_start_offset),
-                    message: e.to_string(),
-                })?;
-                let t = m.log_time.saturating_sub(start) as f64 / 1e9;
-                if let Some(c) = per_topic.get_mut(&m.channel.topic) {
+            let chunk = read_chunk(&self.data, index).map_err(|message| EpisodeError::Corrupt {
+                path: self.path.clone(),
+                offset: Some(index.chunk_start_offset),
+                message,
+            })?;
+            for (channel, log_time, _) in &chunk.messages {
+                let t = log_time.saturating_sub(start) as f64 / 1e9;
+                let topic = self
+                    .summary
+                    .channels
+                    .get(channel)
+                    .map(|c| c.topic.as_str())
+                    .unwrap_or("");
+                if let Some(c) = per_topic.get_mut(topic) {
                     c.count += 1;
                     c.first = c.first.min(t);
                     c.last = c.last.max(t);

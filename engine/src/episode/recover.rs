@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 
 use super::EpisodeError;
-use super::reader::{corrupt, read_checked};
+use super::reader::{MAX_CHUNK_BYTES, corrupt, read_checked};
 
 /// What [`recover`] restored.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -138,6 +138,21 @@ pub fn recover(input: impl AsRef<Path>, output: impl AsRef<Path>) -> Result<Reco
                 report.stopped = Some(e.to_string());
                 break;
             }
+            Some(Ok(mcap::records::Record::Chunk { header, data: chunk }))
+                if header.uncompressed_size > MAX_CHUNK_BYTES || header.compressed_size != chunk.len() as u64 =>
+            {
+                report.stopped = Some(format!(
+                    "damaged chunk header ({} bytes claimed uncompressed, {} compressed of {})",
+                    header.uncompressed_size,
+                    header.compressed_size,
+                    chunk.len()
+                ));
+                break;
+            }
+            Some(Ok(mcap::records::Record::Chunk { header, data: chunk })) if !chunk_is_intact(&header, &chunk) => {
+                report.stopped = Some("damaged chunk (decompression or CRC check failed)".into());
+                break;
+            }
             Some(Ok(mcap::records::Record::Chunk { header, data: chunk })) => {
                 // A chunk is taken whole or not at all: its records are decoded first.
                 let records: Result<Vec<_>, _> =
@@ -161,4 +176,19 @@ pub fn recover(input: impl AsRef<Path>, output: impl AsRef<Path>) -> Result<Reco
     }
     writer.finish().map_err(|e| out_err(e.to_string()))?;
     Ok(report)
+}
+
+/// Decompresses (bounded) and checks the CRC before the mcap crate parses a chunk: it trusts
+/// the record sizes inside, which in a damaged chunk could be anything.
+fn chunk_is_intact(header: &mcap::records::ChunkHeader, data: &[u8]) -> bool {
+    let buffer = match header.compression.as_str() {
+        "zstd" => match zstd::bulk::decompress(data, header.uncompressed_size as usize) {
+            Ok(b) => b,
+            Err(_) => return false,
+        },
+        "" => data.to_vec(),
+        _ => return false,
+    };
+    buffer.len() as u64 == header.uncompressed_size
+        && (header.uncompressed_crc == 0 || crc32fast::hash(&buffer) == header.uncompressed_crc)
 }

@@ -1,0 +1,885 @@
+//! Episodes in [Rerun](https://rerun.io): an episode's robot, cameras, tool, predictions and
+//! plots as one Rerun recording, written to an `.rrd` file or streamed to a running viewer.
+//!
+//! # Timelines
+//! - `frame`: `round(t · fps)` with the episode's own `fps` (its metadata).
+//! - `time`: `t` as a duration (s from the episode start).
+//!
+//! Static data (meshes, axes, the instruction) has no time.
+//!
+//! # Entity layout
+//! | entity | what | when |
+//! | --- | --- | --- |
+//! | `world` | `ViewCoordinates` right-handed, z up | static |
+//! | `world/robot` | `Transform3D` `world_from_<root link>` from `/tf` | per transform |
+//! | `world/robot/<link>` | `Mesh3D` of the link's visuals (URDF colours), `Transform3D` `<root>_from_link` by FK | static / per joint state |
+//! | `world/camera/<name>` | `Pinhole` (from the calibration), `Transform3D` `world_from_camera` | per calibration / transform |
+//! | `world/camera/<name>/image` | `EncodedImage` (the JPEG/PNG bytes as recorded) | per image |
+//! | `world/camera/<name>/depth` | `DepthImage` (u16 mm, `meter = 1000`) | per depth image |
+//! | `world/camera/<name>/mask` | `EncodedImage` (PNG, half opaque) | per mask |
+//! | `world/frames/<frame>` | `Transform3D` + axes of any other `/tf` child frame | per transform |
+//! | `world/tool` | `Transform3D` `world_from_tool`, axes | per tool pose |
+//! | `world/tool/mesh` | `Mesh3D` of the episode's tool | static |
+//! | `world/tool_ground_truth` | `Transform3D` + axes of the simulator's ground truth | per ground-truth pose |
+//! | `world/tool_trajectory/<k>` | `LineStrips3D`: the tool's path so far, in pieces of 256 points | per tool pose |
+//! | `world/predicted` | `LineStrips3D` through the predicted tool positions | per prediction |
+//! | `world/predicted/axes` | `Arrows3D`: x/y/z axes (2 cm) of each predicted pose | per prediction |
+//! | `world/action_chunk` | `LineStrips3D`: the TCP path of the chunk's joint targets (FK) | per action chunk |
+//! | `plots/joints/<joint>` | `Scalars`: joint positions (rad) | per joint state |
+//! | `plots/gripper/{width,angle}` | `Scalars`: opening (m), driven joint (rad) | per gripper state |
+//! | `plots/action/<joint>`, `plots/action/gripper` | `Scalars`: each action component | per action |
+//! | `plots/tool/{x,y,z,rx,ry,rz}` | `Scalars`: tool position (m) and rotation vector (rad), as recorded | per tool pose |
+//! | `plots/quality/<name>` | `Scalars`: each tracking-quality value | per quality record |
+//! | `instruction` | `TextDocument`: the language instruction | static |
+//!
+//! The tool trajectory is logged in pieces so that each row holds at most 256 points: one entity
+//! whose whole path is re-logged at every pose would grow quadratically with the episode.
+//!
+//! Frames: `/tf` transforms are composed from `world` (and the robot's root link, identity until
+//! a transform says otherwise); a pose or transform in a frame not known yet is skipped with a
+//! warning. Camera frames are the `/tf` children named `camera_<name>`, `<name>` (or either with
+//! `_optical`); a camera frame is the optical frame (x right, y down, z forward), the one the
+//! calibration's K maps. Distortion is not shown.
+//!
+//! # Folders
+//! A folder's episodes (every `*.mcap` directly inside it, in name order) become one recording
+//! each, with its own recording id and the file stem as its name, so the viewer lists them side
+//! by side on the same timelines. With an output file they all go into that one `.rrd`; with
+//! `--connect` each is streamed to the viewer in turn.
+
+use std::collections::{BTreeSet, HashMap, HashSet};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Duration;
+
+use anyhow::{Context, anyhow};
+use nalgebra::Vector3;
+use serde::Serialize;
+
+use p2pt_engine::episode::{EpisodeReader, ImageFormat, Intrinsics, Record};
+use p2pt_engine::mesh::{LengthUnit, TriMesh, load_mesh, primitives};
+use p2pt_engine::pose::Pose;
+use p2pt_engine::robot::{Geometry, RobotModel, SerialChain};
+use p2pt_engine::tool::ToolLibrary;
+
+/// Rerun application id of every recording this module makes.
+pub const APPLICATION_ID: &str = "p2pt";
+/// The frame-index timeline.
+pub const FRAME_TIMELINE: &str = "frame";
+/// The seconds timeline.
+pub const TIME_TIMELINE: &str = "time";
+/// Where `--connect` goes when given without an address (the viewer's default gRPC port).
+pub const DEFAULT_CONNECT_ADDR: &str = "127.0.0.1:9876";
+
+/// Segments around the axis of generated cylinders, capsules and spheres.
+const SEGMENTS: u32 = 32;
+/// Latitude steps of generated spheres (pole to pole) and capsule ends (each).
+const RINGS: u32 = 12;
+/// Corners whose faces meet at more than this angle are shaded apart (a box stays a box).
+const CREASE_ANGLE_DEG: f64 = 40.0;
+/// Points per piece of the tool trajectory (see the module docs).
+const TRAJECTORY_PIECE: usize = 256;
+/// Axis length of the tool and ground-truth frames (m).
+const TOOL_AXIS_LENGTH: f32 = 0.08;
+/// Axis length of other `/tf` frames (m).
+const FRAME_AXIS_LENGTH: f32 = 0.1;
+/// Arrow length of predicted-pose axes (m).
+const PREDICTED_AXIS_LENGTH: f64 = 0.02;
+/// Distance of the image plane drawn in 3D from the camera (m).
+const IMAGE_PLANE_DISTANCE: f32 = 0.15;
+/// Colour of links whose URDF visual has none.
+const DEFAULT_LINK_RGBA: [f64; 4] = [0.7, 0.7, 0.7, 1.0];
+/// Colour of the tool mesh.
+const TOOL_RGBA: [u8; 4] = [235, 140, 40, 255];
+/// How long streaming waits for a viewer to take everything at the end of an episode.
+const STREAM_FLUSH_TIMEOUT: Duration = Duration::from_secs(30);
+
+/// What [`log_episode`] logged.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+pub struct LogSummary {
+    /// Distinct entity paths logged to.
+    pub entities: usize,
+    /// Log calls (one archetype on one entity at one time, static ones included).
+    pub messages: usize,
+    /// Distinct `frame` indices at which something was logged.
+    pub frames: usize,
+}
+
+/// One episode as [`log_path`] logged it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct EpisodeLog {
+    /// The episode file.
+    pub file: PathBuf,
+    /// Rerun recording id it was logged under.
+    pub recording_id: String,
+    /// Recording name shown in the viewer (the file stem).
+    pub recording_name: String,
+    /// What was logged.
+    pub summary: LogSummary,
+}
+
+/// Where [`log_path`] sent its recordings.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Destination {
+    /// An `.rrd` file holding every recording.
+    File(PathBuf),
+    /// A running viewer's gRPC endpoint (`rerun+http://…/proxy`).
+    Viewer(String),
+}
+
+/// What [`log_path`] did.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PathLog {
+    /// Where the recordings went.
+    pub destination: Destination,
+    /// Each episode, in the order logged.
+    pub episodes: Vec<EpisodeLog>,
+}
+
+/// An input that cannot be logged: a missing path, a folder without episodes, conflicting
+/// destinations, a bad address or frame rate. (Unreadable episodes are
+/// [`p2pt_engine::episode::EpisodeError`]s.) Callers tell bad input from other failures by
+/// downcasting to these two types.
+#[derive(Debug)]
+pub struct InputError(pub String);
+
+impl std::fmt::Display for InputError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for InputError {}
+
+fn input_error(message: impl Into<String>) -> anyhow::Error {
+    anyhow::Error::new(InputError(message.into()))
+}
+
+/// The `*.mcap` episodes `path` names: the file itself, or every `*.mcap` directly inside a
+/// folder, sorted by name.
+pub fn episode_files(path: &Path) -> anyhow::Result<Vec<PathBuf>> {
+    if path.is_file() {
+        return Ok(vec![path.to_owned()]);
+    }
+    if !path.is_dir() {
+        return Err(input_error(format!("{}: no such file or folder", path.display())));
+    }
+    let mut files: Vec<PathBuf> = std::fs::read_dir(path)
+        .with_context(|| format!("cannot list {}", path.display()))?
+        .filter_map(|entry| entry.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "mcap") && p.is_file())
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        return Err(input_error(format!(
+            "{}: the folder holds no *.mcap episodes",
+            path.display()
+        )));
+    }
+    Ok(files)
+}
+
+/// The default output of `path`: `<stem>.rrd` in the current folder.
+pub fn default_output(path: &Path) -> PathBuf {
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .filter(|s| !s.is_empty() && s != "." && s != "..")
+        .unwrap_or_else(|| "episodes".to_owned());
+    PathBuf::from(format!("{stem}.rrd"))
+}
+
+/// The viewer URL of a `--connect` address: `host:port` becomes `rerun+http://host:port/proxy`;
+/// a full URL (`rerun+http://…`) is kept.
+pub fn viewer_url(addr: &str) -> String {
+    if addr.contains("://") {
+        addr.to_owned()
+    } else {
+        format!("rerun+http://{addr}/proxy")
+    }
+}
+
+/// One [`rerun::sink::FileSink`] shared by the recordings of a folder, so they all land in one
+/// `.rrd`; the file is finished (footer written) when the last holder drops it.
+struct SharedFileSink(Arc<rerun::sink::FileSink>);
+
+impl rerun::sink::LogSink for SharedFileSink {
+    fn send(&self, msg: rerun::log::LogMsg) {
+        self.0.send(msg);
+    }
+
+    fn flush_blocking(&self, timeout: Duration) -> Result<(), rerun::sink::SinkFlushError> {
+        use rerun::external::re_log_encoding::FileFlushError;
+        self.0.flush_blocking(timeout).map_err(|e| match e {
+            FileFlushError::Failed { message } => rerun::sink::SinkFlushError::Failed { message },
+            FileFlushError::Timeout => rerun::sink::SinkFlushError::Timeout,
+        })
+    }
+
+    fn defers_finalization_to_shutdown(&self) -> bool {
+        true
+    }
+}
+
+/// Logs an episode file, or every episode of a folder (one recording each, see the module docs),
+/// to the `.rrd` file `out` or to the viewer at `connect` (`host:port` or a `rerun+http://` URL).
+/// With neither, writes `<input stem>.rrd` in the current folder; giving both is an
+/// [`InputError`]. The robot is the project's UR10e + 2F-140, the tools the built-in library.
+///
+/// An episode that cannot be read stops the run with its error; the `.rrd` then holds the
+/// episodes before it.
+pub fn log_path(path: &Path, out: Option<&Path>, connect: Option<String>) -> anyhow::Result<PathLog> {
+    let destination = match (out, connect) {
+        (Some(_), Some(_)) => return Err(input_error("give either an output file or --connect, not both")),
+        (Some(out), None) => Destination::File(out.to_owned()),
+        (None, Some(addr)) => Destination::Viewer(viewer_url(&addr)),
+        (None, None) => Destination::File(default_output(path)),
+    };
+    let files = episode_files(path)?;
+    let urdf = p2pt_engine::assets::ur10e_urdf();
+    let model = RobotModel::from_urdf_file(&urdf).with_context(|| format!("loading the robot {}", urdf.display()))?;
+    let tools = ToolLibrary::builtin();
+    let mut file_sink: Option<Arc<rerun::sink::FileSink>> = None;
+    let mut episodes = Vec::with_capacity(files.len());
+    for file in &files {
+        let reader = EpisodeReader::open(file)?;
+        let meta = reader.meta();
+        let recording_name = file
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let start_ns = i64::try_from(meta.start_unix_ns).unwrap_or(i64::MAX);
+        let builder = rerun::RecordingStreamBuilder::new(APPLICATION_ID)
+            .recording_name(recording_name.clone())
+            .recording_started(start_ns)
+            // This command exists to log: the `RERUN=off` switch for embedded logging does not apply.
+            .enabled(true);
+        let rec = match &destination {
+            Destination::File(out) => {
+                let sink = match &file_sink {
+                    Some(sink) => Arc::clone(sink),
+                    None => {
+                        let sink = Arc::new(
+                            rerun::sink::FileSink::new(out)
+                                .with_context(|| format!("cannot write {}", out.display()))?,
+                        );
+                        file_sink = Some(Arc::clone(&sink));
+                        sink
+                    }
+                };
+                let rec = builder.buffered()?;
+                rec.set_sink(Box::new(SharedFileSink(sink)));
+                rec
+            }
+            Destination::Viewer(url) => builder
+                .connect_grpc_opts(url.clone())
+                .map_err(|e| input_error(format!("--connect {url}: {e}")))?,
+        };
+        rec.set_log_time_enabled(false);
+        let recording_id = rec
+            .store_info()
+            .map(|info| info.store_id.recording_id().to_string())
+            .unwrap_or_default();
+        tracing::info!(episode = %file.display(), %recording_id, "logging to Rerun");
+        let summary = log_episode(&rec, &reader, &model, &tools).with_context(|| format!("{}", file.display()))?;
+        match &destination {
+            Destination::File(out) => rec
+                .flush_blocking()
+                .with_context(|| format!("writing {}", out.display()))?,
+            Destination::Viewer(url) => rec.flush_with_timeout(STREAM_FLUSH_TIMEOUT).with_context(|| {
+                format!("streaming to the Rerun viewer at {url} (is one running? start it with `rerun`)")
+            })?,
+        }
+        drop(rec);
+        episodes.push(EpisodeLog {
+            file: file.clone(),
+            recording_id,
+            recording_name,
+            summary,
+        });
+    }
+    if let (Some(sink), Destination::File(out)) = (file_sink, &destination) {
+        // The recordings have let go of their handles; dropping the last one writes the footer.
+        match Arc::try_unwrap(sink) {
+            Ok(sink) => drop(sink),
+            Err(_) => return Err(anyhow!("{}: the file is still held open by a recording", out.display())),
+        }
+    }
+    Ok(PathLog { destination, episodes })
+}
+
+/// Logs one episode into `rec` (see the module docs for the layout): static robot and tool
+/// meshes and the instruction, then every record on the `frame` and `time` timelines.
+pub fn log_episode(
+    rec: &rerun::RecordingStream,
+    reader: &EpisodeReader,
+    model: &RobotModel,
+    tools: &ToolLibrary,
+) -> anyhow::Result<LogSummary> {
+    let meta = reader.meta();
+    if !(meta.fps.is_finite() && meta.fps > 0.0) {
+        return Err(input_error(format!(
+            "{}: frame rate {} fps is not positive",
+            reader.path().display(),
+            meta.fps
+        )));
+    }
+    let topics = reader.topics();
+    let cameras: BTreeSet<String> = topics.iter().filter_map(|t| camera_of(t)).collect();
+    let has = |topic: &str| topics.iter().any(|t| t == topic);
+    let mut log = Logger::new(rec, meta.fps);
+    let mut state = EpisodeState::new(model, cameras);
+
+    log.log_static(entity(&["world"]), &rerun::ViewCoordinates::RIGHT_HAND_Z_UP())?;
+    log.log_static(
+        entity(&["instruction"]),
+        &rerun::TextDocument::new(meta.instruction.clone()),
+    )?;
+    if has(p2pt_engine::episode::topics::JOINT_STATE) {
+        for (link, mesh) in robot_meshes(model)? {
+            log.log_static(entity(&["world", "robot", &link]), &mesh)?;
+        }
+    }
+    if has(p2pt_engine::episode::topics::TOOL_POSE) {
+        match tools.get(meta.tool) {
+            Some(tool) => {
+                let mesh = shaded_mesh(&tool.mesh, None).with_albedo_factor(rerun::Rgba32::from_unmultiplied_rgba(
+                    TOOL_RGBA[0],
+                    TOOL_RGBA[1],
+                    TOOL_RGBA[2],
+                    TOOL_RGBA[3],
+                ));
+                log.log_static(entity(&["world", "tool", "mesh"]), &mesh)?;
+            }
+            None => tracing::warn!(tool = %meta.tool, "no mesh for the episode's tool; logging its poses only"),
+        }
+        log.log_static(
+            entity(&["world", "tool"]),
+            &rerun::TransformAxes3D::new(TOOL_AXIS_LENGTH),
+        )?;
+    }
+    if has(p2pt_engine::episode::topics::TOOL_POSE_GROUND_TRUTH) {
+        log.log_static(
+            entity(&["world", "tool_ground_truth"]),
+            &rerun::TransformAxes3D::new(TOOL_AXIS_LENGTH),
+        )?;
+    }
+
+    for record in reader.records() {
+        let record = record?;
+        log.set_time(record.time());
+        log_record(&mut log, &mut state, record)?;
+    }
+    Ok(log.summary())
+}
+
+/// Counts what goes into the recording.
+struct Logger<'a> {
+    rec: &'a rerun::RecordingStream,
+    fps: f64,
+    frame: i64,
+    entities: HashSet<rerun::EntityPath>,
+    messages: usize,
+    frames: BTreeSet<i64>,
+}
+
+impl<'a> Logger<'a> {
+    fn new(rec: &'a rerun::RecordingStream, fps: f64) -> Self {
+        Self {
+            rec,
+            fps,
+            frame: 0,
+            entities: HashSet::new(),
+            messages: 0,
+            frames: BTreeSet::new(),
+        }
+    }
+
+    fn set_time(&mut self, t: f64) {
+        self.frame = (t * self.fps).round() as i64;
+        self.rec.set_time_sequence(FRAME_TIMELINE, self.frame);
+        self.rec.set_duration_secs(TIME_TIMELINE, t);
+    }
+
+    fn log(&mut self, path: rerun::EntityPath, what: &impl rerun::AsComponents) -> anyhow::Result<()> {
+        self.rec.log(path.clone(), what)?;
+        self.entities.insert(path);
+        self.messages += 1;
+        self.frames.insert(self.frame);
+        Ok(())
+    }
+
+    fn log_static(&mut self, path: rerun::EntityPath, what: &impl rerun::AsComponents) -> anyhow::Result<()> {
+        self.rec.log_static(path.clone(), what)?;
+        self.entities.insert(path);
+        self.messages += 1;
+        Ok(())
+    }
+
+    fn scalar(&mut self, parts: &[&str], value: f64) -> anyhow::Result<()> {
+        self.log(entity(parts), &rerun::Scalars::single(value))
+    }
+
+    fn summary(&self) -> LogSummary {
+        LogSummary {
+            entities: self.entities.len(),
+            messages: self.messages,
+            frames: self.frames.len(),
+        }
+    }
+}
+
+/// What logging an episode remembers between records.
+struct EpisodeState<'m> {
+    model: &'m RobotModel,
+    root: String,
+    dof_names: Vec<String>,
+    /// The arm's chain to the TCP, for action chunks (`None` when the model has no `tcp`).
+    tcp_chain: Option<SerialChain>,
+    cameras: BTreeSet<String>,
+    /// `world_from_<frame>` of every frame met so far.
+    world_from_frame: HashMap<String, Pose>,
+    gripper_angle: Option<f64>,
+    trajectory: Vec<[f32; 3]>,
+    trajectory_piece: usize,
+    /// Frames given axes already.
+    framed: HashSet<String>,
+    /// Warnings given once.
+    warned: HashSet<String>,
+}
+
+impl<'m> EpisodeState<'m> {
+    fn new(model: &'m RobotModel, cameras: BTreeSet<String>) -> Self {
+        let root = model
+            .links
+            .get(model.root)
+            .map(|l| l.name.clone())
+            .unwrap_or_else(|| "base".to_owned());
+        let tcp_chain = SerialChain::new(model, &root, "tcp").ok();
+        let world_from_frame =
+            HashMap::from([("world".to_owned(), Pose::identity()), (root.clone(), Pose::identity())]);
+        Self {
+            model,
+            dof_names: model.dof_names().into_iter().map(str::to_owned).collect(),
+            root,
+            tcp_chain,
+            cameras,
+            world_from_frame,
+            gripper_angle: None,
+            trajectory: Vec::new(),
+            trajectory_piece: 0,
+            framed: HashSet::new(),
+            warned: HashSet::new(),
+        }
+    }
+
+    fn warn_once(&mut self, key: String, message: impl FnOnce() -> String) {
+        if self.warned.insert(key) {
+            tracing::warn!("{}", message());
+        }
+    }
+
+    /// `world_from_<frame>`, warning once when the frame is unknown.
+    fn world_from(&mut self, frame: &str, what: &str) -> Option<Pose> {
+        let pose = self.world_from_frame.get(frame).copied();
+        if pose.is_none() {
+            self.warn_once(format!("frame {frame}"), || {
+                format!("{what} in frame '{frame}', which no transform from 'world' reaches yet: skipped")
+            });
+        }
+        pose
+    }
+
+    /// The camera a `/tf` child frame belongs to.
+    fn camera_of_frame(&self, child: &str) -> Option<String> {
+        let base = child.strip_suffix("_optical").unwrap_or(child);
+        let name = base
+            .strip_prefix("camera_")
+            .filter(|n| self.cameras.contains(*n))
+            .unwrap_or(base);
+        self.cameras.contains(name).then(|| name.to_owned())
+    }
+
+    fn joint_name(&self, index: usize) -> String {
+        self.dof_names
+            .get(index)
+            .cloned()
+            .unwrap_or_else(|| format!("joint_{index}"))
+    }
+}
+
+fn log_record(log: &mut Logger<'_>, state: &mut EpisodeState<'_>, record: Record) -> anyhow::Result<()> {
+    match record {
+        Record::Image {
+            camera, format, data, ..
+        } => {
+            let media_type = match format {
+                ImageFormat::Jpeg => rerun::MediaType::jpeg(),
+                ImageFormat::Png => rerun::MediaType::png(),
+            };
+            log.log(
+                entity(&["world", "camera", &camera, "image"]),
+                &rerun::EncodedImage::new(data).with_media_type(media_type),
+            )?;
+        }
+        Record::Depth {
+            camera,
+            width,
+            height,
+            millimetres,
+            ..
+        } => {
+            if millimetres.len() != (width as usize) * (height as usize) {
+                state.warn_once(format!("depth {camera}"), || {
+                    format!(
+                        "depth of camera '{camera}' has {} values for {width}x{height}: skipped",
+                        millimetres.len()
+                    )
+                });
+                return Ok(());
+            }
+            let bytes: Vec<u8> = millimetres.iter().flat_map(|v| v.to_le_bytes()).collect();
+            log.log(
+                entity(&["world", "camera", &camera, "depth"]),
+                &rerun::DepthImage::from_gray16(bytes, [width, height]).with_meter(1000.0),
+            )?;
+        }
+        Record::Mask { camera, png, .. } => {
+            log.log(
+                entity(&["world", "camera", &camera, "mask"]),
+                &rerun::EncodedImage::new(png)
+                    .with_media_type(rerun::MediaType::png())
+                    .with_opacity(0.5),
+            )?;
+        }
+        Record::Calibration { camera, intrinsics, .. } => {
+            log.log(entity(&["world", "camera", &camera]), &pinhole(&intrinsics))?;
+        }
+        Record::Transform {
+            parent,
+            child,
+            parent_from_child,
+            ..
+        } => {
+            let Some(world_from_parent) = state.world_from(&parent, &format!("transform to '{child}'")) else {
+                return Ok(());
+            };
+            let world_from_child = world_from_parent * parent_from_child;
+            state.world_from_frame.insert(child.clone(), world_from_child);
+            if child == state.root {
+                log.log(entity(&["world", "robot"]), &transform(&world_from_child))?;
+            } else if let Some(camera) = state.camera_of_frame(&child) {
+                log.log(entity(&["world", "camera", &camera]), &transform(&world_from_child))?;
+            } else {
+                let path = entity(&["world", "frames", &child]);
+                if state.framed.insert(child.clone()) {
+                    log.log_static(path.clone(), &rerun::TransformAxes3D::new(FRAME_AXIS_LENGTH))?;
+                }
+                log.log(path, &transform(&world_from_child))?;
+            }
+        }
+        Record::ToolPose {
+            frame,
+            frame_from_tool,
+            ground_truth,
+            ..
+        } => {
+            let what = if ground_truth {
+                "ground-truth tool pose"
+            } else {
+                "tool pose"
+            };
+            let Some(world_from_frame) = state.world_from(&frame, what) else {
+                return Ok(());
+            };
+            let world_from_tool = world_from_frame * frame_from_tool;
+            if ground_truth {
+                log.log(entity(&["world", "tool_ground_truth"]), &transform(&world_from_tool))?;
+                return Ok(());
+            }
+            log.log(entity(&["world", "tool"]), &transform(&world_from_tool))?;
+            log_trajectory(log, state, position(&world_from_tool))?;
+            let t = frame_from_tool.translation();
+            let r = frame_from_tool.axis_angle();
+            for (name, value) in [
+                ("x", t.x),
+                ("y", t.y),
+                ("z", t.z),
+                ("rx", r.x),
+                ("ry", r.y),
+                ("rz", r.z),
+            ] {
+                log.scalar(&["plots", "tool", name], value)?;
+            }
+        }
+        Record::JointState { positions, .. } => {
+            for (i, value) in positions.iter().enumerate() {
+                log.scalar(&["plots", "joints", &state.joint_name(i)], *value)?;
+            }
+            log_robot_pose(log, state, &positions)?;
+        }
+        Record::Gripper { width, angle, .. } => {
+            state.gripper_angle = Some(angle);
+            log.scalar(&["plots", "gripper", "width"], width)?;
+            log.scalar(&["plots", "gripper", "angle"], angle)?;
+        }
+        Record::Action {
+            joint_targets, gripper, ..
+        } => {
+            for (i, value) in joint_targets.iter().enumerate() {
+                log.scalar(&["plots", "action", &state.joint_name(i)], *value)?;
+            }
+            log.scalar(&["plots", "action", "gripper"], gripper)?;
+        }
+        Record::ActionChunk { actions, .. } => log_action_chunk(log, state, &actions)?,
+        Record::PredictedPoses { frame, poses, .. } => {
+            let Some(world_from_frame) = state.world_from(&frame, "predicted poses") else {
+                return Ok(());
+            };
+            let path = entity(&["world", "predicted"]);
+            if poses.is_empty() {
+                log.log(path, &rerun::Clear::recursive())?;
+                return Ok(());
+            }
+            let world_from_tools: Vec<Pose> = poses.iter().map(|p| world_from_frame * *p).collect();
+            let points: Vec<[f32; 3]> = world_from_tools.iter().map(position).collect();
+            log.log(path, &rerun::LineStrips3D::new([points]).with_radii([0.002]))?;
+            let mut origins = Vec::with_capacity(3 * poses.len());
+            let mut vectors = Vec::with_capacity(3 * poses.len());
+            let mut colors = Vec::with_capacity(3 * poses.len());
+            for pose in &world_from_tools {
+                let origin = position(pose);
+                for (axis, color) in [
+                    (Vector3::x(), [230, 50, 50]),
+                    (Vector3::y(), [50, 200, 50]),
+                    (Vector3::z(), [60, 90, 230]),
+                ] {
+                    let v = pose.transform_vector(&(axis * PREDICTED_AXIS_LENGTH));
+                    origins.push(origin);
+                    vectors.push([v.x as f32, v.y as f32, v.z as f32]);
+                    colors.push(rerun::Color::from_rgb(color[0], color[1], color[2]));
+                }
+            }
+            log.log(
+                entity(&["world", "predicted", "axes"]),
+                &rerun::Arrows3D::from_vectors(vectors)
+                    .with_origins(origins)
+                    .with_colors(colors),
+            )?;
+        }
+        Record::Quality { values, .. } => {
+            for (name, value) in values {
+                log.scalar(&["plots", "quality", &name], value)?;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Per-link transforms by FK: the arm's joints from the joint state, the finger from the joint
+/// state when it has it, otherwise from the latest gripper record (0 before any).
+fn log_robot_pose(log: &mut Logger<'_>, state: &mut EpisodeState<'_>, positions: &[f64]) -> anyhow::Result<()> {
+    let model = state.model;
+    let dof = model.dof();
+    let mut q: Vec<f64> = positions.iter().copied().take(dof).collect();
+    if q.len() + 1 == dof {
+        q.push(state.gripper_angle.unwrap_or(0.0));
+    }
+    let poses = match model.forward_kinematics(&q) {
+        Ok(poses) => poses,
+        Err(e) => {
+            state.warn_once("joint state".into(), || {
+                format!(
+                    "joint state with {} positions cannot pose the robot ({e}): skipped",
+                    positions.len()
+                )
+            });
+            return Ok(());
+        }
+    };
+    for (link, root_from_link) in model.links.iter().zip(&poses.0) {
+        log.log(entity(&["world", "robot", &link.name]), &transform(root_from_link))?;
+    }
+    Ok(())
+}
+
+/// The TCP path of an action chunk's joint targets, in the world.
+fn log_action_chunk(log: &mut Logger<'_>, state: &mut EpisodeState<'_>, actions: &[Vec<f64>]) -> anyhow::Result<()> {
+    let Some(chain) = &state.tcp_chain else {
+        state.warn_once("tcp chain".into(), || {
+            "the robot model has no 'tcp' link: action chunks are not drawn".to_owned()
+        });
+        return Ok(());
+    };
+    let world_from_base = state.world_from_frame.get(&state.root).copied().unwrap_or_default();
+    let points: Vec<[f32; 3]> = actions
+        .iter()
+        .filter_map(|a| a.get(..chain.dof()))
+        .filter_map(|q| chain.forward_kinematics(q).ok())
+        .map(|base_from_tcp| position(&(world_from_base * base_from_tcp)))
+        .collect();
+    let path = entity(&["world", "action_chunk"]);
+    if points.is_empty() {
+        log.log(path, &rerun::Clear::flat())
+    } else {
+        log.log(path, &rerun::LineStrips3D::new([points]).with_radii([0.003]))
+    }
+}
+
+/// Appends to the tool trajectory and logs the piece it lands in (see the module docs).
+fn log_trajectory(log: &mut Logger<'_>, state: &mut EpisodeState<'_>, point: [f32; 3]) -> anyhow::Result<()> {
+    if state.trajectory.len() >= TRAJECTORY_PIECE {
+        // Start the next piece at the last point so the path stays connected.
+        let last = state.trajectory.last().copied().unwrap_or(point);
+        state.trajectory.clear();
+        state.trajectory.push(last);
+        state.trajectory_piece += 1;
+    }
+    state.trajectory.push(point);
+    let piece = state.trajectory_piece.to_string();
+    log.log(
+        entity(&["world", "tool_trajectory", &piece]),
+        &rerun::LineStrips3D::new([state.trajectory.clone()]).with_radii([0.002]),
+    )
+}
+
+/// An entity path from unescaped parts (names from files may hold `/`, spaces, …).
+fn entity(parts: &[&str]) -> rerun::EntityPath {
+    rerun::EntityPath::new(parts.iter().map(|p| rerun::EntityPathPart::from(*p)).collect())
+}
+
+/// The camera of a `/camera/<name>/<kind>` topic.
+fn camera_of(topic: &str) -> Option<String> {
+    let rest = topic.strip_prefix("/camera/")?;
+    let (name, _) = rest.rsplit_once('/')?;
+    Some(name.to_owned())
+}
+
+fn position(pose: &Pose) -> [f32; 3] {
+    let t = pose.translation();
+    [t.x as f32, t.y as f32, t.z as f32]
+}
+
+fn transform(parent_from_child: &Pose) -> rerun::Transform3D {
+    let q = parent_from_child.rotation();
+    rerun::Transform3D::from_translation_rotation(
+        position(parent_from_child),
+        rerun::Quaternion::from_xyzw([q.i as f32, q.j as f32, q.k as f32, q.w as f32]),
+    )
+}
+
+fn pinhole(k: &Intrinsics) -> rerun::Pinhole {
+    rerun::Pinhole::from_focal_length_and_resolution([k.fx as f32, k.fy as f32], [k.width as f32, k.height as f32])
+        .with_principal_point([k.cx as f32, k.cy as f32])
+        .with_camera_xyz(rerun::components::ViewCoordinates::RDF)
+        .with_image_plane_distance(IMAGE_PLANE_DISTANCE)
+}
+
+fn rgba8(rgba: [f64; 4]) -> [u8; 4] {
+    rgba.map(|c| (c.clamp(0.0, 1.0) * 255.0).round() as u8)
+}
+
+/// The mesh of one URDF geometry, from the engine's generators (or the mesh file, scaled).
+fn geometry_mesh(geometry: &Geometry) -> anyhow::Result<TriMesh> {
+    Ok(match geometry {
+        Geometry::Box { size } => primitives::box_mesh(*size)?,
+        Geometry::Cylinder { radius, length } => primitives::cylinder(*radius, *length, SEGMENTS)?,
+        Geometry::Capsule { radius, length } => primitives::capsule(*radius, *length, SEGMENTS, RINGS / 2)?,
+        Geometry::Sphere { radius } => primitives::uv_sphere(*radius, SEGMENTS, RINGS)?,
+        Geometry::Mesh { path, scale, .. } => load_mesh(path, LengthUnit::Metre)?.scaled(*scale),
+    })
+}
+
+/// One `Mesh3D` per link with visuals, in the link frame: the visuals merged, coloured by their
+/// URDF rgba (an albedo factor when they share one, vertex colours otherwise).
+fn robot_meshes(model: &RobotModel) -> anyhow::Result<Vec<(String, rerun::Mesh3D)>> {
+    let mut out = Vec::new();
+    for link in &model.links {
+        if link.visuals.is_empty() {
+            continue;
+        }
+        let mut merged = TriMesh::default();
+        let mut triangle_rgba: Vec<[u8; 4]> = Vec::new();
+        for visual in &link.visuals {
+            let mesh = geometry_mesh(&visual.geometry)
+                .with_context(|| format!("visual of link '{}'", link.name))?
+                .transformed(&visual.link_from_shape);
+            let rgba = rgba8(visual.rgba.unwrap_or(DEFAULT_LINK_RGBA));
+            triangle_rgba.extend(std::iter::repeat_n(rgba, mesh.triangles.len()));
+            merged.append(&mesh);
+        }
+        let uniform = triangle_rgba.windows(2).all(|w| w[0] == w[1]);
+        let mesh = if uniform {
+            let [r, g, b, a] = triangle_rgba.first().copied().unwrap_or(rgba8(DEFAULT_LINK_RGBA));
+            shaded_mesh(&merged, None).with_albedo_factor(rerun::Rgba32::from_unmultiplied_rgba(r, g, b, a))
+        } else {
+            shaded_mesh(&merged, Some(&triangle_rgba))
+        };
+        out.push((link.name.clone(), mesh));
+    }
+    Ok(out)
+}
+
+/// A `Mesh3D` with three corners per triangle and crease-aware vertex normals: each corner's
+/// normal is the area-weighted mean of the normals of the triangles around its vertex that meet
+/// its own within [`CREASE_ANGLE_DEG`], so curved surfaces look smooth and edges stay sharp.
+/// `triangle_rgba` (one per triangle of `mesh`) becomes vertex colours. Triangles with indices
+/// out of range are left out.
+fn shaded_mesh(mesh: &TriMesh, triangle_rgba: Option<&[[u8; 4]]>) -> rerun::Mesh3D {
+    // Unnormalised normals: their length is twice the triangle's area (the weight).
+    let area_normals: Vec<Vector3<f64>> = (0..mesh.triangles.len())
+        .map(|i| {
+            mesh.triangle(i)
+                .map(|[a, b, c]| (b - a).cross(&(c - a)))
+                .unwrap_or_else(Vector3::zeros)
+        })
+        .collect();
+    let unit: Vec<Vector3<f64>> = area_normals
+        .iter()
+        .map(|n| n.try_normalize(0.0).unwrap_or_else(Vector3::zeros))
+        .collect();
+    let mut around: Vec<Vec<usize>> = vec![Vec::new(); mesh.vertices.len()];
+    for (f, triangle) in mesh.triangles.iter().enumerate() {
+        for &v in triangle {
+            if let Some(list) = around.get_mut(v as usize) {
+                list.push(f);
+            }
+        }
+    }
+    let crease_cos = CREASE_ANGLE_DEG.to_radians().cos();
+    let mut positions = Vec::with_capacity(3 * mesh.triangles.len());
+    let mut normals = Vec::with_capacity(3 * mesh.triangles.len());
+    let mut colors = Vec::new();
+    for (f, (triangle, own)) in mesh.triangles.iter().zip(&unit).enumerate() {
+        let Some(points) = mesh.triangle(f) else {
+            continue;
+        };
+        for (&v, point) in triangle.iter().zip(points) {
+            let mut sum = Vector3::zeros();
+            for &g in around.get(v as usize).map(Vec::as_slice).unwrap_or_default() {
+                if let (Some(n), Some(u)) = (area_normals.get(g), unit.get(g))
+                    && u.dot(own) >= crease_cos
+                {
+                    sum += n;
+                }
+            }
+            let n = sum.try_normalize(0.0).unwrap_or(*own);
+            positions.push([point.x as f32, point.y as f32, point.z as f32]);
+            normals.push([n.x as f32, n.y as f32, n.z as f32]);
+        }
+        if let Some(rgba) = triangle_rgba {
+            let [r, g, b, a] = rgba.get(f).copied().unwrap_or(rgba8(DEFAULT_LINK_RGBA));
+            colors.extend([rerun::Color::from_unmultiplied_rgba(r, g, b, a); 3]);
+        }
+    }
+    let triangles = (0..(positions.len() / 3) as u32).map(|f| [3 * f, 3 * f + 1, 3 * f + 2]);
+    let out = rerun::Mesh3D::new(positions)
+        .with_vertex_normals(normals)
+        .with_triangle_indices(triangles);
+    if triangle_rgba.is_some() {
+        out.with_vertex_colors(colors)
+    } else {
+        out
+    }
+}
