@@ -14,7 +14,8 @@ use p2pt_engine::tool::ToolCategory;
 
 const FRAMES: usize = 90; // 3 s of recording per iteration
 
-/// A 640×480 JPEG of a textured scene (so its size is realistic, ~40–80 kB).
+/// A 640×480 JPEG of a high-entropy test pattern: ≈300 kB, several times a real scene's
+/// ≈50 kB, so the figure is a conservative bound.
 fn jpeg(seed: u32) -> Vec<u8> {
     let img = image::RgbImage::from_fn(640, 480, |x, y| {
         let v = (x.wrapping_mul(31) ^ y.wrapping_mul(17) ^ seed.wrapping_mul(7919)) % 256;

@@ -185,6 +185,10 @@ pub(crate) fn read_checked(path: &Path) -> Result<Vec<u8>, EpisodeError> {
         path: path.to_owned(),
         source,
     })?;
+    check_magic(path, data)
+}
+
+fn check_magic(path: &Path, data: Vec<u8>) -> Result<Vec<u8>, EpisodeError> {
     if data.is_empty() {
         return Err(EpisodeError::Empty { path: path.to_owned() });
     }
@@ -226,6 +230,13 @@ impl EpisodeReader {
     pub fn open(path: impl AsRef<Path>) -> Result<Self, EpisodeError> {
         let path = path.as_ref().to_owned();
         let data = read_checked(&path)?;
+        Self::from_bytes(path, data)
+    }
+
+    /// Reads an episode held in memory; `path` is only used to name it in errors (fuzzing,
+    /// network transfers).
+    pub fn from_bytes(path: PathBuf, data: Vec<u8>) -> Result<Self, EpisodeError> {
+        let data = check_magic(&path, data)?;
         let summary = match mcap::Summary::read(&data) {
             Ok(Some(s)) => s,
             Ok(None) => {
