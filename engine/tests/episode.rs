@@ -332,8 +332,10 @@ fn child_writer_process() {
     let Some(path) = std::env::var_os("P2PT_EPISODE_CHILD") else {
         return;
     };
+    // A short queue keeps the writer thread close behind the producer, whatever the load.
     let options = WriterOptions {
         flush_interval: Duration::from_millis(50),
+        queue_capacity: 8,
         ..Default::default()
     };
     let writer = EpisodeWriter::create(PathBuf::from(path), &meta(), options).unwrap();
@@ -363,24 +365,34 @@ fn killed_writer_is_recovered() {
         .unwrap();
     let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
     let mut queued_before_wait = 0;
+    let mut latest = 0;
     for line in lines.by_ref() {
-        let line = line.unwrap();
-        if let Some(n) = line.strip_prefix("queued ") {
-            queued_before_wait = n.parse().unwrap();
-            if queued_before_wait >= 1000 {
-                break;
-            }
+        let Some(n) = line
+            .unwrap()
+            .strip_prefix("queued ")
+            .and_then(|n| n.parse::<u64>().ok())
+        else {
+            continue;
+        };
+        latest = n;
+        if queued_before_wait == 0 && n >= 1000 {
+            queued_before_wait = n;
+        }
+        // 100 more frames (at least 0.5 s of the child's sleeps, ten flush intervals) after the
+        // mark: with the short queue, everything up to the mark has been written and flushed.
+        if queued_before_wait > 0 && n >= queued_before_wait + 1400 {
+            break;
         }
     }
-    // Several flush intervals: everything queued so far reaches the disk.
-    std::thread::sleep(Duration::from_millis(400));
+    assert!(queued_before_wait > 0, "the child stopped early (last: {latest})");
     child.kill().unwrap(); // SIGKILL
     child.wait().unwrap();
     let queued_total: u64 = lines
         .map_while(Result::ok)
         .filter_map(|l| l.strip_prefix("queued ").and_then(|n| n.parse().ok()))
         .last()
-        .unwrap_or(queued_before_wait);
+        .unwrap_or(latest)
+        .max(latest);
 
     // The killed file has no summary: opening says so and points at `recover`.
     let bytes = std::fs::read(&path).unwrap();
@@ -400,7 +412,11 @@ fn killed_writer_is_recovered() {
         "recovered {} < {queued_before_wait} flushed",
         report.messages
     );
-    assert!(report.messages <= queued_total.max(queued_before_wait) + 14);
+    assert!(
+        report.messages <= queued_total + 14,
+        "{} > {queued_total} queued",
+        report.messages
+    );
     assert_eq!(report.metadata, 1);
     let reader = EpisodeReader::open(&out).unwrap();
     assert_eq!(reader.meta().task, "hammer");
