@@ -3,6 +3,13 @@
 set -euo pipefail
 . "$(dirname "${BASH_SOURCE[0]}")/env.sh"
 "$repo/scripts/setup.sh"
+# The Rerun CLI (PyPI rerun-sdk, same version as the SDK) lets the tests run `rerun rrd verify`
+# on the recordings they write; without it those checks are skipped with a message.
+if ! command -v rerun >/dev/null 2>&1; then
+  python3 -m pip install --quiet --disable-pip-version-check "rerun-sdk==0.36.3" ||
+    echo "[test] could not install rerun-sdk: 'rerun rrd verify' checks will be skipped" >&2
+  command -v pyenv >/dev/null 2>&1 && pyenv rehash || true
+fi
 cd "$repo"
 cargo test --workspace --all-targets --locked "$@"
 cargo test --workspace --doc --locked

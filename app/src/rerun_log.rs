@@ -41,11 +41,15 @@
 //! `_optical`); a camera frame is the optical frame (x right, y down, z forward), the one the
 //! calibration's K maps. Distortion is not shown.
 //!
+//! Robot FK: the joint state's positions in the model's DoF order (6 arm joints, then
+//! `finger_joint`); when the finger is missing, the latest gripper record's angle (0 before any).
+//! The robot and tool meshes are logged only when the episode has joint states / tool poses.
+//!
 //! # Folders
 //! A folder's episodes (every `*.mcap` directly inside it, in name order) become one recording
 //! each, with its own recording id and the file stem as its name, so the viewer lists them side
 //! by side on the same timelines. With an output file they all go into that one `.rrd`; with
-//! `--connect` each is streamed to the viewer in turn.
+//! `--connect` they are streamed in turn over one connection.
 
 use std::collections::{BTreeSet, HashMap, HashSet};
 use std::path::{Path, PathBuf};
@@ -56,7 +60,7 @@ use anyhow::{Context, anyhow};
 use nalgebra::Vector3;
 use serde::Serialize;
 
-use p2pt_engine::episode::{EpisodeReader, ImageFormat, Intrinsics, Record};
+use p2pt_engine::episode::{EpisodeError, EpisodeReader, ImageFormat, Intrinsics, Record};
 use p2pt_engine::mesh::{LengthUnit, TriMesh, load_mesh, primitives};
 use p2pt_engine::pose::Pose;
 use p2pt_engine::robot::{Geometry, RobotModel, SerialChain};
@@ -93,6 +97,8 @@ const DEFAULT_LINK_RGBA: [f64; 4] = [0.7, 0.7, 0.7, 1.0];
 const TOOL_RGBA: [u8; 4] = [235, 140, 40, 255];
 /// How long streaming waits for a viewer to take everything at the end of an episode.
 const STREAM_FLUSH_TIMEOUT: Duration = Duration::from_secs(30);
+/// How long `--connect` waits for the viewer to answer.
+const CONNECT_TIMEOUT: Duration = Duration::from_secs(5);
 
 /// What [`log_episode`] logged.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
@@ -126,6 +132,15 @@ pub enum Destination {
     File(PathBuf),
     /// A running viewer's gRPC endpoint (`rerun+http://…/proxy`).
     Viewer(String),
+}
+
+impl std::fmt::Display for Destination {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::File(path) => write!(f, "{}", path.display()),
+            Self::Viewer(url) => f.write_str(url),
+        }
+    }
 }
 
 /// What [`log_path`] did.
@@ -200,25 +215,94 @@ pub fn viewer_url(addr: &str) -> String {
     }
 }
 
-/// One [`rerun::sink::FileSink`] shared by the recordings of a folder, so they all land in one
-/// `.rrd`; the file is finished (footer written) when the last holder drops it.
-struct SharedFileSink(Arc<rerun::sink::FileSink>);
+/// A sink shared by the recordings of one run, so that a folder's episodes all land in one
+/// `.rrd` (the file is finished, footer written, when the last holder drops it) or go through
+/// one viewer connection.
+struct SharedSink<S>(Arc<S>);
 
-impl rerun::sink::LogSink for SharedFileSink {
+impl<S: rerun::sink::LogSink> rerun::sink::LogSink for SharedSink<S> {
     fn send(&self, msg: rerun::log::LogMsg) {
         self.0.send(msg);
     }
 
     fn flush_blocking(&self, timeout: Duration) -> Result<(), rerun::sink::SinkFlushError> {
-        use rerun::external::re_log_encoding::FileFlushError;
-        self.0.flush_blocking(timeout).map_err(|e| match e {
-            FileFlushError::Failed { message } => rerun::sink::SinkFlushError::Failed { message },
-            FileFlushError::Timeout => rerun::sink::SinkFlushError::Timeout,
-        })
+        self.0.flush_blocking(timeout)
     }
 
     fn defers_finalization_to_shutdown(&self) -> bool {
-        true
+        self.0.defers_finalization_to_shutdown()
+    }
+}
+
+/// The open output of a run.
+enum Output {
+    File(Arc<rerun::sink::FileSink>),
+    Viewer(Arc<rerun::sink::GrpcSink>),
+}
+
+impl Output {
+    fn open(destination: &Destination) -> anyhow::Result<Self> {
+        match destination {
+            Destination::File(out) => Ok(Self::File(Arc::new(
+                rerun::sink::FileSink::new(out).with_context(|| format!("cannot write {}", out.display()))?,
+            ))),
+            Destination::Viewer(url) => Ok(Self::Viewer(Arc::new(connect(url)?))),
+        }
+    }
+
+    fn sink(&self) -> Box<dyn rerun::sink::LogSink> {
+        match self {
+            Self::File(sink) => Box::new(SharedSink(Arc::clone(sink))),
+            Self::Viewer(sink) => Box::new(SharedSink(Arc::clone(sink))),
+        }
+    }
+
+    /// Flushes and lets go of the sink, once every recording has dropped its handle.
+    fn close(self, destination: &Destination) -> anyhow::Result<()> {
+        match self {
+            Self::File(sink) => {
+                // Dropping the last handle writes the footer.
+                let sink = Arc::try_unwrap(sink)
+                    .map_err(|_| anyhow!("{destination}: the file is still held open by a recording"))?;
+                sink.flush_blocking(Duration::MAX)
+                    .map_err(|e| anyhow!("writing {destination}: {e}"))?;
+                drop(sink);
+            }
+            Self::Viewer(sink) => {
+                rerun::sink::LogSink::flush_blocking(&*sink, STREAM_FLUSH_TIMEOUT)
+                    .map_err(|e| anyhow!("streaming to {destination}: {e}"))?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Connects to the viewer at `url`, waiting up to [`CONNECT_TIMEOUT`]: without a connection the
+/// SDK's queue fills and logging would block for good.
+fn connect(url: &str) -> anyhow::Result<rerun::sink::GrpcSink> {
+    use rerun::external::re_uri::RedapUri;
+    use rerun::sink::GrpcSinkConnectionState as State;
+    let uri = match url.parse::<RedapUri>() {
+        Ok(RedapUri::Proxy(uri)) => uri,
+        Ok(_) => return Err(input_error(format!("--connect {url}: not a viewer (proxy) address"))),
+        Err(e) => return Err(input_error(format!("--connect {url}: {e}"))),
+    };
+    let sink = rerun::sink::GrpcSink::new(uri);
+    let start = std::time::Instant::now();
+    loop {
+        match sink.status() {
+            State::Connected => return Ok(sink),
+            State::Disconnected(result) => {
+                return Err(anyhow!("the Rerun viewer at {url} closed the connection ({result:?})"));
+            }
+            State::Connecting { .. } if start.elapsed() > CONNECT_TIMEOUT => {
+                return Err(anyhow!(
+                    "no Rerun viewer answered at {url} within {} s (start one with `rerun`)",
+                    CONNECT_TIMEOUT.as_secs()
+                ));
+            }
+            State::Connecting { .. } => std::thread::sleep(Duration::from_millis(20)),
+        }
     }
 }
 
@@ -227,7 +311,8 @@ impl rerun::sink::LogSink for SharedFileSink {
 /// With neither, writes `<input stem>.rrd` in the current folder; giving both is an
 /// [`InputError`]. The robot is the project's UR10e + 2F-140, the tools the built-in library.
 ///
-/// An episode that cannot be read stops the run with its error; the `.rrd` then holds the
+/// The output is opened once the first episode has been read, so bad input writes nothing; an
+/// episode that cannot be read stops the run with its error, and the `.rrd` then holds the
 /// episodes before it.
 pub fn log_path(path: &Path, out: Option<&Path>, connect: Option<String>) -> anyhow::Result<PathLog> {
     let destination = match (out, connect) {
@@ -240,7 +325,7 @@ pub fn log_path(path: &Path, out: Option<&Path>, connect: Option<String>) -> any
     let urdf = p2pt_engine::assets::ur10e_urdf();
     let model = RobotModel::from_urdf_file(&urdf).with_context(|| format!("loading the robot {}", urdf.display()))?;
     let tools = ToolLibrary::builtin();
-    let mut file_sink: Option<Arc<rerun::sink::FileSink>> = None;
+    let mut output: Option<Output> = None;
     let mut episodes = Vec::with_capacity(files.len());
     for file in &files {
         let reader = EpisodeReader::open(file)?;
@@ -249,48 +334,37 @@ pub fn log_path(path: &Path, out: Option<&Path>, connect: Option<String>) -> any
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_default();
-        let start_ns = i64::try_from(meta.start_unix_ns).unwrap_or(i64::MAX);
-        let builder = rerun::RecordingStreamBuilder::new(APPLICATION_ID)
-            .recording_name(recording_name.clone())
-            .recording_started(start_ns)
-            // This command exists to log: the `RERUN=off` switch for embedded logging does not apply.
-            .enabled(true);
-        let rec = match &destination {
-            Destination::File(out) => {
-                let sink = match &file_sink {
-                    Some(sink) => Arc::clone(sink),
-                    None => {
-                        let sink = Arc::new(
-                            rerun::sink::FileSink::new(out)
-                                .with_context(|| format!("cannot write {}", out.display()))?,
-                        );
-                        file_sink = Some(Arc::clone(&sink));
-                        sink
-                    }
-                };
-                let rec = builder.buffered()?;
-                rec.set_sink(Box::new(SharedFileSink(sink)));
-                rec
-            }
-            Destination::Viewer(url) => builder
-                .connect_grpc_opts(url.clone())
-                .map_err(|e| input_error(format!("--connect {url}: {e}")))?,
+        let sink = match &output {
+            Some(output) => output.sink(),
+            None => output.insert(Output::open(&destination)?).sink(),
         };
+        let rec = rerun::RecordingStreamBuilder::new(APPLICATION_ID)
+            .recording_name(recording_name.clone())
+            .recording_started(i64::try_from(meta.start_unix_ns).unwrap_or(i64::MAX))
+            // This command exists to log: the `RERUN=off` switch for embedded logging does not apply.
+            .enabled(true)
+            .buffered()?;
+        rec.set_sink(sink);
         rec.set_log_time_enabled(false);
         let recording_id = rec
             .store_info()
             .map(|info| info.store_id.recording_id().to_string())
             .unwrap_or_default();
         tracing::info!(episode = %file.display(), %recording_id, "logging to Rerun");
-        let summary = log_episode(&rec, &reader, &model, &tools).with_context(|| format!("{}", file.display()))?;
-        match &destination {
-            Destination::File(out) => rec
-                .flush_blocking()
-                .with_context(|| format!("writing {}", out.display()))?,
-            Destination::Viewer(url) => rec.flush_with_timeout(STREAM_FLUSH_TIMEOUT).with_context(|| {
-                format!("streaming to the Rerun viewer at {url} (is one running? start it with `rerun`)")
-            })?,
-        }
+        // Episode errors name their file already.
+        let summary = log_episode(&rec, &reader, &model, &tools).map_err(|e| {
+            if e.is::<EpisodeError>() {
+                e
+            } else {
+                e.context(file.display().to_string())
+            }
+        })?;
+        let timeout = match destination {
+            Destination::File(_) => Duration::MAX,
+            Destination::Viewer(_) => STREAM_FLUSH_TIMEOUT,
+        };
+        rec.flush_with_timeout(timeout)
+            .with_context(|| format!("{}: sending to {destination}", file.display()))?;
         drop(rec);
         episodes.push(EpisodeLog {
             file: file.clone(),
@@ -299,12 +373,8 @@ pub fn log_path(path: &Path, out: Option<&Path>, connect: Option<String>) -> any
             summary,
         });
     }
-    if let (Some(sink), Destination::File(out)) = (file_sink, &destination) {
-        // The recordings have let go of their handles; dropping the last one writes the footer.
-        match Arc::try_unwrap(sink) {
-            Ok(sink) => drop(sink),
-            Err(_) => return Err(anyhow!("{}: the file is still held open by a recording", out.display())),
-        }
+    if let Some(output) = output {
+        output.close(&destination)?;
     }
     Ok(PathLog { destination, episodes })
 }
@@ -319,11 +389,7 @@ pub fn log_episode(
 ) -> anyhow::Result<LogSummary> {
     let meta = reader.meta();
     if !(meta.fps.is_finite() && meta.fps > 0.0) {
-        return Err(input_error(format!(
-            "{}: frame rate {} fps is not positive",
-            reader.path().display(),
-            meta.fps
-        )));
+        return Err(input_error(format!("the frame rate {} fps is not positive", meta.fps)));
     }
     let topics = reader.topics();
     let cameras: BTreeSet<String> = topics.iter().filter_map(|t| camera_of(t)).collect();
@@ -822,28 +888,31 @@ fn robot_meshes(model: &RobotModel) -> anyhow::Result<Vec<(String, rerun::Mesh3D
 }
 
 /// A `Mesh3D` with three corners per triangle and crease-aware vertex normals: each corner's
-/// normal is the area-weighted mean of the normals of the triangles around its vertex that meet
-/// its own within [`CREASE_ANGLE_DEG`], so curved surfaces look smooth and edges stay sharp.
-/// `triangle_rgba` (one per triangle of `mesh`) becomes vertex colours. Triangles with indices
-/// out of range are left out.
+/// normal is the mean of the normals of the triangles around its vertex that meet its own
+/// within [`CREASE_ANGLE_DEG`], weighted by their angle at the vertex (so how a quad was split
+/// does not tilt it). Curved surfaces look smooth and edges stay sharp. `triangle_rgba` (one per
+/// triangle of `mesh`) becomes vertex colours. Triangles with indices out of range are left out.
 fn shaded_mesh(mesh: &TriMesh, triangle_rgba: Option<&[[u8; 4]]>) -> rerun::Mesh3D {
-    // Unnormalised normals: their length is twice the triangle's area (the weight).
-    let area_normals: Vec<Vector3<f64>> = (0..mesh.triangles.len())
+    let unit: Vec<Vector3<f64>> = (0..mesh.triangles.len())
         .map(|i| {
             mesh.triangle(i)
-                .map(|[a, b, c]| (b - a).cross(&(c - a)))
+                .and_then(|[a, b, c]| (b - a).cross(&(c - a)).try_normalize(0.0))
                 .unwrap_or_else(Vector3::zeros)
         })
         .collect();
-    let unit: Vec<Vector3<f64>> = area_normals
-        .iter()
-        .map(|n| n.try_normalize(0.0).unwrap_or_else(Vector3::zeros))
-        .collect();
-    let mut around: Vec<Vec<usize>> = vec![Vec::new(); mesh.vertices.len()];
+    // For each vertex: (triangle, that triangle's angle at the vertex).
+    let mut around: Vec<Vec<(usize, f64)>> = vec![Vec::new(); mesh.vertices.len()];
     for (f, triangle) in mesh.triangles.iter().enumerate() {
-        for &v in triangle {
-            if let Some(list) = around.get_mut(v as usize) {
-                list.push(f);
+        let Some(points) = mesh.triangle(f) else {
+            continue;
+        };
+        for k in 0..3 {
+            let (p, next, prev) = (points[k], points[(k + 1) % 3], points[(k + 2) % 3]);
+            let angle = (next - p).angle(&(prev - p));
+            if let Some(list) = around.get_mut(triangle[k] as usize)
+                && angle.is_finite()
+            {
+                list.push((f, angle));
             }
         }
     }
@@ -857,11 +926,11 @@ fn shaded_mesh(mesh: &TriMesh, triangle_rgba: Option<&[[u8; 4]]>) -> rerun::Mesh
         };
         for (&v, point) in triangle.iter().zip(points) {
             let mut sum = Vector3::zeros();
-            for &g in around.get(v as usize).map(Vec::as_slice).unwrap_or_default() {
-                if let (Some(n), Some(u)) = (area_normals.get(g), unit.get(g))
+            for &(g, angle) in around.get(v as usize).map(Vec::as_slice).unwrap_or_default() {
+                if let Some(u) = unit.get(g)
                     && u.dot(own) >= crease_cos
                 {
-                    sum += n;
+                    sum += u * angle;
                 }
             }
             let n = sum.try_normalize(0.0).unwrap_or(*own);
@@ -881,5 +950,127 @@ fn shaded_mesh(mesh: &TriMesh, triangle_rgba: Option<&[[u8; 4]]>) -> rerun::Mesh
         out.with_vertex_colors(colors)
     } else {
         out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rerun::AsComponents;
+
+    /// The f32 triples of one component of a serialized archetype.
+    fn triples(what: &impl AsComponents, component: &str) -> Vec<[f32; 3]> {
+        use rerun::external::arrow::array::{Array, FixedSizeListArray, Float32Array};
+        let batch = what
+            .as_serialized_batches()
+            .into_iter()
+            .find(|b| b.descriptor.component.as_str() == component)
+            .unwrap_or_else(|| panic!("no {component}"));
+        let list = batch.array.as_any().downcast_ref::<FixedSizeListArray>().unwrap();
+        let values = list.values().as_any().downcast_ref::<Float32Array>().unwrap();
+        values.values().chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
+    }
+
+    #[test]
+    fn a_box_is_shaded_flat_and_a_cylinder_smooth_around() {
+        let cube = shaded_mesh(&primitives::box_mesh([1.0, 2.0, 3.0]).unwrap(), None);
+        let normals = triples(&cube, "Mesh3D:vertex_normals");
+        assert_eq!(normals.len(), 36);
+        assert_eq!(triples(&cube, "Mesh3D:vertex_positions").len(), 36);
+        for n in &normals {
+            // Every corner normal of a box is a face normal: one ±1 component, two zeros.
+            let mut sorted = n.map(f32::abs);
+            sorted.sort_by(f32::total_cmp);
+            assert!(
+                sorted[0] < 1e-6 && sorted[1] < 1e-6 && (sorted[2] - 1.0).abs() < 1e-6,
+                "{n:?}"
+            );
+        }
+
+        let cylinder = shaded_mesh(&primitives::cylinder(0.1, 0.5, 32).unwrap(), None);
+        let positions = triples(&cylinder, "Mesh3D:vertex_positions");
+        let normals = triples(&cylinder, "Mesh3D:vertex_normals");
+        let mut radial = 0;
+        for (p, n) in positions.iter().zip(&normals) {
+            let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+            assert!((len - 1.0).abs() < 1e-5, "{n:?}");
+            if n[2].abs() < 1e-6 {
+                // Side corners point straight out from the axis, through the vertex (smooth).
+                let r = (p[0] * p[0] + p[1] * p[1]).sqrt();
+                assert!(
+                    (n[0] - p[0] / r).abs() < 1e-4 && (n[1] - p[1] / r).abs() < 1e-4,
+                    "{p:?} {n:?}"
+                );
+                radial += 1;
+            } else {
+                // Cap corners keep the cap's normal (the rim is a crease).
+                assert!((n[2].abs() - 1.0).abs() < 1e-6, "{p:?} {n:?}");
+            }
+        }
+        assert!(radial >= 6 * 32, "{radial} side corners");
+    }
+
+    #[test]
+    fn out_of_range_triangles_are_left_out() {
+        let mut mesh = primitives::box_mesh([1.0, 1.0, 1.0]).unwrap();
+        mesh.triangles.push([0, 1, 99]);
+        let rgba = vec![[10, 20, 30, 255]; mesh.triangles.len()];
+        let shaded = shaded_mesh(&mesh, Some(&rgba));
+        assert_eq!(triples(&shaded, "Mesh3D:vertex_positions").len(), 36);
+        let colors = shaded
+            .as_serialized_batches()
+            .into_iter()
+            .find(|b| b.descriptor.component.as_str() == "Mesh3D:vertex_colors")
+            .unwrap();
+        assert_eq!(colors.array.len(), 36);
+    }
+
+    #[test]
+    fn addresses_outputs_and_camera_frames() {
+        assert_eq!(viewer_url("127.0.0.1:9876"), "rerun+http://127.0.0.1:9876/proxy");
+        assert_eq!(viewer_url("rerun+https://host/proxy"), "rerun+https://host/proxy");
+        assert_eq!(default_output(Path::new("data/ep_01.mcap")), PathBuf::from("ep_01.rrd"));
+        assert_eq!(default_output(Path::new("data/run")), PathBuf::from("run.rrd"));
+        assert_eq!(default_output(Path::new(".")), PathBuf::from("episodes.rrd"));
+
+        let urdf = p2pt_engine::assets::ur10e_urdf();
+        let model = RobotModel::from_urdf_file(urdf).unwrap();
+        let cameras = BTreeSet::from(["front".to_owned(), "camera_top".to_owned()]);
+        let state = EpisodeState::new(&model, cameras);
+        assert_eq!(state.camera_of_frame("camera_front").as_deref(), Some("front"));
+        assert_eq!(state.camera_of_frame("front").as_deref(), Some("front"));
+        assert_eq!(state.camera_of_frame("front_optical").as_deref(), Some("front"));
+        assert_eq!(state.camera_of_frame("camera_front_optical").as_deref(), Some("front"));
+        // A camera whose own name starts with `camera_`.
+        assert_eq!(state.camera_of_frame("camera_top").as_deref(), Some("camera_top"));
+        assert_eq!(state.camera_of_frame("tool0"), None);
+        assert_eq!(state.root, "base");
+        assert!(state.tcp_chain.is_some_and(|c| c.dof() == 6));
+    }
+
+    #[test]
+    fn transforms_carry_the_pose() {
+        let pose = Pose::from_translation_axis_angle(Vector3::new(1.0, 2.0, 3.0), Vector3::new(0.0, 0.0, 0.5));
+        let t = transform(&pose);
+        assert_eq!(triples(&t, "Transform3D:translation"), vec![[1.0, 2.0, 3.0]]);
+        let q = pose.rotation();
+        let batch = t
+            .as_serialized_batches()
+            .into_iter()
+            .find(|b| b.descriptor.component.as_str() == "Transform3D:quaternion")
+            .unwrap();
+        use rerun::external::arrow::array::{Array, FixedSizeListArray, Float32Array};
+        let list = batch.array.as_any().downcast_ref::<FixedSizeListArray>().unwrap();
+        let xyzw = list
+            .values()
+            .as_any()
+            .downcast_ref::<Float32Array>()
+            .unwrap()
+            .values()
+            .to_vec();
+        let want = [q.i as f32, q.j as f32, q.k as f32, q.w as f32];
+        for (a, b) in xyzw.iter().zip(want) {
+            assert!((a - b).abs() < 1e-6, "{xyzw:?} vs {want:?}");
+        }
     }
 }

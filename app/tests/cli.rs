@@ -217,6 +217,9 @@ fn demo_picks_and_moves_the_tool() {
     // The demo records its episode; `info` reads it back.
     let episode = out["episode"].as_str().unwrap().to_owned();
     assert!(episode.ends_with(".mcap") && std::path::Path::new(&episode).starts_with(dir.path()));
+    // ... and its Rerun recording beside it.
+    let rrd = out["rrd"].as_str().unwrap();
+    assert!(rrd.ends_with(".rrd") && std::fs::metadata(rrd).unwrap().len() > 1000);
     let info = json(&["info", "--json", &episode]);
     assert_eq!(info["meta"]["tool"], "hammer");
     assert_eq!(info["meta"]["source"], "robot");

@@ -128,6 +128,7 @@ fn closed_form_ik_round_trips() {
         }
     }
     let rate = solved as f64 / n as f64;
+    eprintln!("closed-form IK: {solved}/{n} solved, nearest = original for {nearest_is_original}/{n}");
     assert!(rate >= 0.999, "solved {solved}/{n}");
     // With the original as seed, the nearest solution is the original itself.
     assert!(

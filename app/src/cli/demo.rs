@@ -27,7 +27,7 @@ pub struct DemoArgs {
     /// Folder the episode is recorded into.
     #[arg(long, default_value = "recordings")]
     pub out_dir: PathBuf,
-    /// Do not record an episode.
+    /// Do not record an episode (nor its Rerun .rrd).
     #[arg(long)]
     pub no_record: bool,
     /// Print JSON.
@@ -73,7 +73,9 @@ pub fn run(args: DemoArgs, quiet: bool) -> Result<(), Failure> {
     } else {
         let (path, stats) = demo::write_episode(&report, &config, &args.out_dir).map_err(other)?;
         tracing::info!(path = %path.display(), messages = stats.written, "episode written");
-        Some(path)
+        let rrd = path.with_extension("rrd");
+        crate::rerun_log::log_path(&path, Some(&rrd), None).map_err(other)?;
+        Some((path, rrd))
     };
     let first = report.steps.first().map(|s| s.tool).unwrap_or_default();
     let last = report.steps.last().map(|s| s.tool).unwrap_or_default();
@@ -92,6 +94,7 @@ pub fn run(args: DemoArgs, quiet: bool) -> Result<(), Failure> {
             tool_start: [f64; 16],
             tool_end: [f64; 16],
             episode: Option<&'a std::path::Path>,
+            rrd: Option<&'a std::path::Path>,
         }
         return print_json(&Out {
             tool: report.tool,
@@ -105,7 +108,8 @@ pub fn run(args: DemoArgs, quiet: bool) -> Result<(), Failure> {
             grasp_width_m: report.grasp_width,
             tool_start: first.to_vec16(),
             tool_end: last.to_vec16(),
-            episode: episode.as_deref(),
+            episode: episode.as_ref().map(|(e, _)| e.as_path()),
+            rrd: episode.as_ref().map(|(_, r)| r.as_path()),
         });
     }
     println!("UR10e + Robotiq 2F-140 picks the {} and carries it", report.tool);
@@ -141,8 +145,9 @@ pub fn run(args: DemoArgs, quiet: bool) -> Result<(), Failure> {
     if let Some(path) = &args.trajectory {
         println!("  trajectory         {}", path.display());
     }
-    if let Some(path) = &episode {
+    if let Some((path, rrd)) = &episode {
         println!("  episode            {}", path.display());
+        println!("  rerun recording    {}", rrd.display());
     }
     Ok(())
 }
