@@ -286,6 +286,10 @@ fn info_verify_and_recover_episodes() {
     );
     let only_accepted = json(&["info", "--json", "--status", "accepted", dir.path().to_str().unwrap()]);
     assert_eq!(only_accepted["episodes"].as_array().unwrap().len(), 0);
+    let by_task = json(&["info", "--json", "--task", "demo", dir.path().to_str().unwrap()]);
+    assert_eq!(by_task["episodes"].as_array().unwrap().len(), 1);
+    let other_task = json(&["info", "--json", "--task", "pour", dir.path().to_str().unwrap()]);
+    assert_eq!(other_task["episodes"].as_array().unwrap().len(), 0);
 
     // A recording cut short: `info` says to recover, `recover` restores what was complete.
     let cut = dir.path().join("cut.mcap");

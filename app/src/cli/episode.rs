@@ -18,6 +18,9 @@ use super::output::{Failure, bad_input, print_json};
 pub struct InfoArgs {
     /// An episode (.mcap) or a folder of episodes (a dataset).
     pub path: PathBuf,
+    /// Only episodes of this task (datasets).
+    #[arg(long)]
+    pub task: Option<String>,
     /// Only episodes of this tool category (datasets).
     #[arg(long)]
     pub tool: Option<ToolCategory>,
@@ -111,7 +114,7 @@ pub fn info(args: InfoArgs) -> Result<(), Failure> {
 fn dataset_info(args: InfoArgs) -> Result<(), Failure> {
     let ds = Dataset::open(&args.path).map_err(bad_input)?;
     let filter = Filter {
-        task: None,
+        task: args.task.clone(),
         tool: args.tool,
         source: args.source.map(Into::into),
         verification: args.status.map(Into::into),
