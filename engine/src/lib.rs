@@ -26,6 +26,7 @@ pub mod mesh;
 pub mod metrics;
 pub mod pose;
 pub mod progress;
+pub mod render;
 pub mod robot;
 pub mod symmetry;
 pub mod tool;

@@ -1,0 +1,97 @@
+//! CPU rendering of a full scene: the UR10e + 2F-140 link visuals, a table and a hammer, seen
+//! by a D435 in front of the workspace (`cargo bench -p p2pt-engine --bench render`). Goals on
+//! one core: ≥ 200 fps at 224×224 and ≥ 30 fps at 640×480.
+#![allow(missing_docs, clippy::unwrap_used, clippy::expect_used)]
+
+use std::hint::black_box;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use nalgebra::{Point3, Vector3};
+use p2pt_engine::episode::Intrinsics;
+use p2pt_engine::mesh::{TriMesh, primitives};
+use p2pt_engine::pose::Pose;
+use p2pt_engine::render::{Camera, Frame, Renderer, Scene};
+use p2pt_engine::robot::{Geometry, RobotModel};
+use p2pt_engine::tool::{ToolCategory, ToolLibrary};
+
+fn visual_mesh(geometry: &Geometry) -> Option<TriMesh> {
+    match geometry {
+        Geometry::Box { size } => primitives::box_mesh(*size).ok(),
+        Geometry::Cylinder { radius, length } => primitives::cylinder(*radius, *length, 32).ok(),
+        Geometry::Sphere { radius } => primitives::uv_sphere(*radius, 32, 16).ok(),
+        Geometry::Capsule { radius, length } => primitives::capsule(*radius, *length, 32, 8).ok(),
+        Geometry::Mesh { .. } => None,
+    }
+}
+
+/// The scene and the point the camera looks at.
+fn full_scene() -> (Scene, Point3<f64>) {
+    let model = RobotModel::from_urdf_file(p2pt_engine::assets::ur10e_urdf()).unwrap();
+    let mut q = model.neutral_positions();
+    for (qi, home) in q.iter_mut().zip([0.0, -1.8, 1.8, -1.57, -1.57, 0.0]) {
+        *qi = home;
+    }
+    let poses = model.forward_kinematics(&q).unwrap();
+    let mut scene = Scene::new();
+    let mut id = 1u16;
+    for (link, root_from_link) in model.links.iter().zip(&poses.0) {
+        for shape in &link.visuals {
+            if let Some(mesh) = visual_mesh(&shape.geometry) {
+                scene
+                    .add(&mesh, root_from_link * &shape.link_from_shape, id, [200, 200, 210])
+                    .unwrap();
+                id += 1;
+            }
+        }
+    }
+    let table = primitives::box_mesh([1.6, 1.2, 0.05]).unwrap();
+    let table_top = -0.02;
+    scene
+        .add(
+            &table,
+            Pose::from_translation(0.6, 0.0, table_top - 0.025),
+            100,
+            [150, 110, 70],
+        )
+        .unwrap();
+    let tools = ToolLibrary::builtin();
+    let hammer = tools.get(ToolCategory::Hammer).unwrap();
+    let world_from_tool = Pose::from_translation(0.7, 0.2, table_top) * hammer.table_from_tool_rest;
+    scene.add(&hammer.mesh, world_from_tool, 200, [180, 40, 40]).unwrap();
+    (scene, Point3::new(0.4, 0.0, 0.3))
+}
+
+fn bench(c: &mut Criterion) {
+    let (scene, target) = full_scene();
+    let mut renderer = Renderer::new();
+    let mut g = c.benchmark_group("render");
+    for (w, h) in [(224, 224), (640, 480)] {
+        let camera = Camera::look_at(Intrinsics::d435(w, h), Point3::new(2.2, 0.3, 1.1), target, Vector3::z()).unwrap();
+        let mut frame = Frame::new(w, h);
+        renderer.render(&scene, &camera, &mut frame).unwrap();
+        eprintln!(
+            "{w}x{h}: {} triangles, {} of {} pixels hit",
+            scene.triangle_count(),
+            frame.count_hits(),
+            w * h
+        );
+        g.bench_function(format!("rgb_depth_mask/{w}x{h}"), |b| {
+            b.iter(|| {
+                renderer
+                    .render(black_box(&scene), black_box(&camera), &mut frame)
+                    .unwrap()
+            })
+        });
+        g.bench_function(format!("depth_mask/{w}x{h}"), |b| {
+            b.iter(|| {
+                renderer
+                    .render_depth_mask(black_box(&scene), black_box(&camera), &mut frame)
+                    .unwrap()
+            })
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
