@@ -141,11 +141,9 @@ pub fn run(cmd: RobotCommand) -> Result<(), Failure> {
     }
 }
 
+/// Every robot-model error comes from the user's URDF or joint values: bad input.
 fn robot_failure(e: RobotError) -> Failure {
-    match e {
-        RobotError::Io { .. } => bad_input(e),
-        _ => bad_input(e),
-    }
+    bad_input(e)
 }
 
 fn load(args: &ModelArgs) -> Result<(RobotModel, SerialChain), Failure> {
@@ -187,10 +185,7 @@ impl PoseReport {
     fn print(&self, name: &str) {
         println!("{name}");
         println!("  xyz (m)              {}", fmt_numbers(&self.xyz, 6));
-        println!(
-            "  rotation vector (rad){}",
-            fmt_numbers(&self.rotation_vector, 6).replacen("", " ", 1)
-        );
+        println!("  rotation vector (rad) {}", fmt_numbers(&self.rotation_vector, 6));
         println!("  rpy (rad)            {}", fmt_numbers(&self.rpy, 6));
         println!("  quaternion w x y z   {}", fmt_numbers(&self.quaternion_wxyz, 6));
         println!("  matrix (row-major)");
