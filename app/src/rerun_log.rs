@@ -61,9 +61,9 @@ use nalgebra::Vector3;
 use serde::Serialize;
 
 use p2pt_engine::episode::{EpisodeError, EpisodeReader, ImageFormat, Intrinsics, Record};
-use p2pt_engine::mesh::{LengthUnit, TriMesh, load_mesh, primitives};
+use p2pt_engine::mesh::{TriMesh, primitives};
 use p2pt_engine::pose::Pose;
-use p2pt_engine::robot::{Geometry, RobotModel, SerialChain};
+use p2pt_engine::robot::{RobotModel, SerialChain};
 use p2pt_engine::tool::ToolLibrary;
 
 /// Rerun application id of every recording this module makes.
@@ -75,10 +75,6 @@ pub const TIME_TIMELINE: &str = "time";
 /// Where `--connect` goes when given without an address (the viewer's default gRPC port).
 pub const DEFAULT_CONNECT_ADDR: &str = "127.0.0.1:9876";
 
-/// Segments around the axis of generated cylinders, capsules and spheres.
-const SEGMENTS: u32 = 32;
-/// Latitude steps of generated spheres (pole to pole) and capsule ends (each).
-const RINGS: u32 = 12;
 /// Corners whose faces meet at more than this angle are shaded apart (a box stays a box).
 const CREASE_ANGLE_DEG: f64 = 40.0;
 /// Points per piece of the tool trajectory (see the module docs).
@@ -846,17 +842,6 @@ fn rgba8(rgba: [f64; 4]) -> [u8; 4] {
     rgba.map(|c| (c.clamp(0.0, 1.0) * 255.0).round() as u8)
 }
 
-/// The mesh of one URDF geometry, from the engine's generators (or the mesh file, scaled).
-fn geometry_mesh(geometry: &Geometry) -> anyhow::Result<TriMesh> {
-    Ok(match geometry {
-        Geometry::Box { size } => primitives::box_mesh(*size)?,
-        Geometry::Cylinder { radius, length } => primitives::cylinder(*radius, *length, SEGMENTS)?,
-        Geometry::Capsule { radius, length } => primitives::capsule(*radius, *length, SEGMENTS, RINGS / 2)?,
-        Geometry::Sphere { radius } => primitives::uv_sphere(*radius, SEGMENTS, RINGS)?,
-        Geometry::Mesh { path, scale, .. } => load_mesh(path, LengthUnit::Metre)?.scaled(*scale),
-    })
-}
-
 /// One `Mesh3D` per link with visuals, in the link frame: the visuals merged, coloured by their
 /// URDF rgba (an albedo factor when they share one, vertex colours otherwise).
 fn robot_meshes(model: &RobotModel) -> anyhow::Result<Vec<(String, rerun::Mesh3D)>> {
@@ -868,7 +853,7 @@ fn robot_meshes(model: &RobotModel) -> anyhow::Result<Vec<(String, rerun::Mesh3D
         let mut merged = TriMesh::default();
         let mut triangle_rgba: Vec<[u8; 4]> = Vec::new();
         for visual in &link.visuals {
-            let mesh = geometry_mesh(&visual.geometry)
+            let mesh = visual.geometry.mesh()
                 .with_context(|| format!("visual of link '{}'", link.name))?
                 .transformed(&visual.link_from_shape);
             let rgba = rgba8(visual.rgba.unwrap_or(DEFAULT_LINK_RGBA));

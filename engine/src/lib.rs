@@ -28,6 +28,7 @@ pub mod pose;
 pub mod progress;
 pub mod render;
 pub mod robot;
+pub mod sim;
 pub mod symmetry;
 pub mod tool;
 

@@ -38,6 +38,22 @@ pub struct WriterOptions {
     pub flush_interval: Duration,
     /// zstd level (1 fastest).
     pub compression_level: u32,
+    /// Close chunks on recording time instead of wall-clock time: every `flush_interval` of
+    /// record time `t` (and at `chunk_size`). The file then depends only on the records written,
+    /// byte for byte, which simulated episodes need (same seed, same file). Use it for data
+    /// generated faster or slower than real time; live recordings keep the wall clock.
+    pub flush_on_record_time: bool,
+}
+
+impl WriterOptions {
+    /// Options for reproducible files: chunks closed on record time (see
+    /// [`WriterOptions::flush_on_record_time`]).
+    pub fn deterministic() -> Self {
+        Self {
+            flush_on_record_time: true,
+            ..Self::default()
+        }
+    }
 }
 
 impl Default for WriterOptions {
@@ -47,6 +63,7 @@ impl Default for WriterOptions {
             chunk_size: 4 << 20,
             flush_interval: Duration::from_millis(500),
             compression_level: 1,
+            flush_on_record_time: false,
         }
     }
 }
@@ -146,6 +163,7 @@ impl EpisodeWriter {
                     thread_path,
                     start,
                     options.flush_interval,
+                    options.flush_on_record_time,
                 )
             })
             .map_err(io)?;
@@ -269,6 +287,7 @@ fn run(
     path: PathBuf,
     start_unix_ns: u64,
     flush_interval: Duration,
+    flush_on_record_time: bool,
 ) -> Result<(), EpisodeError> {
     let fail = |message: String| EpisodeError::Writer {
         path: path.clone(),
@@ -278,6 +297,8 @@ fn run(
     let mut schemas: HashMap<String, u16> = HashMap::new();
     let mut sequence: HashMap<u16, u32> = HashMap::new();
     let mut last_flush = Instant::now();
+    // Record time (s) up to which chunks have been closed, when flushing on record time.
+    let mut flushed_until = 0.0_f64;
     loop {
         let command = match receiver.recv_timeout(flush_interval) {
             Ok(c) => Some(c),
@@ -287,6 +308,10 @@ fn run(
         match command {
             Some(Command::Record(record)) => {
                 counters.depth.fetch_sub(1, Ordering::Relaxed);
+                if flush_on_record_time && record.time() >= flushed_until + flush_interval.as_secs_f64() {
+                    writer.flush().map_err(|e| fail(e.to_string()))?;
+                    flushed_until = record.time();
+                }
                 let spec = channel_for(&record);
                 let channel = match channels.get(&spec.topic) {
                     Some(&id) => id,
@@ -331,7 +356,7 @@ fn run(
             }
             None => {}
         }
-        if last_flush.elapsed() >= flush_interval {
+        if !flush_on_record_time && last_flush.elapsed() >= flush_interval {
             // Closes the open chunk and flushes it to the OS: a crash loses at most this much.
             writer.flush().map_err(|e| fail(e.to_string()))?;
             last_flush = Instant::now();

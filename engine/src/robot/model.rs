@@ -142,6 +142,25 @@ pub enum Geometry {
     },
 }
 
+impl Geometry {
+    /// Segments around round shapes in [`Geometry::mesh`].
+    pub const SEGMENTS: u32 = 32;
+
+    /// The surface as a triangle mesh: the engine's generators for primitives (with
+    /// [`Geometry::SEGMENTS`] around), or the mesh file loaded and scaled.
+    pub fn mesh(&self) -> Result<crate::mesh::TriMesh, crate::mesh::MeshError> {
+        use crate::mesh::{LengthUnit, load_mesh, primitives};
+        let segments = Self::SEGMENTS;
+        Ok(match self {
+            Geometry::Box { size } => primitives::box_mesh(*size)?,
+            Geometry::Cylinder { radius, length } => primitives::cylinder(*radius, *length, segments)?,
+            Geometry::Capsule { radius, length } => primitives::capsule(*radius, *length, segments, segments / 4)?,
+            Geometry::Sphere { radius } => primitives::uv_sphere(*radius, segments, segments / 2)?,
+            Geometry::Mesh { path, scale, .. } => load_mesh(path, LengthUnit::Metre)?.scaled(*scale),
+        })
+    }
+}
+
 /// A visual or collision element of a link.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Shape {
