@@ -61,7 +61,7 @@ use nalgebra::Vector3;
 use serde::Serialize;
 
 use p2pt_engine::episode::{EpisodeError, EpisodeReader, ImageFormat, Intrinsics, Record};
-use p2pt_engine::mesh::{TriMesh, primitives};
+use p2pt_engine::mesh::TriMesh;
 use p2pt_engine::pose::Pose;
 use p2pt_engine::robot::{RobotModel, SerialChain};
 use p2pt_engine::tool::ToolLibrary;
@@ -853,7 +853,9 @@ fn robot_meshes(model: &RobotModel) -> anyhow::Result<Vec<(String, rerun::Mesh3D
         let mut merged = TriMesh::default();
         let mut triangle_rgba: Vec<[u8; 4]> = Vec::new();
         for visual in &link.visuals {
-            let mesh = visual.geometry.mesh()
+            let mesh = visual
+                .geometry
+                .mesh()
                 .with_context(|| format!("visual of link '{}'", link.name))?
                 .transformed(&visual.link_from_shape);
             let rgba = rgba8(visual.rgba.unwrap_or(DEFAULT_LINK_RGBA));
@@ -941,6 +943,7 @@ fn shaded_mesh(mesh: &TriMesh, triangle_rgba: Option<&[[u8; 4]]>) -> rerun::Mesh
 #[cfg(test)]
 mod tests {
     use super::*;
+    use p2pt_engine::mesh::primitives;
     use rerun::AsComponents;
 
     /// The f32 triples of one component of a serialized archetype.

@@ -40,7 +40,12 @@ fn every_subcommand_has_help() {
         &["tools"],
         &["tools", "list"],
         &["tools", "show"],
+        &["robot", "demo"],
         &["demo"],
+        &["sim"],
+        &["sim", "collect"],
+        &["sim", "human"],
+        &["eval"],
         &["doctor"],
         &["info"],
         &["recover"],
@@ -181,9 +186,12 @@ fn bad_input_exits_with_2() {
     bad_input(&["tools", "show", "lightsaber"], "lightsaber");
     let config = dir.path().join("demo.toml");
     std::fs::write(&config, "rate_hz = -5.0\n").unwrap();
-    bad_input(&["demo", "--config", config.to_str().unwrap()], "rate_hz");
+    bad_input(&["robot", "demo", "--config", config.to_str().unwrap()], "rate_hz");
     std::fs::write(&config, "speed_of_light = 1\n").unwrap();
-    bad_input(&["demo", "--config", config.to_str().unwrap()], "speed_of_light");
+    bad_input(
+        &["robot", "demo", "--config", config.to_str().unwrap()],
+        "speed_of_light",
+    );
     // Clap's own usage errors are 2 as well.
     let out = p2pt().args(["robot", "frobnicate"]).output().unwrap();
     assert_eq!(out.status.code(), Some(2));
@@ -213,7 +221,7 @@ fn tools_list_and_show() {
 #[test]
 fn demo_picks_and_moves_the_tool() {
     let dir = tempfile::tempdir().unwrap();
-    let out = json(&["demo", "--json", "--out-dir", dir.path().to_str().unwrap()]);
+    let out = json(&["robot", "demo", "--json", "--out-dir", dir.path().to_str().unwrap()]);
     // The demo records its episode; `info` reads it back.
     let episode = out["episode"].as_str().unwrap().to_owned();
     assert!(episode.ends_with(".mcap") && std::path::Path::new(&episode).starts_with(dir.path()));
@@ -259,6 +267,7 @@ fn demo_picks_and_moves_the_tool() {
 fn info_verify_and_recover_episodes() {
     let dir = tempfile::tempdir().unwrap();
     let out = json(&[
+        "robot",
         "demo",
         "--json",
         "--tool",

@@ -8,21 +8,11 @@ use std::hint::black_box;
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::{Point3, Vector3};
 use p2pt_engine::episode::Intrinsics;
-use p2pt_engine::mesh::{TriMesh, primitives};
+use p2pt_engine::mesh::primitives;
 use p2pt_engine::pose::Pose;
 use p2pt_engine::render::{Camera, Frame, Renderer, Scene};
-use p2pt_engine::robot::{Geometry, RobotModel};
+use p2pt_engine::robot::RobotModel;
 use p2pt_engine::tool::{ToolCategory, ToolLibrary};
-
-fn visual_mesh(geometry: &Geometry) -> Option<TriMesh> {
-    match geometry {
-        Geometry::Box { size } => primitives::box_mesh(*size).ok(),
-        Geometry::Cylinder { radius, length } => primitives::cylinder(*radius, *length, 32).ok(),
-        Geometry::Sphere { radius } => primitives::uv_sphere(*radius, 32, 16).ok(),
-        Geometry::Capsule { radius, length } => primitives::capsule(*radius, *length, 32, 8).ok(),
-        Geometry::Mesh { .. } => None,
-    }
-}
 
 /// The scene and the point the camera looks at.
 fn full_scene() -> (Scene, Point3<f64>) {
@@ -36,7 +26,7 @@ fn full_scene() -> (Scene, Point3<f64>) {
     let mut id = 1u16;
     for (link, root_from_link) in model.links.iter().zip(&poses.0) {
         for shape in &link.visuals {
-            if let Some(mesh) = visual_mesh(&shape.geometry) {
+            if let Ok(mesh) = shape.geometry.mesh() {
                 scene
                     .add(&mesh, root_from_link * &shape.link_from_shape, id, [200, 200, 210])
                     .unwrap();

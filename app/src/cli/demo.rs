@@ -1,4 +1,5 @@
-//! `p2pt demo`: the scripted pick-and-move on the UR10e + 2F-140.
+//! `p2pt demo`: the end-to-end demo in the simulator, and `p2pt robot demo`: the scripted
+//! pick-and-move on the UR10e + 2F-140.
 
 use std::path::PathBuf;
 
@@ -148,6 +149,115 @@ pub fn run(args: DemoArgs, quiet: bool) -> Result<(), Failure> {
     if let Some((path, rrd)) = &episode {
         println!("  episode            {}", path.display());
         println!("  rerun recording    {}", rrd.display());
+    }
+    Ok(())
+}
+
+/// Arguments of `demo`.
+#[derive(Debug, Args)]
+pub struct PipelineArgs {
+    /// Output folder (robot/, human/, eval/ inside).
+    #[arg(long, default_value = "recordings/demo")]
+    pub out: PathBuf,
+    /// Expert demonstrations collected per task.
+    #[arg(long, default_value_t = 2)]
+    pub demos: usize,
+    /// Synthetic human clips.
+    #[arg(long, default_value_t = 12)]
+    pub clips: usize,
+    /// Evaluation trials per task.
+    #[arg(long, default_value_t = 5)]
+    pub trials: usize,
+    /// Seed of everything.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs the end-to-end demo.
+pub fn run_pipeline(args: PipelineArgs, quiet: bool) -> Result<(), Failure> {
+    use p2pt_engine::sim::TaskKind;
+    let stamp = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    // A fresh folder per run: recordings are never overwritten.
+    let out = args.out.join(format!("run_{stamp}"));
+    let mut robot_files = Vec::new();
+    for task in TaskKind::ALL {
+        let collect = super::sim::CollectArgs {
+            task: task.name().into(),
+            episodes: args.demos,
+            out: out.join("robot"),
+            seed: args.seed,
+            size: "320x240".into(),
+            no_images: false,
+            keep_failures: false,
+            thresholds: None,
+            json: true,
+        };
+        robot_files.extend(super::sim::collect_report(&collect, quiet || args.json)?.files);
+    }
+    let human = super::sim::HumanArgs {
+        clips: args.clips,
+        out: out.join("human"),
+        seed: args.seed,
+        size: "320x240".into(),
+        json: true,
+    };
+    let human_files = super::sim::human_report(&human, quiet || args.json)?.files;
+    let eval = super::sim::EvalArgs {
+        policy: "expert".into(),
+        task: "all".into(),
+        trials: args.trials,
+        seed: args.seed,
+        out: out.join("eval"),
+        save: 1,
+        thresholds: None,
+        max_seconds: 40.0,
+        json: true,
+    };
+    let report = super::sim::eval_report(&eval, quiet || args.json)?;
+    if args.json {
+        #[derive(Serialize)]
+        struct Out<'a> {
+            folder: &'a std::path::Path,
+            robot_demos: &'a [PathBuf],
+            human_clips: &'a [PathBuf],
+            eval: &'a p2pt_engine::sim::eval::EvalReport,
+        }
+        return print_json(&Out {
+            folder: &out,
+            robot_demos: &robot_files,
+            human_clips: &human_files,
+            eval: &report,
+        });
+    }
+    println!("P2P-T demo in {}", out.display());
+    println!(
+        "  {} expert robot demonstrations in {}",
+        robot_files.len(),
+        out.join("robot").display()
+    );
+    println!(
+        "  {} synthetic human clips in {}",
+        human_files.len(),
+        out.join("human").display()
+    );
+    println!("  expert evaluation ({} trials per task):\n", args.trials);
+    print!("{}", report.table());
+    println!("\n  report {}", out.join("eval").join("eval.json").display());
+    for t in &report.trials {
+        if let Some(path) = &t.episode {
+            println!(
+                "  rollout {} ({}): {} and .rrd",
+                t.task,
+                if t.success { "success" } else { "failure" },
+                path.display()
+            );
+        }
     }
     Ok(())
 }

@@ -7,6 +7,7 @@ mod log_rerun;
 mod output;
 mod progress;
 mod robot;
+mod sim;
 mod tools;
 
 use clap::{Parser, Subcommand};
@@ -37,8 +38,10 @@ pub enum Command {
     /// The tool library: the 17 tool categories of the P2P-T corpus.
     #[command(subcommand)]
     Tools(tools::ToolsCommand),
-    /// Scripted UR10e demo: pick a tool and move it along a short trajectory.
-    Demo(demo::DemoArgs),
+    /// The end-to-end demo on built-in defaults: expert robot demonstrations and synthetic
+    /// human clips are collected, the expert is evaluated on all six tasks, and the table and
+    /// recordings (.mcap + .rrd) are written.
+    Demo(demo::PipelineArgs),
     /// Check the installation: assets, libtorch (runs a tiny training loop), threads.
     Doctor(doctor::DoctorArgs),
     /// What a recording holds (channels, counts, duration, fps, metadata), or a dataset summary.
@@ -49,6 +52,11 @@ pub enum Command {
     Verify(episode::VerifyArgs),
     /// Log episodes to Rerun: write an .rrd or stream to a running viewer.
     LogRerun(log_rerun::LogRerunArgs),
+    /// Simulator: collect expert robot demonstrations, generate synthetic human clips.
+    #[command(subcommand)]
+    Sim(sim::SimCommand),
+    /// Evaluate a policy in the simulator on the six tasks (like the paper's Table I).
+    Eval(sim::EvalArgs),
 }
 
 /// Sets up `tracing` on stderr.
@@ -75,13 +83,15 @@ pub fn init_tracing(verbose: u8, quiet: bool) {
 /// Runs a parsed command line.
 pub fn run(cli: Cli) -> Result<(), Failure> {
     match cli.command {
-        Command::Robot(cmd) => robot::run(cmd),
+        Command::Robot(cmd) => robot::run(cmd, cli.quiet),
         Command::Tools(cmd) => tools::run(cmd),
-        Command::Demo(args) => demo::run(args, cli.quiet),
+        Command::Demo(args) => demo::run_pipeline(args, cli.quiet),
         Command::Doctor(args) => doctor::run(args),
         Command::Info(args) => episode::info(args),
         Command::Recover(args) => episode::run_recover(args),
         Command::Verify(args) => episode::verify(args),
         Command::LogRerun(args) => log_rerun::run(args),
+        Command::Sim(cmd) => sim::run(cmd, cli.quiet),
+        Command::Eval(args) => sim::run_eval(args, cli.quiet),
     }
 }

@@ -30,6 +30,8 @@ pub enum RobotCommand {
     Info(ModelArgs),
     /// Regenerate the project's UR10e URDFs (assets/robots/ur10e/).
     WriteUrdf(WriteUrdfArgs),
+    /// Scripted pick-and-move: pick a tool from the table and carry it along an arc.
+    Demo(super::demo::DemoArgs),
 }
 
 /// Which model and chain to use.
@@ -131,13 +133,14 @@ pub struct WriteUrdfArgs {
 }
 
 /// Runs a robot subcommand.
-pub fn run(cmd: RobotCommand) -> Result<(), Failure> {
+pub fn run(cmd: RobotCommand, quiet: bool) -> Result<(), Failure> {
     match cmd {
         RobotCommand::Fk(args) => fk(args),
         RobotCommand::Ik(args) => ik(args),
         RobotCommand::Check(args) => check(args),
         RobotCommand::Info(args) => info(args),
         RobotCommand::WriteUrdf(args) => write_urdf(args),
+        RobotCommand::Demo(args) => super::demo::run(args, quiet),
     }
 }
 

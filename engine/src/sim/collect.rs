@@ -145,7 +145,11 @@ impl EpisodeRecorder {
         positions.push(state.finger);
         let mut velocities = state.qd.to_vec();
         velocities.push(0.0);
-        self.writer.write(Record::JointState { t, positions, velocities })?;
+        self.writer.write(Record::JointState {
+            t,
+            positions,
+            velocities,
+        })?;
         self.writer.write(Record::Gripper {
             t,
             width: state.gripper_width,
@@ -240,6 +244,9 @@ pub struct CollectReport {
     pub wall_seconds: f64,
 }
 
+/// One collected episode: its file (none when dropped) and result, or the seed and why it failed.
+type EpisodeOutcome = Result<(Option<PathBuf>, TrialResult), (u64, String)>;
+
 /// Runs the expert for `config.episodes` seeds in parallel and writes each episode to
 /// `<dir>/<task>_<seed:06>.mcap`.
 pub fn collect(
@@ -257,7 +264,7 @@ pub fn collect(
     let tool = assets.tool(config.task.tool())?;
     progress.begin(&format!("collecting {} demos", config.task), config.episodes as u64);
     let done = AtomicUsize::new(0);
-    let results: Vec<Result<(Option<PathBuf>, TrialResult), (u64, String)>> = (0..config.episodes)
+    let results: Vec<EpisodeOutcome> = (0..config.episodes)
         .into_par_iter()
         .map(|k| {
             let seed = config.seed + k as u64;

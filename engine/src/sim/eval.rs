@@ -210,8 +210,8 @@ pub struct EvalReport {
     pub tasks: Vec<TaskSummary>,
     /// Mean success rate over tasks.
     pub average: f64,
-    /// Control steps per wall-clock second in one rollout loop (median over trials; includes
-    /// observation, policy and simulation).
+    /// Control steps per wall-clock second in one rollout loop (median over the trials not
+    /// saved as episodes; includes observation, policy and simulation).
     pub execution_rate_hz: f64,
     /// Control-step latency, median (ms).
     pub step_latency_p50_ms: f64,
@@ -312,7 +312,12 @@ fn run_trial(
         _ => None,
     };
     let mut recorder = match &save {
-        Some(path) => Some(EpisodeRecorder::create(path, &world, Source::Rollout, RecordOptions::default())?),
+        Some(path) => Some(EpisodeRecorder::create(
+            path,
+            &world,
+            Source::Rollout,
+            RecordOptions::default(),
+        )?),
         None => None,
     };
     let result = rollout(&mut world, policy.as_mut(), &config.rollout, recorder.as_mut());
@@ -366,9 +371,16 @@ fn summarize(policy: String, config: &EvalConfig, mut trials: Vec<TrialResult>) 
     } else {
         tasks.iter().map(|t| t.success_rate).sum::<f64>() / tasks.len() as f64
     };
-    let step: Vec<f64> = trials.iter().flat_map(|t| t.step_latencies.iter().copied()).collect();
-    let calls: Vec<f64> = trials.iter().flat_map(|t| t.policy_latencies.iter().copied()).collect();
-    let rates: Vec<f64> = trials
+    // Timing from the trials that were not recorded (rendering and writing an episode is not
+    // part of the control loop), unless every trial was.
+    let timed: Vec<&TrialResult> = if trials.iter().any(|t| t.episode.is_none()) {
+        trials.iter().filter(|t| t.episode.is_none()).collect()
+    } else {
+        trials.iter().collect()
+    };
+    let step: Vec<f64> = timed.iter().flat_map(|t| t.step_latencies.iter().copied()).collect();
+    let calls: Vec<f64> = timed.iter().flat_map(|t| t.policy_latencies.iter().copied()).collect();
+    let rates: Vec<f64> = timed
         .iter()
         .filter(|t| t.wall_seconds > 0.0 && t.steps > 0)
         .map(|t| t.steps as f64 / t.wall_seconds)
@@ -404,7 +416,12 @@ impl EvalReport {
         for t in &self.tasks {
             header.push_str(&format!(" {} |", t.task));
             rule.push_str("---|");
-            row.push_str(&format!(" {:.0}% ({}/{}) |", t.success_rate * 100.0, t.successes, t.trials));
+            row.push_str(&format!(
+                " {:.0}% ({}/{}) |",
+                t.success_rate * 100.0,
+                t.successes,
+                t.trials
+            ));
             ci.push_str(&format!(" {:.0}–{:.0}% |", t.ci95.0 * 100.0, t.ci95.1 * 100.0));
         }
         header.push_str(" average | execution rate |");

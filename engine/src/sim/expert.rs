@@ -85,7 +85,19 @@ pub fn plan(assets: &SimAssets, instance: &TaskInstance, control_hz: f64) -> Res
                 inner_radius,
             },
             _,
-        ) => cup(&mut p, &grasp, bowl, *rim_height, *inner_radius)?,
+        ) => {
+            // A few pour heights and lip positions, first that works.
+            let mark = p.mark();
+            let mut result = Err(p.fail("pour", "no variant"));
+            for (height, offset) in [(0.18, 0.35), (0.23, 0.35), (0.14, 0.2), (0.28, 0.5)] {
+                result = cup(&mut p, &grasp, bowl, *rim_height, *inner_radius, height, offset);
+                if result.is_ok() {
+                    break;
+                }
+                p.restore(mark);
+            }
+            result?
+        }
         (
             Layout::Brush {
                 region,
@@ -97,12 +109,7 @@ pub fn plan(assets: &SimAssets, instance: &TaskInstance, control_hz: f64) -> Res
         ) => brush(&mut p, &grasp, region, sweep, half, *line)?,
         (Layout::Screwdriver { head }, _) => screwdriver(&mut p, &grasp, head)?,
         (Layout::Knife { world_from_block, size }, _) => knife(&mut p, &grasp, world_from_block, size)?,
-        (
-            Layout::Spoon {
-                container, surface, ..
-            },
-            _,
-        ) => spoon(&mut p, &grasp, container, *surface)?,
+        (Layout::Spoon { container, surface, .. }, _) => spoon(&mut p, &grasp, container, *surface)?,
     }
     Ok(Plan {
         steps: p.steps,
@@ -175,6 +182,9 @@ struct Planner<'a> {
     allowed_tool_contact: Vec<String>,
     /// Whether paths must end at rest (false for a strike, which the nail stops).
     end_at_rest: bool,
+    /// Carry the held tool in Cartesian space only, keeping its orientation on the geodesic
+    /// (the cup, which must not tilt while carried).
+    keep_upright: bool,
 }
 
 impl<'a> Planner<'a> {
@@ -214,6 +224,7 @@ impl<'a> Planner<'a> {
             tool_pose: instance.world_from_tool,
             allowed_tool_contact: Vec::new(),
             end_at_rest: true,
+            keep_upright: instance.task == TaskKind::Cup,
         }
     }
 
@@ -273,8 +284,7 @@ impl<'a> Planner<'a> {
                     continue;
                 }
                 let po = crate::collision::convert::pose_to_parry(pose);
-                if let Ok(Some(c)) =
-                    parry3d::query::contact(&pt, self.tool.shape.as_ref(), &po, shape.as_ref(), 0.0)
+                if let Ok(Some(c)) = parry3d::query::contact(&pt, self.tool.shape.as_ref(), &po, shape.as_ref(), 0.0)
                     && -(c.dist as f64) > 0.0005
                 {
                     return Err(self.fail(phase, format!("the tool enters {name} ({:.1} mm)", -c.dist * 1e3)));
@@ -337,8 +347,8 @@ impl<'a> Planner<'a> {
                     .ik
                     .solve_nearest(&target, &q)
                     .map_err(|e| self.fail(phase, format!("IK at step {k}/{n}: {e}")))?;
-                for i in 0..6 {
-                    let speed = (solution.q[i] - q[i]).abs() * self.rate / limits.get(i).map_or(2.0, |l| l.velocity);
+                for (i, (new, old)) in solution.q.iter().zip(&q).enumerate() {
+                    let speed = (new - old).abs() * self.rate / limits.get(i).map_or(2.0, |l| l.velocity);
                     fastest = fastest.max(speed);
                 }
                 q = solution.q;
@@ -423,7 +433,8 @@ impl<'a> Planner<'a> {
             let mark = self.mark();
             let moved = self
                 .joint_to_configuration(phase, candidate.q, 0.5)
-                .and_then(|()| self.cartesian_to(phase, &[*goal], 0.25));
+                .and_then(|()| self.cartesian_to(phase, &[*goal], 0.25))
+                .and_then(|()| self.check_upright(phase, mark.steps));
             match moved {
                 Ok(()) => return Ok(()),
                 Err(e) => {
@@ -432,7 +443,36 @@ impl<'a> Planner<'a> {
                 }
             }
         }
+        if self.keep_upright {
+            // No branch carries it level in joint space: stay on this one, in Cartesian space.
+            let mark = self.mark();
+            match self.cartesian_to(phase, &[via, *goal], 0.25) {
+                Ok(()) => return Ok(()),
+                Err(e) => {
+                    self.restore(mark);
+                    last = e;
+                }
+            }
+        }
         Err(last)
+    }
+
+    /// With [`Planner::keep_upright`], fails when a step from `from` on tilts the held tool
+    /// more than 20° from its upright pose.
+    fn check_upright(&self, phase: &str, from: usize) -> Result<(), SimError> {
+        if !self.keep_upright || self.held.is_none() {
+            return Ok(());
+        }
+        for step in self.steps.iter().skip(from) {
+            let up = step.tool.transform_vector(&Vector3::z());
+            if up.z < 20f64.to_radians().cos() {
+                return Err(self.fail(
+                    phase,
+                    format!("the tool tilts {:.0}°", up.z.clamp(-1.0, 1.0).acos().to_degrees()),
+                ));
+            }
+        }
+        Ok(())
     }
 
     /// Collision check of arm angles `q` with the held tool where they put it.
@@ -464,12 +504,19 @@ impl<'a> Planner<'a> {
     }
 
     /// Joint-space move to `target` with quintic timing, its duration set by the slowest joint.
-    fn joint_to_configuration(&mut self, phase: &'static str, target: [f64; 6], speed_fraction: f64) -> Result<(), SimError> {
+    fn joint_to_configuration(
+        &mut self,
+        phase: &'static str,
+        target: [f64; 6],
+        speed_fraction: f64,
+    ) -> Result<(), SimError> {
         let start_time = self.time();
         let start = self.q;
         let limits = self.assets.model.dof_limits();
         let duration = (0..6)
-            .map(|i| 1.875 * (target[i] - start[i]).abs() / (limits.get(i).map_or(2.0, |l| l.velocity) * speed_fraction))
+            .map(|i| {
+                1.875 * (target[i] - start[i]).abs() / (limits.get(i).map_or(2.0, |l| l.velocity) * speed_fraction)
+            })
             .fold(0.4_f64, f64::max);
         let n = (duration * self.rate).ceil() as usize;
         for k in 1..=n {
@@ -492,7 +539,9 @@ impl<'a> Planner<'a> {
         let start = self.q;
         let limits = self.assets.model.dof_limits();
         let duration = (0..6)
-            .map(|i| 1.875 * (target[i] - start[i]).abs() / (limits.get(i).map_or(2.0, |l| l.velocity) * speed_fraction))
+            .map(|i| {
+                1.875 * (target[i] - start[i]).abs() / (limits.get(i).map_or(2.0, |l| l.velocity) * speed_fraction)
+            })
             .fold(0.4_f64, f64::max);
         let n = (duration * self.rate).ceil() as usize;
         for k in 1..=n {
@@ -594,7 +643,10 @@ impl<'a> Planner<'a> {
             };
             let mut deepest: Option<f64> = None;
             for fraction in [0.25, 0.5, 0.75, 1.0] {
-                let poses = self.assets.model.forward_kinematics(&self.full(&at.q, closed * fraction))?;
+                let poses = self
+                    .assets
+                    .model
+                    .forward_kinematics(&self.full(&at.q, closed * fraction))?;
                 for c in self.assets.collider.environment_collisions(&poses, &self.env) {
                     deepest = Some(deepest.map_or(c.depth, |d| d.max(c.depth)));
                 }
@@ -614,7 +666,11 @@ impl<'a> Planner<'a> {
         let approach = grasp.transform_vector(&Vector3::z());
         let offset = |p: &Pose, v: Vector3<f64>| Pose::from_parts(p.translation() + v, p.rotation());
         let pre = offset(&grasp, -approach * 0.1);
-        let pre_width = if task == TaskKind::Cup { 0.035 } else { (width + 0.05).min(OPEN) };
+        let pre_width = if task == TaskKind::Cup {
+            0.035
+        } else {
+            (width + 0.05).min(OPEN)
+        };
         self.gripper_command = pre_width;
         self.joint_to("approach", &pre, 0.6)?;
         self.cartesian_to("descend", &[grasp], 0.15)?;
@@ -661,14 +717,16 @@ fn hammer(p: &mut Planner<'_>, grasp: &Grasp, nail: &Point3<f64>) -> Result<(), 
     let tool_rotation = frame(t, up.cross(&t), up, Vector3::zeros());
     let tool_at = |face: Point3<f64>| {
         let world_from_tool = Pose::from_parts(Vector3::zeros(), tool_rotation.rotation());
-        let face_in_world = world_from_tool.transform_point(&Point3::from(
-            p.tool.tool_from_function.translation(),
-        ));
+        let face_in_world = world_from_tool.transform_point(&Point3::from(p.tool.tool_from_function.translation()));
         Pose::from_parts(face.coords - face_in_world.coords, tool_rotation.rotation())
     };
     let raised = tool_at(nail + up * 0.12);
     let struck = tool_at(*nail);
-    p.transfer("to_nail", &(raised * grasp.tool_from_tcp), &[struck * grasp.tool_from_tcp])?;
+    p.transfer(
+        "to_nail",
+        &(raised * grasp.tool_from_tcp),
+        &[struck * grasp.tool_from_tcp],
+    )?;
     p.wait("aim", 0.2)?;
     // Strike: accelerate, then through the head at constant speed (the nail stops it).
     let depth = 0.12 + 0.02;
@@ -700,12 +758,20 @@ fn hammer(p: &mut Planner<'_>, grasp: &Grasp, nail: &Point3<f64>) -> Result<(), 
     p.wait("done", 0.3)
 }
 
-fn cup(p: &mut Planner<'_>, grasp: &Grasp, bowl: &Point3<f64>, rim: f64, inner: f64) -> Result<(), SimError> {
+fn cup(
+    p: &mut Planner<'_>,
+    grasp: &Grasp,
+    bowl: &Point3<f64>,
+    rim: f64,
+    inner: f64,
+    height: f64,
+    offset: f64,
+) -> Result<(), SimError> {
     let (r, t) = radial(bowl);
     let up = Vector3::z();
     // Pour lip towards the base: x_tool outward, so the cup tilts about the tangential axis
     // and the wrist stays in the arm's plane.
-    let lip = Point3::from(bowl.coords + r * (0.35 * inner) + up * (rim + 0.18));
+    let lip = Point3::from(bowl.coords + r * (offset * inner) + up * (rim + height));
     let function = p.tool.tool_from_function;
     let upright = |lip_at: Point3<f64>| {
         let rotation = frame(r, up.cross(&r), up, Vector3::zeros());
@@ -722,7 +788,9 @@ fn cup(p: &mut Planner<'_>, grasp: &Grasp, bowl: &Point3<f64>, rim: f64, inner: 
         turn * before
     };
     let angle = 115f64.to_radians();
-    let ahead: Vec<Pose> = (1..=6).map(|k| tilt(angle * k as f64 / 6.0) * grasp.tool_from_tcp).collect();
+    let ahead: Vec<Pose> = (1..=12)
+        .map(|k| tilt(angle * k as f64 / 12.0) * grasp.tool_from_tcp)
+        .collect();
     p.transfer("carry", &(before * grasp.tool_from_tcp), &ahead)?;
     p.tool_path("pour", &|s| tilt(s * angle), 1.6, &smooth)?;
     p.wait("pour", 0.9)?;
@@ -745,7 +813,10 @@ fn brush(
     let rotation = frame(x, up.cross(&x), up, Vector3::zeros());
     let function = p.tool.tool_from_function;
     let tool_at = |bristles: Point3<f64>| {
-        Pose::from_parts(bristles.coords - rotation.rotation() * function.translation(), rotation.rotation())
+        Pose::from_parts(
+            bristles.coords - rotation.rotation() * function.translation(),
+            rotation.rotation(),
+        )
     };
     let height = 0.004;
     let start = region - sweep * (half[0] + 0.07) + up * height;
@@ -753,7 +824,11 @@ fn brush(
     let above = tool_at(start + up * 0.06);
     let down = tool_at(start);
     let stroke = tool_at(end);
-    p.transfer("to_debris", &(above * grasp.tool_from_tcp), &[down * grasp.tool_from_tcp, stroke * grasp.tool_from_tcp])?;
+    p.transfer(
+        "to_debris",
+        &(above * grasp.tool_from_tcp),
+        &[down * grasp.tool_from_tcp, stroke * grasp.tool_from_tcp],
+    )?;
     let here = p.tool_pose;
     p.tool_path("lower", &|s| here.interpolate(&down, s), 0.6, &smooth)?;
     let length = (end - start).norm();
@@ -774,7 +849,10 @@ fn screwdriver(p: &mut Planner<'_>, grasp: &Grasp, head: &Point3<f64>) -> Result
         let z = nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(down), twist) * z0;
         let x = down;
         let rotation = frame(x, z.cross(&x), z, Vector3::zeros());
-        Pose::from_parts(tip.coords - rotation.rotation() * function.translation(), rotation.rotation())
+        Pose::from_parts(
+            tip.coords - rotation.rotation() * function.translation(),
+            rotation.rotation(),
+        )
     };
     let engaged = head + Vector3::z() * 0.0015;
     let start_twist = -turn_total / 2.0;
@@ -812,12 +890,18 @@ fn knife(p: &mut Planner<'_>, grasp: &Grasp, world_from_block: &Pose, size: &[f6
     // so the edge's inner part crosses the whole block.
     let edge_at = |height: f64, along: f64| {
         let origin = centre + x * along + up * height;
-        Pose::from_parts(origin.coords - rotation.rotation() * function.translation(), rotation.rotation())
+        Pose::from_parts(
+            origin.coords - rotation.rotation() * function.translation(),
+            rotation.rotation(),
+        )
     };
     let top = size[2];
     let bottom = 0.1 * size[2];
     let above = edge_at(top + 0.05, 0.0);
-    let ahead = [edge_at(top + 0.01, 0.0) * grasp.tool_from_tcp, edge_at(bottom, 0.0) * grasp.tool_from_tcp];
+    let ahead = [
+        edge_at(top + 0.01, 0.0) * grasp.tool_from_tcp,
+        edge_at(bottom, 0.0) * grasp.tool_from_tcp,
+    ];
     p.transfer("to_block", &(above * grasp.tool_from_tcp), &ahead)?;
     let over = edge_at(top + 0.01, 0.0);
     let here = p.tool_pose;
@@ -846,7 +930,10 @@ fn spoon(p: &mut Planner<'_>, grasp: &Grasp, container: &Point3<f64>, surface: f
     let tool_at = |at: Point3<f64>, pitch: f64| {
         let level = frame(r, up.cross(&r), up, Vector3::zeros());
         let rotation = Pose::from_axis_angle(&t, pitch) * level;
-        Pose::from_parts(at.coords - rotation.rotation() * function.translation(), rotation.rotation())
+        Pose::from_parts(
+            at.coords - rotation.rotation() * function.translation(),
+            rotation.rotation(),
+        )
     };
     let pitch = 40f64.to_radians();
     let entry = container + r * 0.03 + up * (surface + 0.05);

@@ -176,10 +176,13 @@ impl ReplayPolicy {
                 } = record?
                 {
                     let joint_targets: [f64; 6] =
-                        joint_targets.get(..6).and_then(|s| s.try_into().ok()).ok_or_else(|| SimError::Policy {
-                            policy: "replay".into(),
-                            message: format!("{}: an action has fewer than 6 joint targets", path.display()),
-                        })?;
+                        joint_targets
+                            .get(..6)
+                            .and_then(|s| s.try_into().ok())
+                            .ok_or_else(|| SimError::Policy {
+                                policy: "replay".into(),
+                                message: format!("{}: an action has fewer than 6 joint targets", path.display()),
+                            })?;
                     actions.push(Action { joint_targets, gripper });
                 }
             }

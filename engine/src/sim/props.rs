@@ -70,7 +70,12 @@ impl Prop {
         let mut mesh = TriMesh::default();
         let mut pieces = Vec::new();
         for (primitive, prop_from_part) in parts {
-            mesh.append(&primitive.mesh().map_err(|e| bad(e.to_string()))?.transformed(prop_from_part));
+            mesh.append(
+                &primitive
+                    .mesh()
+                    .map_err(|e| bad(e.to_string()))?
+                    .transformed(prop_from_part),
+            );
             if behaviour != PropBehaviour::Marker {
                 for (k, piece) in primitive
                     .convex_pieces()

@@ -383,8 +383,9 @@ impl TaskInstance {
         };
         let p = polar(r, a, 0.0);
         let yaw = outward_yaw(&p) + f64::to_radians(yaw_offset);
-        let world_from_tool =
-            Pose::from_translation(p.x, p.y, 0.0) * Pose::from_axis_angle(&Vector3::z(), yaw) * tool.table_from_tool_rest;
+        let world_from_tool = Pose::from_translation(p.x, p.y, 0.0)
+            * Pose::from_axis_angle(&Vector3::z(), yaw)
+            * tool.table_from_tool_rest;
         let mut jitter = |range: f64| rng.random_range(-range..range);
         let (props, particles, pusher, layout) = match task {
             TaskKind::Hammer => hammer_props(polar(0.68 + jitter(0.04), 14.0 + jitter(6.0), 0.0))?,
@@ -441,7 +442,12 @@ fn hammer_props(base: Point3<f64>) -> Result<Props, SimError> {
     let block = Prop::from_primitives(
         "nail_block",
         PropBehaviour::Rigid,
-        &[(Primitive::Box { size: [0.12, 0.12, block_h] }, Pose::from_translation(0.0, 0.0, block_h / 2.0))],
+        &[(
+            Primitive::Box {
+                size: [0.12, 0.12, block_h],
+            },
+            Pose::from_translation(0.0, 0.0, block_h / 2.0),
+        )],
         at(&base, 0.0),
         colours::WOOD,
     )?;
@@ -449,8 +455,14 @@ fn hammer_props(base: Point3<f64>) -> Result<Props, SimError> {
         "nail",
         PropBehaviour::Rigid,
         &[
-            (cylinder(0.0016, protrude), Pose::from_translation(0.0, 0.0, block_h + protrude / 2.0)),
-            (cylinder(0.0055, head_h), Pose::from_translation(0.0, 0.0, block_h + protrude + head_h / 2.0)),
+            (
+                cylinder(0.0016, protrude),
+                Pose::from_translation(0.0, 0.0, block_h + protrude / 2.0),
+            ),
+            (
+                cylinder(0.0055, head_h),
+                Pose::from_translation(0.0, 0.0, block_h + protrude + head_h / 2.0),
+            ),
         ],
         at(&base, 0.0),
         colours::STEEL,
@@ -493,7 +505,12 @@ fn brush_props(region: Point3<f64>, seeds: &[[f64; 2]]) -> Result<Props, SimErro
     let tape = Prop::from_primitives(
         "line",
         PropBehaviour::Marker,
-        &[(Primitive::Box { size: [0.2, 0.012, 0.001] }, Pose::from_translation(0.0, 0.0, 0.0005))],
+        &[(
+            Primitive::Box {
+                size: [0.2, 0.012, 0.001],
+            },
+            Pose::from_translation(0.0, 0.0, 0.0005),
+        )],
         Pose::from_translation(region.x, region.y + line, 0.0),
         colours::LINE,
     )?;
@@ -521,14 +538,22 @@ fn screw_props(base: Point3<f64>) -> Result<Props, SimError> {
     let block = Prop::from_primitives(
         "screw_block",
         PropBehaviour::Rigid,
-        &[(Primitive::Box { size: [0.1, 0.1, block_h] }, Pose::from_translation(0.0, 0.0, block_h / 2.0))],
+        &[(
+            Primitive::Box {
+                size: [0.1, 0.1, block_h],
+            },
+            Pose::from_translation(0.0, 0.0, block_h / 2.0),
+        )],
         at(&base, 0.0),
         colours::WOOD,
     )?;
     let screw = Prop::from_primitives(
         "screw",
         PropBehaviour::Rigid,
-        &[(cylinder(0.0045, head_h), Pose::from_translation(0.0, 0.0, block_h + head_h / 2.0))],
+        &[(
+            cylinder(0.0045, head_h),
+            Pose::from_translation(0.0, 0.0, block_h + head_h / 2.0),
+        )],
         at(&base, 0.0),
         colours::STEEL,
     )?;
@@ -565,7 +590,12 @@ fn knife_props(base: Point3<f64>, yaw_jitter_deg: f64) -> Result<Props, SimError
         world_from_block,
         colours::FOOD,
     )?;
-    Ok((vec![stand, block], Vec::new(), None, Layout::Knife { world_from_block, size }))
+    Ok((
+        vec![stand, block],
+        Vec::new(),
+        None,
+        Layout::Knife { world_from_block, size },
+    ))
 }
 
 fn spoon_props(base: Point3<f64>) -> Result<Props, SimError> {
@@ -922,8 +952,7 @@ impl TaskMonitor {
                 if inside && origin.z < surface - 0.005 {
                     *dipped = true;
                     *hold = 0.0;
-                } else if *dipped && origin.z > surface + 0.02 && angle_deg(&z_f, &up) <= th.spoon.facing_up_max_deg
-                {
+                } else if *dipped && origin.z > surface + 0.02 && angle_deg(&z_f, &up) <= th.spoon.facing_up_max_deg {
                     *hold += s.dt;
                 } else {
                     *hold = 0.0;
@@ -954,7 +983,11 @@ impl TaskMonitor {
                             offset * 1e3
                         ),
                     },
-                    values: vec![v("impact_speed", speed), v("face_angle_deg", angle), v("face_offset", offset)],
+                    values: vec![
+                        v("impact_speed", speed),
+                        v("face_angle_deg", angle),
+                        v("face_offset", offset),
+                    ],
                 }
             }
             MonitorState::Cup {
@@ -984,11 +1017,7 @@ impl TaskMonitor {
                 violated,
                 swept,
             } => {
-                let fraction = if *total == 0 {
-                    0.0
-                } else {
-                    *past as f64 / *total as f64
-                };
+                let fraction = if *total == 0 { 0.0 } else { *past as f64 / *total as f64 };
                 TaskStatus {
                     success: fraction >= th.brush.pushed_fraction_min && *swept && !*violated,
                     failed: *violated,
@@ -1016,7 +1045,11 @@ impl TaskMonitor {
                     "turned {turned:.0}° engaged (tip within {:.1} mm, axis within {best_axis:.1}° at best)",
                     best_tip * 1e3
                 ),
-                values: vec![v("turned_deg", *turned), v("tip_distance", *best_tip), v("axis_deg", *best_axis)],
+                values: vec![
+                    v("turned_deg", *turned),
+                    v("tip_distance", *best_tip),
+                    v("axis_deg", *best_axis),
+                ],
             },
             MonitorState::Knife { depth, success } => TaskStatus {
                 success: *success,

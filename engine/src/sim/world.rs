@@ -621,6 +621,21 @@ impl World {
         }
     }
 
+    /// Makes the held tool slip in the hand by `rotation` about the grasp centre (in the TCP
+    /// frame): its offset becomes `rotation · tcp_from_tool` at once (fault injection, and the
+    /// perturbed trajectories the success tests are checked against). Returns whether a tool
+    /// was held.
+    pub fn slip(&mut self, rotation: &Pose) -> bool {
+        if let ToolState::Held { tcp_from_tool } = self.tool_state {
+            let tcp_from_tool = *rotation * tcp_from_tool;
+            self.tool_state = ToolState::Held { tcp_from_tool };
+            self.tool_pose = self.assets.ik.forward_kinematics(&self.q) * tcp_from_tool;
+            true
+        } else {
+            false
+        }
+    }
+
     /// Link poses for arm angles `q` at the current finger angle.
     fn link_poses(&self, q: &[f64; 6]) -> Result<crate::robot::LinkPoses, SimError> {
         Ok(self
@@ -631,7 +646,12 @@ impl World {
 
     /// Applies one action for one control period (several physics substeps).
     pub fn step(&mut self, action: &Action) -> Result<(), SimError> {
-        if action.joint_targets.iter().chain([&action.gripper]).any(|v| !v.is_finite()) {
+        if action
+            .joint_targets
+            .iter()
+            .chain([&action.gripper])
+            .any(|v| !v.is_finite())
+        {
             return Err(SimError::BadAction(format!("non-finite value in {action:?}")));
         }
         self.previous_target = self.target;
@@ -753,7 +773,9 @@ impl World {
         self.push_particles(&tool_before);
         self.time = t_next;
         self.counters.substeps += 1;
-        let name = blocked_by.and_then(|i| self.tool_obstacles.get(i)).map(|o| o.0.as_str());
+        let name = blocked_by
+            .and_then(|i| self.tool_obstacles.get(i))
+            .map(|o| o.0.as_str());
         self.monitor.observe(&Substep {
             t: self.time,
             dt,

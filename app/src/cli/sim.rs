@@ -1,0 +1,314 @@
+//! `p2pt sim collect|human` and `p2pt eval`: robot demonstrations, synthetic human clips and
+//! closed-loop evaluation in the simulator.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use anyhow::anyhow;
+use clap::{Args, Subcommand};
+
+use p2pt_engine::sim::collect::{CollectConfig, CollectReport, RecordOptions, collect};
+use p2pt_engine::sim::eval::{EvalConfig, EvalReport, RolloutOptions, evaluate};
+use p2pt_engine::sim::human::{self, HumanClipConfig};
+use p2pt_engine::sim::policy::{PolicySpec, parse_tasks};
+use p2pt_engine::sim::world::default_cameras;
+use p2pt_engine::sim::{SimAssets, SimConfig, SimError, TaskKind, Thresholds};
+use p2pt_engine::tool::ToolLibrary;
+
+use super::output::{Failure, bad_input, other, print_json};
+use super::progress::TerminalProgress;
+
+/// `p2pt sim …`.
+#[derive(Debug, Subcommand)]
+pub enum SimCommand {
+    /// Record scripted-expert robot demonstrations of a task as episodes.
+    Collect(CollectArgs),
+    /// Generate synthetic human demonstration clips (the Stage-1 corpus).
+    Human(HumanArgs),
+}
+
+/// Arguments of `sim collect`.
+#[derive(Debug, Args)]
+pub struct CollectArgs {
+    /// Task: hammer, cup, brush, screwdriver, knife or spoon.
+    #[arg(long)]
+    pub task: String,
+    /// Number of episodes.
+    #[arg(long, default_value_t = 10)]
+    pub episodes: usize,
+    /// Output folder.
+    #[arg(short, long)]
+    pub out: PathBuf,
+    /// First seed (episode k uses seed + k).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Camera resolution WIDTHxHEIGHT (D435 intrinsics scaled).
+    #[arg(long, default_value = "320x240")]
+    pub size: String,
+    /// Do not render or store camera views (states and actions only).
+    #[arg(long)]
+    pub no_images: bool,
+    /// Keep episodes whose success test failed instead of dropping them.
+    #[arg(long)]
+    pub keep_failures: bool,
+    /// Success thresholds (default: assets/configs/tasks.toml).
+    #[arg(long)]
+    pub thresholds: Option<PathBuf>,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Arguments of `sim human`.
+#[derive(Debug, Args)]
+pub struct HumanArgs {
+    /// Number of clips (split over the categories like the paper's corpus).
+    #[arg(long, default_value_t = 20)]
+    pub clips: usize,
+    /// Output folder.
+    #[arg(short, long)]
+    pub out: PathBuf,
+    /// Corpus seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Image resolution WIDTHxHEIGHT.
+    #[arg(long, default_value = "320x240")]
+    pub size: String,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Arguments of `eval`.
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    /// Policy: `expert` or `replay:<folder of demonstrations>`.
+    #[arg(long, default_value = "expert")]
+    pub policy: String,
+    /// Tasks: `all` or a comma-separated list.
+    #[arg(long, default_value = "all")]
+    pub task: String,
+    /// Trials per task.
+    #[arg(long, default_value_t = 50)]
+    pub trials: usize,
+    /// Evaluation seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output folder: the report (eval.json, eval.md) and the saved trials.
+    #[arg(short, long, default_value = "recordings/eval")]
+    pub out: PathBuf,
+    /// Trials per task saved as episodes (.mcap and .rrd).
+    #[arg(long, default_value_t = 1)]
+    pub save: usize,
+    /// Success thresholds (default: assets/configs/tasks.toml).
+    #[arg(long)]
+    pub thresholds: Option<PathBuf>,
+    /// Longest trial (simulated seconds).
+    #[arg(long, default_value_t = 40.0)]
+    pub max_seconds: f64,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn sim_error(e: SimError) -> Failure {
+    match e {
+        SimError::Config { .. }
+        | SimError::Thresholds { .. }
+        | SimError::UnknownTask(_)
+        | SimError::UnknownTool(_)
+        | SimError::Policy { .. } => bad_input(e),
+        e => other(e),
+    }
+}
+
+/// Parses `WIDTHxHEIGHT`.
+pub fn parse_size(text: &str) -> Result<(u32, u32), Failure> {
+    let bad = || bad_input(anyhow!("--size '{text}': expected WIDTHxHEIGHT, e.g. 640x480"));
+    let (w, h) = text.split_once(['x', 'X']).ok_or_else(bad)?;
+    let w: u32 = w.trim().parse().map_err(|_| bad())?;
+    let h: u32 = h.trim().parse().map_err(|_| bad())?;
+    if w == 0 || h == 0 || w > 4096 || h > 4096 {
+        return Err(bad());
+    }
+    Ok((w, h))
+}
+
+fn thresholds(path: Option<&Path>) -> Result<Thresholds, Failure> {
+    match path {
+        Some(p) => Thresholds::from_file(p).map_err(sim_error),
+        None => {
+            let shipped = p2pt_engine::assets::asset_path("configs/tasks.toml");
+            if shipped.is_file() {
+                Thresholds::from_file(&shipped).map_err(sim_error)
+            } else {
+                Thresholds::shipped().map_err(sim_error)
+            }
+        }
+    }
+}
+
+fn assets() -> Result<Arc<SimAssets>, Failure> {
+    SimAssets::load().map_err(other)
+}
+
+/// Runs a `sim` subcommand.
+pub fn run(command: SimCommand, quiet: bool) -> Result<(), Failure> {
+    match command {
+        SimCommand::Collect(args) => run_collect(args, quiet),
+        SimCommand::Human(args) => run_human(args, quiet),
+    }
+}
+
+fn run_collect(args: CollectArgs, quiet: bool) -> Result<(), Failure> {
+    let report = collect_report(&args, quiet)?;
+    if args.json {
+        return print_json(&report);
+    }
+    println!(
+        "{}: {} of {} expert demonstrations succeeded; {} episodes in {}",
+        report.task,
+        report.succeeded,
+        report.attempted,
+        report.files.len(),
+        args.out.display()
+    );
+    println!(
+        "  {:.1} s simulated in {:.1} s wall ({:.1}x real time)",
+        report.sim_seconds,
+        report.wall_seconds,
+        report.sim_seconds / report.wall_seconds.max(1e-9)
+    );
+    for (seed, why) in &report.failures {
+        println!("  seed {seed}: {why}");
+    }
+    Ok(())
+}
+
+/// Runs `sim collect` and returns its report.
+pub fn collect_report(args: &CollectArgs, quiet: bool) -> Result<CollectReport, Failure> {
+    let task: TaskKind = args.task.parse().map_err(sim_error)?;
+    let (width, height) = parse_size(&args.size)?;
+    let config = CollectConfig {
+        task,
+        episodes: args.episodes,
+        seed: args.seed,
+        sim: SimConfig {
+            cameras: if args.no_images {
+                Vec::new()
+            } else {
+                default_cameras(width, height)
+            },
+            ..SimConfig::default()
+        },
+        thresholds: thresholds(args.thresholds.as_deref())?,
+        record: RecordOptions {
+            images: !args.no_images,
+            ..RecordOptions::default()
+        },
+        keep_failures: args.keep_failures,
+    };
+    let progress = TerminalProgress::new(quiet || args.json);
+    collect(&assets()?, &config, &args.out, &progress).map_err(sim_error)
+}
+
+fn run_human(args: HumanArgs, quiet: bool) -> Result<(), Failure> {
+    let report = human_report(&args, quiet)?;
+    if args.json {
+        return print_json(&report);
+    }
+    println!(
+        "{} human clips in {} ({} frames, {:.1} s of footage, {} egocentric)",
+        report.files.len(),
+        args.out.display(),
+        report.frames,
+        report.seconds,
+        report.egocentric
+    );
+    for (category, count) in report.per_category.iter().filter(|(_, n)| *n > 0) {
+        println!("  {category:<12} {count}");
+    }
+    Ok(())
+}
+
+/// Runs `sim human` and returns its report.
+pub fn human_report(args: &HumanArgs, quiet: bool) -> Result<human::CorpusReport, Failure> {
+    let (width, height) = parse_size(&args.size)?;
+    let config = HumanClipConfig {
+        width,
+        height,
+        ..HumanClipConfig::default()
+    };
+    let library = ToolLibrary::try_builtin().map_err(other)?;
+    let progress = TerminalProgress::new(quiet || args.json);
+    human::generate_corpus(&library, args.clips, args.seed, &config, &args.out, &progress).map_err(|e| match e {
+        human::HumanError::Config { .. } | human::HumanError::Exists { .. } => bad_input(e),
+        e => other(e),
+    })
+}
+
+/// Runs `eval`.
+pub fn run_eval(args: EvalArgs, quiet: bool) -> Result<(), Failure> {
+    let report = eval_report(&args, quiet)?;
+    if args.json {
+        return print_json(&report);
+    }
+    print!("{}", report.table());
+    println!("report: {}", args.out.join("eval.json").display());
+    for t in report.trials.iter().filter(|t| t.episode.is_some()) {
+        if let Some(path) = &t.episode {
+            println!(
+                "  {} seed {} ({}): {}",
+                t.task,
+                t.seed,
+                if t.success { "success" } else { "failure" },
+                path.display()
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Runs an evaluation as `eval` does and writes its report and saved trials.
+pub fn eval_report(args: &EvalArgs, quiet: bool) -> Result<EvalReport, Failure> {
+    let spec: PolicySpec = args.policy.parse().map_err(sim_error)?;
+    let tasks = parse_tasks(&args.task).map_err(sim_error)?;
+    if args.trials == 0 {
+        return Err(bad_input(anyhow!("--trials must be at least 1")));
+    }
+    if !(args.max_seconds.is_finite() && args.max_seconds > 0.0) {
+        return Err(bad_input(anyhow!(
+            "--max-seconds must be positive, got {}",
+            args.max_seconds
+        )));
+    }
+    let assets = assets()?;
+    let sim = SimConfig {
+        cameras: default_cameras(320, 240),
+        ..SimConfig::default()
+    };
+    let factory = spec.factory(&assets, sim.control_hz).map_err(sim_error)?;
+    let config = EvalConfig {
+        tasks,
+        trials: args.trials,
+        seed: args.seed,
+        sim,
+        thresholds: thresholds(args.thresholds.as_deref())?,
+        rollout: RolloutOptions {
+            max_seconds: args.max_seconds,
+            ..RolloutOptions::default()
+        },
+        save_trials: args.save,
+        save_dir: Some(args.out.join("episodes")),
+    };
+    let progress = TerminalProgress::new(quiet || args.json);
+    let report = evaluate(&assets, &factory, &config, &progress).map_err(sim_error)?;
+    report.write_json(&args.out.join("eval.json")).map_err(other)?;
+    std::fs::write(args.out.join("eval.md"), report.table()).map_err(other)?;
+    for t in &report.trials {
+        if let Some(path) = &t.episode {
+            crate::rerun_log::log_path(path, Some(&path.with_extension("rrd")), None).map_err(other)?;
+        }
+    }
+    Ok(report)
+}
