@@ -20,8 +20,8 @@
 //! | `world/frames/<frame>` | `Transform3D` + axes of any other `/tf` child frame | per transform |
 //! | `world/tool` | `Transform3D` `world_from_tool`, axes | per tool pose |
 //! | `world/tool/mesh` | `Mesh3D` of the episode's tool | static |
-//! | `world/tool_ground_truth` | `Transform3D` + axes of the simulator's ground truth | per ground-truth pose |
-//! | `world/tool_trajectory/<k>` | `LineStrips3D`: the tool's path so far, in pieces of 256 points | per tool pose |
+//! | `world/tool_ground_truth` | `Transform3D` + axes of the simulator's ground truth (with the tool's mesh under it when the episode has no tracked pose, as simulated ones) | per ground-truth pose |
+//! | `world/tool_trajectory/<k>` | `LineStrips3D`: the tool's path so far (the tracked pose, else the ground truth), in pieces of 256 points | per tool pose |
 //! | `world/predicted` | `LineStrips3D` through the predicted tool positions | per prediction |
 //! | `world/predicted/axes` | `Arrows3D`: x/y/z axes (2 cm) of each predicted pose | per prediction |
 //! | `world/action_chunk` | `LineStrips3D`: the TCP path of the chunk's joint targets (FK) | per action chunk |
@@ -403,7 +403,12 @@ pub fn log_episode(
             log.log_static(entity(&["world", "robot", &link]), &mesh)?;
         }
     }
-    if has(p2pt_engine::episode::topics::TOOL_POSE) {
+    // Simulated episodes carry only the ground truth: the tool mesh and trajectory follow it.
+    let tracked = has(p2pt_engine::episode::topics::TOOL_POSE);
+    let ground_truth_only = !tracked && has(p2pt_engine::episode::topics::TOOL_POSE_GROUND_TRUTH);
+    state.ground_truth_drives_tool = ground_truth_only;
+    let tool_entity = if tracked { "tool" } else { "tool_ground_truth" };
+    if tracked || ground_truth_only {
         match tools.get(meta.tool) {
             Some(tool) => {
                 let mesh = shaded_mesh(&tool.mesh, None).with_albedo_factor(rerun::Rgba32::from_unmultiplied_rgba(
@@ -412,7 +417,7 @@ pub fn log_episode(
                     TOOL_RGBA[2],
                     TOOL_RGBA[3],
                 ));
-                log.log_static(entity(&["world", "tool", "mesh"]), &mesh)?;
+                log.log_static(entity(&["world", tool_entity, "mesh"]), &mesh)?;
             }
             None => tracing::warn!(tool = %meta.tool, "no mesh for the episode's tool; logging its poses only"),
         }
@@ -509,6 +514,8 @@ struct EpisodeState<'m> {
     framed: HashSet<String>,
     /// Warnings given once.
     warned: HashSet<String>,
+    /// No tracked pose in the episode: the ground truth carries the tool mesh and trajectory.
+    ground_truth_drives_tool: bool,
 }
 
 impl<'m> EpisodeState<'m> {
@@ -533,6 +540,7 @@ impl<'m> EpisodeState<'m> {
             trajectory_piece: 0,
             framed: HashSet::new(),
             warned: HashSet::new(),
+            ground_truth_drives_tool: false,
         }
     }
 
@@ -658,6 +666,9 @@ fn log_record(log: &mut Logger<'_>, state: &mut EpisodeState<'_>, record: Record
             let world_from_tool = world_from_frame * frame_from_tool;
             if ground_truth {
                 log.log(entity(&["world", "tool_ground_truth"]), &transform(&world_from_tool))?;
+                if state.ground_truth_drives_tool {
+                    log_trajectory(log, state, position(&world_from_tool))?;
+                }
                 return Ok(());
             }
             log.log(entity(&["world", "tool"]), &transform(&world_from_tool))?;

@@ -136,7 +136,8 @@ pub fn parse_size(text: &str) -> Result<(u32, u32), Failure> {
 
 fn thresholds(path: Option<&Path>) -> Result<Thresholds, Failure> {
     match path {
-        Some(p) => Thresholds::from_file(p).map_err(sim_error),
+        // Whatever is wrong with the user's file is bad input, unreadable included.
+        Some(p) => Thresholds::from_file(p).map_err(bad_input),
         None => {
             let shipped = p2pt_engine::assets::asset_path("configs/tasks.toml");
             if shipped.is_file() {
@@ -287,7 +288,8 @@ pub fn eval_report(args: &EvalArgs, quiet: bool) -> Result<EvalReport, Failure> 
         cameras: default_cameras(320, 240),
         ..SimConfig::default()
     };
-    let factory = spec.factory(&assets, sim.control_hz).map_err(sim_error)?;
+    // The policy's own files (a folder of demonstrations) are the user's input.
+    let factory = spec.factory(&assets, sim.control_hz).map_err(bad_input)?;
     let config = EvalConfig {
         tasks,
         trials: args.trials,
