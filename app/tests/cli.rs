@@ -330,7 +330,17 @@ fn sim_collect_human_and_eval_write_what_they_report() {
     let dir = tempfile::tempdir().unwrap();
     let d = |name: &str| dir.path().join(name).to_str().unwrap().to_owned();
     let out = json(&[
-        "sim", "collect", "--task", "knife", "--episodes", "2", "--size", "64x48", "-o", &d("robot"), "--json",
+        "sim",
+        "collect",
+        "--task",
+        "knife",
+        "--episodes",
+        "2",
+        "--size",
+        "64x48",
+        "-o",
+        &d("robot"),
+        "--json",
     ]);
     assert_eq!(out["succeeded"], 2, "{out}");
     let files = out["files"].as_array().unwrap();
@@ -339,40 +349,104 @@ fn sim_collect_human_and_eval_write_what_they_report() {
     let info = json(&["info", "--json", &d("robot")]);
     assert_eq!(info["episodes"].as_array().map(Vec::len), Some(2), "{info}");
 
-    let out = json(&["sim", "human", "--clips", "3", "--size", "64x48", "-o", &d("human"), "--json"]);
+    let out = json(&[
+        "sim",
+        "human",
+        "--clips",
+        "3",
+        "--size",
+        "64x48",
+        "-o",
+        &d("human"),
+        "--json",
+    ]);
     assert_eq!(out["files"].as_array().unwrap().len(), 3, "{out}");
 
     let out = json(&[
-        "eval", "--task", "brush", "--trials", "2", "--save", "1", "-o", &d("eval"), "--json",
+        "eval",
+        "--task",
+        "brush",
+        "--trials",
+        "2",
+        "--save",
+        "1",
+        "-o",
+        &d("eval"),
+        "--json",
     ]);
     assert_eq!(out["tasks"][0]["successes"], 2, "{out}");
     assert!(out["execution_rate_hz"].as_f64().unwrap() > 0.0);
     assert!(dir.path().join("eval/eval.json").is_file());
-    assert!(std::fs::read_to_string(dir.path().join("eval/eval.md")).unwrap().contains("| expert |"));
-    let saved = out["trials"].as_array().unwrap().iter().filter_map(|t| t["episode"].as_str()).collect::<Vec<_>>();
+    assert!(
+        std::fs::read_to_string(dir.path().join("eval/eval.md"))
+            .unwrap()
+            .contains("| expert |")
+    );
+    let saved = out["trials"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|t| t["episode"].as_str())
+        .collect::<Vec<_>>();
     assert_eq!(saved.len(), 1);
     assert!(std::path::Path::new(saved[0]).with_extension("rrd").is_file());
 
     // The replay baseline on the demos just collected.
     let out = json(&[
-        "eval", "--policy", &format!("replay:{}", d("robot")), "--task", "knife", "--trials", "1", "--save", "0",
-        "-o", &d("eval_replay"), "--json",
+        "eval",
+        "--policy",
+        &format!("replay:{}", d("robot")),
+        "--task",
+        "knife",
+        "--trials",
+        "1",
+        "--save",
+        "0",
+        "-o",
+        &d("eval_replay"),
+        "--json",
     ]);
     assert_eq!(out["policy"], "replay", "{out}");
 
     // Bad input names what is wrong.
     bad_input(&["sim", "collect", "--task", "plough", "-o", &d("x")], "plough");
-    bad_input(&["sim", "collect", "--task", "cup", "--size", "0x0", "-o", &d("x")], "--size");
+    bad_input(
+        &["sim", "collect", "--task", "cup", "--size", "0x0", "-o", &d("x")],
+        "--size",
+    );
     bad_input(&["eval", "--policy", "oracle", "-o", &d("x")], "oracle");
-    bad_input(&["eval", "--policy", "replay:/nonexistent/demos", "-o", &d("x")], "/nonexistent/demos");
-    bad_input(&["eval", "--task", "hammer", "--thresholds", "/nonexistent/t.toml", "-o", &d("x")], "/nonexistent/t.toml");
+    bad_input(
+        &["eval", "--policy", "replay:/nonexistent/demos", "-o", &d("x")],
+        "/nonexistent/demos",
+    );
+    bad_input(
+        &[
+            "eval",
+            "--task",
+            "hammer",
+            "--thresholds",
+            "/nonexistent/t.toml",
+            "-o",
+            &d("x"),
+        ],
+        "/nonexistent/t.toml",
+    );
 }
 
 #[test]
 fn demo_collects_evaluates_and_writes_recordings() {
     let dir = tempfile::tempdir().unwrap();
     let out = json(&[
-        "demo", "--demos", "1", "--clips", "2", "--trials", "1", "--out", dir.path().to_str().unwrap(), "--json",
+        "demo",
+        "--demos",
+        "1",
+        "--clips",
+        "2",
+        "--trials",
+        "1",
+        "--out",
+        dir.path().to_str().unwrap(),
+        "--json",
     ]);
     assert_eq!(out["robot_demos"].as_array().unwrap().len(), 6, "{out}");
     assert_eq!(out["human_clips"].as_array().unwrap().len(), 2);

@@ -183,7 +183,8 @@ impl EpisodeRecorder {
     /// Writes the success test's values and closes the file.
     pub fn finish(self, t: f64, result: &TrialResult) -> Result<PathBuf, SimError> {
         let mut values = vec![("success".to_owned(), f64::from(u8::from(result.success)))];
-        values.extend(result.values.iter().cloned());
+        // Values not measured (e.g. the face angle before any strike) are NaN: left out.
+        values.extend(result.values.iter().filter(|(_, v)| v.is_finite()).cloned());
         self.writer.write(Record::Quality { t, values })?;
         self.writer.finish()?;
         Ok(self.path)
