@@ -3,7 +3,7 @@
 
 use nalgebra::{Point3, Vector3};
 
-use crate::gpu::LineVertex;
+use crate::gpu::{LineVertex, MeshVertex};
 
 /// Triangles (three vertices each) for the line renderer.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -86,6 +86,99 @@ impl LineBatch {
     }
 }
 
+/// Triangles of lit meshes for the mesh renderer, three vertices each (flat shading: every
+/// corner carries its face's normal).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct MeshBatch {
+    /// The vertices, three per triangle.
+    pub vertices: Vec<MeshVertex>,
+}
+
+impl MeshBatch {
+    /// An empty batch.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Adds a mesh (`positions` in its own frame, counter-clockwise `triangles` seen from
+    /// outside) placed by `world_from_mesh`, coloured `rgba`. Triangles with an index out of
+    /// range or no area are skipped; returns how many were added.
+    pub fn mesh(
+        &mut self,
+        positions: &[Point3<f64>],
+        triangles: &[[u32; 3]],
+        world_from_mesh: &nalgebra::Isometry3<f64>,
+        rgba: [f32; 4],
+    ) -> usize {
+        let mut added = 0;
+        for t in triangles {
+            let corner = |i: u32| positions.get(i as usize).map(|p| world_from_mesh * p);
+            let (Some(a), Some(b), Some(c)) = (corner(t[0]), corner(t[1]), corner(t[2])) else {
+                continue;
+            };
+            let Some(n) = (b - a).cross(&(c - a)).try_normalize(1e-18) else {
+                continue;
+            };
+            let normal = [n.x as f32, n.y as f32, n.z as f32];
+            for p in [a, b, c] {
+                self.vertices.push(MeshVertex {
+                    position: f32x3(&p),
+                    normal,
+                    colour: rgba,
+                });
+            }
+            added += 1;
+        }
+        added
+    }
+
+    /// Number of triangles.
+    pub fn triangles(&self) -> usize {
+        self.vertices.len() / 3
+    }
+}
+
+impl LineBatch {
+    /// A square ground grid on z = `height`, `half_extent` (m) either side of `centre`, lines
+    /// every `spacing` (m), `width` wide.
+    pub fn grid(&mut self, centre: &Point3<f64>, half_extent: f64, spacing: f64, width: f64, rgba: [f32; 4]) {
+        if !(spacing > 0.0 && half_extent > 0.0) {
+            return;
+        }
+        let n = (half_extent / spacing).floor() as i64;
+        let up = -Vector3::z();
+        for k in -n..=n {
+            let o = k as f64 * spacing;
+            let x0 = Point3::new(centre.x + o, centre.y - half_extent, centre.z);
+            let x1 = Point3::new(centre.x + o, centre.y + half_extent, centre.z);
+            let y0 = Point3::new(centre.x - half_extent, centre.y + o, centre.z);
+            let y1 = Point3::new(centre.x + half_extent, centre.y + o, centre.z);
+            self.polyline(&[x0, x1], width, &up, rgba, false);
+            self.polyline(&[y0, y1], width, &up, rgba, false);
+        }
+    }
+
+    /// A camera frustum: the optical centre joined to the four image corners at `depth` (m),
+    /// and the image rectangle. `corners_at_one_metre` are the image corners' points 1 m in
+    /// front of the eye (top left, top right, bottom right, bottom left), e.g. from the intrinsics.
+    pub fn frustum(
+        &mut self,
+        eye: &Point3<f64>,
+        corners_at_one_metre: [Point3<f64>; 4],
+        depth: f64,
+        width: f64,
+        view_dir: &Vector3<f64>,
+        rgba: [f32; 4],
+    ) {
+        let corners = corners_at_one_metre.map(|c| eye + (c - eye) * depth);
+        for c in &corners {
+            self.polyline(&[*eye, *c], width, view_dir, rgba, false);
+        }
+        let ring = [corners[0], corners[1], corners[2], corners[3], corners[0]];
+        self.polyline(&ring, width, view_dir, rgba, false);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -127,5 +220,53 @@ mod tests {
             &Vector3::new(1.0, 1.0, -1.0),
         );
         assert_eq!(axes.triangles(), 6);
+    }
+
+    #[test]
+    fn meshes_are_placed_with_face_normals_and_bad_triangles_are_skipped() {
+        let positions = [
+            Point3::new(0.0, 0.0, 0.0),
+            Point3::new(1.0, 0.0, 0.0),
+            Point3::new(0.0, 1.0, 0.0),
+        ];
+        let triangles = [[0, 1, 2], [0, 1, 7], [0, 0, 1]];
+        let pose = nalgebra::Isometry3::translation(0.0, 0.0, 2.0);
+        let mut batch = MeshBatch::new();
+        assert_eq!(batch.mesh(&positions, &triangles, &pose, [1.0; 4]), 1);
+        assert_eq!(batch.triangles(), 1);
+        assert!(
+            batch
+                .vertices
+                .iter()
+                .all(|v| v.position[2] == 2.0 && v.normal == [0.0, 0.0, 1.0])
+        );
+    }
+
+    #[test]
+    fn grid_and_frustum_have_the_expected_lines() {
+        let mut grid = LineBatch::new();
+        grid.grid(&Point3::origin(), 1.0, 0.5, 0.005, [0.5; 4]);
+        // 5 lines each way, 2 triangles each.
+        assert_eq!(grid.triangles(), 20);
+        let mut none = LineBatch::new();
+        none.grid(&Point3::origin(), 1.0, 0.0, 0.005, [0.5; 4]);
+        assert_eq!(none.triangles(), 0);
+        let eye = Point3::new(0.0, 0.0, 1.0);
+        let corners = [
+            Point3::new(-0.5, 0.4, 0.0),
+            Point3::new(0.5, 0.4, 0.0),
+            Point3::new(0.5, -0.4, 0.0),
+            Point3::new(-0.5, -0.4, 0.0),
+        ];
+        let mut frustum = LineBatch::new();
+        frustum.frustum(&eye, corners, 0.5, 0.004, &Vector3::new(1.0, 0.0, -1.0), [1.0; 4]);
+        assert_eq!(frustum.triangles(), 2 * (4 + 4));
+        // The image rectangle sits halfway to the 1 m corners.
+        let lowest = frustum
+            .vertices
+            .iter()
+            .map(|v| v.position[2])
+            .fold(f32::INFINITY, f32::min);
+        assert!((lowest - 0.5).abs() < 0.01, "{lowest}");
     }
 }
