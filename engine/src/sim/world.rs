@@ -117,15 +117,15 @@ pub fn default_cameras(width: u32, height: u32) -> Vec<CameraSpec> {
     vec![
         CameraSpec {
             name: "front".into(),
-            eye: [-1.75, 0.05, 0.75],
-            target: [-0.65, 0.0, 0.05],
+            eye: [-1.95, 0.1, 1.05],
+            target: [-0.55, 0.0, 0.3],
             width,
             height,
         },
         CameraSpec {
             name: "side".into(),
-            eye: [-0.7, -1.25, 0.65],
-            target: [-0.65, 0.0, 0.1],
+            eye: [-0.6, -1.6, 0.9],
+            target: [-0.55, 0.0, 0.3],
             width,
             height,
         },
@@ -421,7 +421,8 @@ pub struct World {
     counters: WorldCounters,
     scene: Scene,
     link_objects: Vec<(usize, ObjectId)>,
-    tool_object: ObjectId,
+    /// One object per tool part (coloured by its material), placed at `tool_pose · tool_from_part`.
+    tool_objects: Vec<(Pose, ObjectId)>,
     particle_objects: Vec<ObjectId>,
     cameras: Vec<(String, Camera)>,
     renderer: Renderer,
@@ -490,7 +491,12 @@ impl World {
             let id = scene.add(mesh, Pose::identity(), ROBOT_INSTANCE + k as u16, *colour)?;
             link_objects.push((*link, id));
         }
-        let tool_object = scene.add(&tool.mesh, instance.world_from_tool, TOOL_INSTANCE, tool_colour(&tool))?;
+        let mut tool_objects = Vec::new();
+        for part in &tool.parts {
+            let pose = instance.world_from_tool * part.tool_from_part;
+            let id = scene.add(&part.mesh, pose, TOOL_INSTANCE, material_colour(&part.material.name))?;
+            tool_objects.push((part.tool_from_part, id));
+        }
         for (k, prop) in instance.props.iter().enumerate() {
             scene.add(&prop.mesh, prop.world_from_prop, PROP_INSTANCE + k as u16, prop.colour)?;
         }
@@ -544,7 +550,7 @@ impl World {
             counters: WorldCounters::default(),
             scene,
             link_objects,
-            tool_object,
+            tool_objects,
             particle_objects,
             cameras,
             renderer,
@@ -930,7 +936,9 @@ impl World {
                 self.scene.set_pose(*object, *p)?;
             }
         }
-        self.scene.set_pose(self.tool_object, self.tool_pose)?;
+        for (tool_from_part, object) in &self.tool_objects {
+            self.scene.set_pose(*object, self.tool_pose * *tool_from_part)?;
+        }
         for (object, p) in self.particle_objects.iter().zip(&self.particles) {
             self.scene.set_pose(*object, Pose::from_translation(p.x, p.y, p.z))?;
         }
@@ -938,13 +946,17 @@ impl World {
     }
 }
 
-/// The colour of the tool's handle material, for rendering.
-fn tool_colour(tool: &Tool) -> [u8; 3] {
-    match tool.category {
-        crate::tool::ToolCategory::Hammer | crate::tool::ToolCategory::Brush => [150, 95, 50],
-        crate::tool::ToolCategory::Cup => [40, 90, 170],
-        crate::tool::ToolCategory::Screwdriver => [200, 40, 40],
-        crate::tool::ToolCategory::Knife => [30, 30, 30],
-        _ => [185, 188, 195],
+/// Render colour of a tool material (by its name in [`crate::tool::Material`]).
+fn material_colour(material: &str) -> [u8; 3] {
+    match material {
+        "wood" => [176, 124, 76],
+        "steel" | "aluminium" => [178, 182, 188],
+        "ceramic" => [236, 232, 222],
+        "ABS plastic" => [200, 40, 40],
+        "polypropylene" => [40, 90, 170],
+        "silicone" => [230, 120, 40],
+        "soap" => [240, 200, 210],
+        m if m.contains("bristles") => [60, 50, 40],
+        _ => [225, 225, 220],
     }
 }
