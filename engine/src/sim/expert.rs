@@ -17,9 +17,8 @@ use crate::robot::ur::UrIk;
 use crate::tool::Tool;
 
 use super::SimError;
-use super::props::PropBehaviour;
 use super::task::{Layout, TOOL_START, TaskInstance, TaskKind, outward_yaw, polar};
-use super::world::{Action, SimAssets};
+use super::world::{Action, SimAssets, instance_environment, rigid_obstacles};
 
 /// Start configuration of every episode (rad): the tool flange above the work area, pointing
 /// down.
@@ -29,8 +28,9 @@ pub const HOME: [f64; 6] = [0.0, -FRAC_PI_2, FRAC_PI_2, -FRAC_PI_2, -FRAC_PI_2, 
 /// the arm tracks it closely.
 pub const PLAN_ACCELERATION: f64 = 6.0;
 
-/// Smallest gap kept between the fingertips and the table when grasping (m).
-pub const FINGERTIP_CLEARANCE: f64 = 0.003;
+/// Smallest gap kept between the fingertips and the table when grasping (m), as in the
+/// pick-and-move demo.
+pub use crate::demo::FINGERTIP_CLEARANCE;
 
 /// One planned control step.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -189,24 +189,9 @@ struct Planner<'a> {
 
 impl<'a> Planner<'a> {
     fn new(assets: &'a SimAssets, instance: &'a TaskInstance, tool: &'a Tool, rate: f64) -> Self {
-        let root = assets.model.links[assets.model.root].name.clone();
-        let mut env = Environment::default().with_table(0.0, [-0.4, 0.0], [2.4, 2.0], &root);
-        let mut tool_obstacles = Vec::new();
-        if let Some(table) = env.obstacles.first() {
-            tool_obstacles.push((table.name.clone(), table.root_from_obstacle, table.shape.clone()));
-        }
-        for prop in &instance.props {
-            if let (PropBehaviour::Rigid, Some(shape)) = (prop.behaviour, &prop.shape) {
-                // Plan with a few millimetres of margin around the props.
-                env = env.with(Obstacle {
-                    name: prop.name.clone(),
-                    root_from_obstacle: prop.world_from_prop,
-                    shape: shape.clone(),
-                    ignored_links: Vec::new(),
-                });
-                tool_obstacles.push((prop.name.clone(), prop.world_from_prop, shape.clone()));
-            }
-        }
+        // The same table and rigid props the simulator stops the arm at.
+        let env = instance_environment(instance, assets.root_link());
+        let tool_obstacles = rigid_obstacles(&env);
         Self {
             assets,
             instance,
@@ -241,35 +226,19 @@ impl<'a> Planner<'a> {
         self.steps.len() as f64 / self.rate
     }
 
-    fn full(&self, q: &[f64; 6], finger: f64) -> Vec<f64> {
-        let n = self.assets.model.dof_limits().len();
-        let mut full = vec![0.0; n];
-        full[..6].copy_from_slice(q);
-        if let Ok(i) = self.assets.model.dof_index(crate::robot::gripper::DRIVEN_JOINT)
-            && let Some(f) = full.get_mut(i)
-        {
-            *f = finger;
-        }
-        full
-    }
-
     /// Collision check of a configuration (with the tool where the plan has it).
     fn check(&self, phase: &str, q: &[f64; 6], finger: f64, tool: &Pose) -> Result<(), SimError> {
-        let poses = self.assets.model.forward_kinematics(&self.full(q, finger))?;
+        let poses = self
+            .assets
+            .model
+            .forward_kinematics(&self.assets.full_configuration(q, finger))?;
         let mut env = self.env.clone();
         if self.held.is_none() {
             env = env.with(Obstacle {
                 name: "tool".into(),
                 root_from_obstacle: *tool,
                 shape: self.tool.shape.clone(),
-                ignored_links: self
-                    .assets
-                    .model
-                    .links
-                    .iter()
-                    .filter(|l| l.name.contains("knuckle") || l.name.contains("finger"))
-                    .map(|l| l.name.clone())
-                    .collect(),
+                ignored_links: self.assets.finger_links().to_vec(),
             });
         }
         let mut contacts = self.assets.collider.self_collisions(&poses);
@@ -530,27 +499,12 @@ impl<'a> Planner<'a> {
 
     /// Joint-space move to the configuration nearest the current one that reaches `tcp`.
     fn joint_to(&mut self, phase: &'static str, tcp: &Pose, speed_fraction: f64) -> Result<(), SimError> {
-        let start_time = self.time();
         let target = self
             .ik
             .solve_nearest(tcp, &self.q)
             .map_err(|e| self.fail(phase, format!("IK of the goal: {e}")))?
             .q;
-        let start = self.q;
-        let limits = self.assets.model.dof_limits();
-        let duration = (0..6)
-            .map(|i| {
-                1.875 * (target[i] - start[i]).abs() / (limits.get(i).map_or(2.0, |l| l.velocity) * speed_fraction)
-            })
-            .fold(0.4_f64, f64::max);
-        let n = (duration * self.rate).ceil() as usize;
-        for k in 1..=n {
-            let s = smooth(k as f64 / n as f64);
-            let q = std::array::from_fn(|i| start[i] + s * (target[i] - start[i]));
-            self.push(phase, q, self.gripper_command)?;
-        }
-        self.phase_done(phase, start_time);
-        Ok(())
+        self.joint_to_configuration(phase, target, speed_fraction)
     }
 
     /// The tool follows `path` (τ → `world_from_tool`) with the given timing profile.
@@ -646,7 +600,7 @@ impl<'a> Planner<'a> {
                 let poses = self
                     .assets
                     .model
-                    .forward_kinematics(&self.full(&at.q, closed * fraction))?;
+                    .forward_kinematics(&self.assets.full_configuration(&at.q, closed * fraction))?;
                 for c in self.assets.collider.environment_collisions(&poses, &self.env) {
                     deepest = Some(deepest.map_or(c.depth, |d| d.max(c.depth)));
                 }
