@@ -266,6 +266,33 @@ impl Frame {
         &self.mask
     }
 
+    /// Depth in whole millimetres, as episodes store it (`Record::Depth`): 0 where nothing was
+    /// hit, at least 1 for any hit, saturating at 65,535.
+    pub fn depth_millimetres(&self) -> Vec<u16> {
+        self.depth
+            .iter()
+            .map(|&d| {
+                if d.is_finite() && d > 0.0 {
+                    (d * 1000.0).round().clamp(1.0, 65535.0) as u16
+                } else {
+                    0
+                }
+            })
+            .collect()
+    }
+
+    /// The colour image as JPEG at `quality` (1–100).
+    pub fn encode_jpeg(&self, quality: u8) -> Result<Vec<u8>, image::ImageError> {
+        let mut out = Vec::with_capacity(self.rgb.len() * 3 / 8);
+        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, quality.clamp(1, 100)).encode(
+            self.rgb_bytes(),
+            self.width as u32,
+            self.height as u32,
+            image::ExtendedColorType::Rgb8,
+        )?;
+        Ok(out)
+    }
+
     fn index(&self, u: usize, v: usize) -> Option<usize> {
         (u < self.width && v < self.height).then_some(v * self.width + u)
     }
@@ -293,5 +320,31 @@ impl Frame {
     /// Number of pixels where something was hit (depth > 0).
     pub fn count_hits(&self) -> usize {
         self.depth.iter().filter(|&&d| d > 0.0).count()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn depth_is_written_in_millimetres_with_zero_for_none() {
+        let mut frame = Frame::new(5, 1);
+        frame.depth = vec![0.0, f32::NAN, 0.5004, 0.0001, 100.0];
+        assert_eq!(frame.depth_millimetres(), vec![0, 0, 500, 1, 65535]);
+    }
+
+    #[test]
+    fn the_colour_image_encodes_as_a_decodable_jpeg() {
+        let mut frame = Frame::new(16, 8);
+        frame.rgb.fill([200, 30, 40]);
+        let jpeg = frame.encode_jpeg(90).unwrap();
+        let decoded = image::load_from_memory(&jpeg).unwrap().to_rgb8();
+        assert_eq!(decoded.dimensions(), (16, 8));
+        let p = decoded.get_pixel(8, 4).0;
+        assert!(
+            p[0].abs_diff(200) < 8 && p[1].abs_diff(30) < 8 && p[2].abs_diff(40) < 8,
+            "{p:?}"
+        );
     }
 }

@@ -4,7 +4,6 @@
 //! pose on the ground-truth channel. Episodes run in parallel (rayon), each deterministic in
 //! its seed: the same seed writes the same file, byte for byte.
 
-use std::io::Cursor;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -126,13 +125,14 @@ impl EpisodeRecorder {
                 t,
                 camera: name.clone(),
                 format: ImageFormat::Jpeg,
-                data: encode_jpeg(frame, self.options.jpeg_quality)?,
+                data: frame
+                    .encode_jpeg(self.options.jpeg_quality)
+                    .map_err(|e| SimError::Prop {
+                        name: "jpeg encoder".into(),
+                        message: e.to_string(),
+                    })?,
             })?;
-            let millimetres = frame
-                .depth()
-                .iter()
-                .map(|d| (f64::from(*d) * 1000.0).round().clamp(0.0, 65535.0) as u16)
-                .collect();
+            let millimetres = frame.depth_millimetres();
             self.writer.write(Record::Depth {
                 t,
                 camera: name.clone(),
@@ -189,22 +189,6 @@ impl EpisodeRecorder {
         self.writer.finish()?;
         Ok(self.path)
     }
-}
-
-fn encode_jpeg(frame: &Frame, quality: u8) -> Result<Vec<u8>, SimError> {
-    let mut out = Vec::new();
-    image::codecs::jpeg::JpegEncoder::new_with_quality(Cursor::new(&mut out), quality.clamp(1, 100))
-        .encode(
-            frame.rgb_bytes(),
-            frame.width() as u32,
-            frame.height() as u32,
-            image::ExtendedColorType::Rgb8,
-        )
-        .map_err(|e| SimError::Prop {
-            name: "jpeg encoder".into(),
-            message: e.to_string(),
-        })?;
-    Ok(out)
 }
 
 /// Settings of a collection run.

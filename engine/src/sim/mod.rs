@@ -104,6 +104,9 @@ pub enum SimError {
     /// Rendering error.
     #[error(transparent)]
     Render(#[from] crate::render::RenderError),
+    /// A camera view could not be encoded.
+    #[error("JPEG encoding: {0}")]
+    Image(#[from] image::ImageError),
     /// Episode error.
     #[error(transparent)]
     Episode(#[from] crate::episode::EpisodeError),

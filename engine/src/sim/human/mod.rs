@@ -913,7 +913,8 @@ fn write_frames(clip: &mut HumanClip, writer: &EpisodeWriter) -> Result<(), Huma
             t,
             camera: CAMERA.into(),
             format: ImageFormat::Jpeg,
-            data: encode_jpeg(width, height, frame.rgb_bytes())
+            data: frame
+                .encode_jpeg(JPEG_QUALITY)
                 .map_err(|source| HumanError::Image { clip: clip.id, source })?,
         })?;
         writer.write(Record::Depth {
@@ -921,7 +922,7 @@ fn write_frames(clip: &mut HumanClip, writer: &EpisodeWriter) -> Result<(), Huma
             camera: CAMERA.into(),
             width,
             height,
-            millimetres: frame.depth().iter().map(|&d| depth_mm(d)).collect(),
+            millimetres: frame.depth_millimetres(),
         })?;
         writer.write(Record::ToolPose {
             t,
@@ -1050,40 +1051,5 @@ struct ClipSummary {
 // ---------------------------------------------------------------------------------------------
 // Encoding.
 
-/// Depth in metres (0 = none) to millimetres (0 = none), saturating at 65.535 m.
-fn depth_mm(metres: f32) -> u16 {
-    if metres.is_finite() && metres > 0.0 {
-        (metres * 1000.0).round().clamp(1.0, 65535.0) as u16
-    } else {
-        0
-    }
-}
-
 /// JPEG quality of the colour images.
 pub const JPEG_QUALITY: u8 = 90;
-
-/// A JPEG of 8-bit RGB pixels at [`JPEG_QUALITY`].
-fn encode_jpeg(width: u32, height: u32, rgb: &[u8]) -> Result<Vec<u8>, image::ImageError> {
-    let mut out = Vec::with_capacity(rgb.len() / 8);
-    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, JPEG_QUALITY).encode(
-        rgb,
-        width,
-        height,
-        image::ExtendedColorType::Rgb8,
-    )?;
-    Ok(out)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn depth_is_written_in_millimetres_with_zero_for_none() {
-        assert_eq!(depth_mm(0.0), 0);
-        assert_eq!(depth_mm(f32::NAN), 0);
-        assert_eq!(depth_mm(0.5004), 500);
-        assert_eq!(depth_mm(0.0001), 1);
-        assert_eq!(depth_mm(100.0), 65535);
-    }
-}
