@@ -8,8 +8,21 @@ pub const MESH_WGSL: &str = concat!(include_str!("shaders/frame.wgsl"), include_
 /// The line/ribbon shader (`shaders/frame.wgsl` + `shaders/lines.wgsl`).
 pub const LINES_WGSL: &str = concat!(include_str!("shaders/frame.wgsl"), include_str!("shaders/lines.wgsl"));
 
+/// The point-cloud shader (`shaders/frame.wgsl` + `shaders/points.wgsl`).
+pub const POINTS_WGSL: &str = concat!(include_str!("shaders/frame.wgsl"), include_str!("shaders/points.wgsl"));
+/// The image-plane shader (`shaders/frame.wgsl` + `shaders/images.wgsl`).
+pub const IMAGES_WGSL: &str = concat!(include_str!("shaders/frame.wgsl"), include_str!("shaders/images.wgsl"));
+/// The shader copying the 3D view into egui's pass (`shaders/blit.wgsl`, stand-alone).
+pub const BLIT_WGSL: &str = include_str!("shaders/blit.wgsl");
+
 /// Every shader with its file name, for validation.
-pub const SHADERS: [(&str, &str); 2] = [("mesh.wgsl", MESH_WGSL), ("lines.wgsl", LINES_WGSL)];
+pub const SHADERS: [(&str, &str); 5] = [
+    ("mesh.wgsl", MESH_WGSL),
+    ("lines.wgsl", LINES_WGSL),
+    ("points.wgsl", POINTS_WGSL),
+    ("images.wgsl", IMAGES_WGSL),
+    ("blit.wgsl", BLIT_WGSL),
+];
 
 /// Per-frame uniforms (`FrameUniforms` in both shaders).
 #[repr(C)]
@@ -45,6 +58,40 @@ pub struct LineVertex {
     pub colour: [f32; 4],
 }
 
+/// One point of a point cloud (`InstanceIn` of `points.wgsl`), drawn as a round sprite.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct PointInstance {
+    /// Position (world, m).
+    pub position: [f32; 3],
+    /// Diameter (m).
+    pub size: f32,
+    /// Linear RGBA.
+    pub colour: [f32; 4],
+}
+
+/// An image-plane vertex (`VertexIn` of `images.wgsl`).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct ImageVertex {
+    /// Position (world, m).
+    pub position: [f32; 3],
+    /// Texture coordinates (0,0 top left).
+    pub uv: [f32; 2],
+    /// Opacity multiplying the texel's alpha.
+    pub opacity: f32,
+}
+
+/// The blit shader's uniforms (`BlitUniforms` of `blit.wgsl`).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
+pub struct BlitUniforms {
+    /// 1 when the target is not sRGB and the shader encodes its output.
+    pub encode: u32,
+    /// Padding to 16 bytes.
+    pub pad: [u32; 3],
+}
+
 impl MeshVertex {
     /// The vertex buffer layout matching `mesh.wgsl` locations 0–2.
     pub const ATTRIBUTES: [wgpu::VertexAttribute; 3] =
@@ -56,10 +103,25 @@ impl LineVertex {
     pub const ATTRIBUTES: [wgpu::VertexAttribute; 2] = wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x4];
 }
 
+impl PointInstance {
+    /// The instance buffer layout matching `points.wgsl` locations 0–2.
+    pub const ATTRIBUTES: [wgpu::VertexAttribute; 3] =
+        wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32, 2 => Float32x4];
+}
+
+impl ImageVertex {
+    /// The vertex buffer layout matching `images.wgsl` locations 0–2.
+    pub const ATTRIBUTES: [wgpu::VertexAttribute; 3] =
+        wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x2, 2 => Float32];
+}
+
 // Sizes the WGSL layouts expect (mat4x4<f32> = 64 bytes, vec4 = 16, vertex strides).
 const _: () = assert!(std::mem::size_of::<FrameUniforms>() == 64 + 64 + 16);
 const _: () = assert!(std::mem::size_of::<MeshVertex>() == 40);
 const _: () = assert!(std::mem::size_of::<LineVertex>() == 28);
+const _: () = assert!(std::mem::size_of::<PointInstance>() == 32);
+const _: () = assert!(std::mem::size_of::<ImageVertex>() == 24);
+const _: () = assert!(std::mem::size_of::<BlitUniforms>() == 16);
 
 #[cfg(test)]
 mod tests {
@@ -88,5 +150,9 @@ mod tests {
         assert_eq!(last.offset as usize + 16, std::mem::size_of::<MeshVertex>());
         let last = LineVertex::ATTRIBUTES[1];
         assert_eq!(last.offset as usize + 16, std::mem::size_of::<LineVertex>());
+        let last = PointInstance::ATTRIBUTES[2];
+        assert_eq!(last.offset as usize + 16, std::mem::size_of::<PointInstance>());
+        let last = ImageVertex::ATTRIBUTES[2];
+        assert_eq!(last.offset as usize + 4, std::mem::size_of::<ImageVertex>());
     }
 }

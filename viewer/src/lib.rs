@@ -4,14 +4,22 @@
 //! inside egui and offscreen for headless use. It depends on wgpu and nalgebra only, never on
 //! tch: compute stays in `p2pt-engine`.
 //!
-//! So far: the GPU structs and WGSL shaders of the mesh and line renderers ([`gpu`], validated
-//! by naga in the tests, no GPU needed), the orbit camera with picking ([`camera`]), and the
-//! CPU-built draw data for trajectories, predicted horizons and pose axes ([`draw`]). The wgpu
-//! pipelines, the egui paint callback and offscreen rendering come next.
+//! - [`scene`]: what a frame shows ([`scene::Scene`]: meshes, ghosts, ribbons, points, image
+//!   planes) and from where ([`scene::View`]: orbit camera or a recorded pinhole camera).
+//! - [`draw`]: CPU-built draw data (trajectories, fading horizons, axes, grid, frustums, meshes).
+//! - [`render`]: one wgpu pipeline per primitive kind ([`render::SceneRenderer`]).
+//! - [`offscreen`]: headless rendering with read-back (software Vulkan/GL on GPU-less machines).
+//! - [`egui_view`]: the same renderer inside egui via an `egui_wgpu` paint callback.
+//! - [`gpu`]: the `Pod` structs mirroring the WGSL shaders (validated by naga in the tests).
+//! - [`camera`]: the orbit camera with picking.
 
 pub mod camera;
 pub mod draw;
+pub mod egui_view;
 pub mod gpu;
+pub mod offscreen;
+pub mod render;
+pub mod scene;
 
 /// Re-exports so downstream code uses the same wgpu as the renderer.
 pub mod external {
