@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # Sets up everything the project needs on a fresh machine (idempotent):
-# the Rust toolchain check, system packages for building, and a CPU libtorch for tch.
+# the Rust toolchain check, system packages for building, Mesa's software renderers and Xvfb
+# (headless 3D rendering and the app's screenshot test on machines without a GPU), and a CPU
+# libtorch for tch.
 set -euo pipefail
 . "$(dirname "${BASH_SOURCE[0]}")/env.sh"
 
@@ -10,6 +12,12 @@ command -v cc >/dev/null || need+=(build-essential)
 command -v pkg-config >/dev/null || need+=(pkg-config)
 command -v python3 >/dev/null || need+=(python3 python3-pip)
 command -v unzip >/dev/null || need+=(unzip)
+# Software Vulkan (lavapipe) for wgpu; GL (llvmpipe) and the X libraries winit/eframe load.
+ls /usr/share/vulkan/icd.d/lvp_icd*.json >/dev/null 2>&1 || need+=(mesa-vulkan-drivers libvulkan1)
+for lib in libEGL_mesa.so.0 libxkbcommon-x11.so.0 libXcursor.so.1 libXrandr.so.2 libXi.so.6 libX11-xcb.so.1 libwayland-client.so.0; do
+  ldconfig -p 2>/dev/null | grep -q "$lib" || { need+=(libegl-mesa0 libgl1-mesa-dri libxkbcommon-x11-0 libxcursor1 libxrandr2 libxi6 libx11-xcb1 libwayland-client0); break; }
+done
+command -v xvfb-run >/dev/null || need+=(xvfb xauth)
 if [ ${#need[@]} -gt 0 ]; then
   if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
     echo "[setup] installing ${need[*]}" >&2

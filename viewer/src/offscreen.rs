@@ -59,9 +59,28 @@ impl Offscreen {
     /// A device on the first adapter wgpu offers (honouring `WGPU_BACKEND`,
     /// `WGPU_ADAPTER_NAME`), rendering with `samples` per pixel (1 or 4).
     pub fn new(samples: u32) -> Result<Self, OffscreenError> {
-        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
-        let adapter = pollster::block_on(wgpu::util::initialize_adapter_from_env_or_default(&instance, None))
-            .map_err(|e| OffscreenError::NoAdapter(e.to_string()))?;
+        // `WGPU_BACKEND` decides when set; otherwise Vulkan/Metal/DX12 first (lavapipe on a
+        // GPU-less Linux), and GL only when none of those has an adapter — asking GL up front
+        // makes EGL print driver errors on machines without a GL driver.
+        let tries = match wgpu::Backends::from_env() {
+            Some(backends) => vec![backends],
+            None => vec![wgpu::Backends::PRIMARY, wgpu::Backends::GL],
+        };
+        let mut failures = Vec::new();
+        let mut found = None;
+        for backends in tries {
+            let mut descriptor = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
+            descriptor.backends = backends;
+            let instance = wgpu::Instance::new(descriptor);
+            match pollster::block_on(wgpu::util::initialize_adapter_from_env_or_default(&instance, None)) {
+                Ok(adapter) => {
+                    found = Some(adapter);
+                    break;
+                }
+                Err(e) => failures.push(format!("{backends:?}: {e}")),
+            }
+        }
+        let adapter = found.ok_or_else(|| OffscreenError::NoAdapter(failures.join("; ")))?;
         let info = adapter.get_info();
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("p2pt offscreen"),

@@ -6,6 +6,7 @@ mod episode;
 mod log_rerun;
 mod output;
 mod progress;
+mod render;
 mod robot;
 mod sim;
 mod tools;
@@ -57,6 +58,8 @@ pub enum Command {
     Sim(sim::SimCommand),
     /// Evaluate a policy in the simulator on the six tasks (like the paper's Table I).
     Eval(sim::EvalArgs),
+    /// Render an episode or a Rerun recording to PNG (or video) without a window or GPU.
+    Render(render::RenderArgs),
 }
 
 /// Sets up `tracing` on stderr.
@@ -93,5 +96,6 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         Command::LogRerun(args) => log_rerun::run(args),
         Command::Sim(cmd) => sim::run(cmd, cli.quiet),
         Command::Eval(args) => sim::run_eval(args, cli.quiet),
+        Command::Render(args) => render::run(args, cli.quiet),
     }
 }

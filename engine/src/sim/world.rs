@@ -281,6 +281,11 @@ impl SimAssets {
         &self.finger_links
     }
 
+    /// Render meshes per link: (link index in the model, mesh in the link frame, colour).
+    pub fn link_meshes(&self) -> &[(usize, TriMesh, [u8; 3])] {
+        &self.link_meshes
+    }
+
     /// Name of the robot's root link (the base, standing on the table).
     pub fn root_link(&self) -> &str {
         &self.root_link
@@ -947,7 +952,7 @@ impl World {
 }
 
 /// Render colour of a tool material (by its name in [`crate::tool::Material`]).
-fn material_colour(material: &str) -> [u8; 3] {
+pub fn material_colour(material: &str) -> [u8; 3] {
     match material {
         "wood" => [176, 124, 76],
         "steel" | "aluminium" => [178, 182, 188],

@@ -1,0 +1,282 @@
+//! `p2pt render`: pictures of recordings on machines without a GPU (Mesa's software Vulkan/GL),
+//! with the same renderer as the app's 3D view.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, anyhow};
+use clap::Args;
+use nalgebra::Point3;
+use p2pt_engine::sim::SimAssets;
+use p2pt_viewer::camera::OrbitCamera;
+use p2pt_viewer::offscreen::Offscreen;
+use p2pt_viewer::scene::View;
+
+use super::output::{Failure, bad_input, other, parse_numbers};
+use super::progress::TerminalProgress;
+use p2pt_engine::progress::Progress;
+use crate::playback::Playback;
+use crate::scene3d::{Layers, SceneBuilder};
+
+/// Arguments of `p2pt render`.
+#[derive(Debug, Args)]
+pub struct RenderArgs {
+    /// An episode (`.mcap`) or a Rerun recording (`.rrd`).
+    pub input: PathBuf,
+    /// Frame to render (episode frames at its fps; for `.rrd` the time on `--timeline`).
+    #[arg(long, conflicts_with_all = ["all", "time"])]
+    pub frame: Option<usize>,
+    /// Time to render (s from the start; for `.rrd` the value on `--timeline`).
+    #[arg(long, conflicts_with = "all")]
+    pub time: Option<f64>,
+    /// Every frame, into the folder `-o` names (`frame_00000.png`, …).
+    #[arg(long)]
+    pub all: bool,
+    /// `3d` (orbit view of the scene) or a camera of the episode (its picture with overlays).
+    #[arg(long, default_value = "3d")]
+    pub view: String,
+    /// Image size, WIDTHxHEIGHT (a camera view defaults to the camera's resolution).
+    #[arg(long, value_parser = parse_size)]
+    pub size: Option<[u32; 2]>,
+    /// Eye position x,y,z (m, world) of the 3D view; default: the work cell from the front left.
+    #[arg(long, allow_hyphen_values = true)]
+    pub eye: Option<String>,
+    /// Point the 3D view looks at, x,y,z (m, world).
+    #[arg(long, allow_hyphen_values = true)]
+    pub target: Option<String>,
+    /// Timeline of a `.rrd` (`frame` or `time` for the project's recordings).
+    #[arg(long, default_value = "frame")]
+    pub timeline: String,
+    /// Also draw point clouds from depth.
+    #[arg(long)]
+    pub points: bool,
+    /// Samples per pixel (1, or 4 for anti-aliasing).
+    #[arg(long, default_value_t = 4)]
+    pub samples: u32,
+    /// Encode all frames into this video (needs `ffmpeg` on PATH).
+    #[arg(long)]
+    pub video: Option<PathBuf>,
+    /// Output: a `.png` for one frame, a folder with `--all`.
+    #[arg(short, long)]
+    pub output: Option<PathBuf>,
+}
+
+fn parse_size(text: &str) -> Result<[u32; 2], String> {
+    let (w, h) = text
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("size '{text}' is not WIDTHxHEIGHT (e.g. 1280x720)"))?;
+    let parse = |s: &str| {
+        s.trim()
+            .parse::<u32>()
+            .ok()
+            .filter(|v| (1..=8192).contains(v))
+            .ok_or_else(|| format!("size '{text}': '{s}' is not a number of pixels in 1..=8192"))
+    };
+    Ok([parse(w)?, parse(h)?])
+}
+
+fn point(text: &Option<String>, what: &str) -> Result<Option<Point3<f64>>, Failure> {
+    let Some(text) = text else {
+        return Ok(None);
+    };
+    let v = parse_numbers(std::slice::from_ref(text), what)?;
+    match v.as_slice() {
+        [x, y, z] => Ok(Some(Point3::new(*x, *y, *z))),
+        _ => Err(bad_input(anyhow!("{what}: '{text}' is not x,y,z"))),
+    }
+}
+
+/// The orbit camera for `--eye`/`--target` (either alone keeps the default for the other).
+pub fn orbit_camera(eye: Option<Point3<f64>>, target: Option<Point3<f64>>) -> OrbitCamera {
+    let mut camera = OrbitCamera::default();
+    if let Some(target) = target {
+        camera.target = target;
+    }
+    let eye = eye.unwrap_or_else(|| camera.eye());
+    let d = eye - camera.target;
+    camera.distance = d.norm().max(1e-3);
+    camera.yaw = d.y.atan2(d.x);
+    camera.pitch = (d.z / camera.distance).asin();
+    camera
+}
+
+/// Runs `p2pt render`.
+pub fn run(args: RenderArgs, quiet: bool) -> Result<(), Failure> {
+    if !args.input.exists() {
+        return Err(bad_input(anyhow!("{}: no such file", args.input.display())));
+    }
+    let camera = orbit_camera(point(&args.eye, "--eye")?, point(&args.target, "--target")?);
+    let is_rrd = args.input.extension().is_some_and(|e| e.eq_ignore_ascii_case("rrd"));
+    if is_rrd {
+        return render_rrd(&args, &camera);
+    }
+    let playback = Playback::open(&args.input).map_err(bad_input)?;
+    let assets = SimAssets::load().map_err(other)?;
+    let mut builder = SceneBuilder::new(assets, &playback);
+    let layers = Layers {
+        points: args.points,
+        ..Layers::default()
+    };
+    if args.view != "3d" && !playback.cameras.contains_key(&args.view) {
+        let known: Vec<&str> = playback.cameras.keys().map(String::as_str).collect();
+        return Err(bad_input(anyhow!(
+            "{}: no camera '{}' (views: 3d, {})",
+            args.input.display(),
+            args.view,
+            known.join(", ")
+        )));
+    }
+    let mut renderer = Offscreen::new(args.samples).map_err(other)?;
+    tracing::info!("rendering on {}", renderer.describe());
+    let frames: Vec<usize> = if args.all || args.video.is_some() {
+        (0..playback.frames()).collect()
+    } else if let Some(t) = args.time {
+        vec![playback.frame_at(t)]
+    } else {
+        vec![args.frame.unwrap_or(0).min(playback.frames() - 1)]
+    };
+    let mut render_frame = |frame: usize| -> Result<image::RgbaImage, Failure> {
+        let t = playback.time_of(frame);
+        let (scene, view, [w, h]) = if args.view == "3d" {
+            let [w, h] = args.size.unwrap_or([1280, 720]);
+            let view = View::orbit(&camera, w, h);
+            (builder.scene(&playback, t, &layers, &view), view, [w, h])
+        } else {
+            builder
+                .camera_view(&playback, &args.view, t, &layers, args.size)
+                .ok_or_else(|| bad_input(anyhow!("camera '{}' has no pose or calibration at {t:.3} s", args.view)))?
+        };
+        renderer.render(&scene, &view, w, h).map_err(other)
+    };
+    if frames.len() == 1 && args.video.is_none() {
+        let image = render_frame(frames[0])?;
+        let out = args.output.clone().unwrap_or_else(|| default_png(&args.input, frames[0]));
+        save_png(&image, &out)?;
+        if !quiet {
+            println!("{} ({}x{}, frame {})", out.display(), image.width(), image.height(), frames[0]);
+        }
+        return Ok(());
+    }
+    let dir = args.output.clone();
+    if let Some(dir) = &dir {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display())).map_err(other)?;
+    }
+    let mut video = match &args.video {
+        Some(path) => Some(Video::start(path, playback.fps())?),
+        None => None,
+    };
+    let progress = TerminalProgress::new(quiet);
+    progress.begin("rendering", frames.len() as u64);
+    for &frame in &frames {
+        let image = render_frame(frame)?;
+        if let Some(dir) = &dir {
+            save_png(&image, &dir.join(format!("frame_{frame:05}.png")))?;
+        }
+        if let Some(video) = &mut video {
+            video.push(&image)?;
+        }
+        progress.advance(1);
+    }
+    progress.end();
+    if let Some(video) = video {
+        video.finish()?;
+    }
+    if !quiet {
+        if let Some(dir) = &dir {
+            println!("{} frames in {}", frames.len(), dir.display());
+        }
+        if let Some(path) = &args.video {
+            println!("{}", path.display());
+        }
+    }
+    Ok(())
+}
+
+fn default_png(input: &Path, frame: usize) -> PathBuf {
+    let stem = input.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "render".into());
+    input.with_file_name(format!("{stem}_frame{frame:05}.png"))
+}
+
+fn save_png(image: &image::RgbaImage, path: &Path) -> Result<(), Failure> {
+    if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent)
+            .with_context(|| format!("creating {}", parent.display()))
+            .map_err(other)?;
+    }
+    image
+        .save_with_format(path, image::ImageFormat::Png)
+        .with_context(|| format!("writing {}", path.display()))
+        .map_err(other)
+}
+
+/// Frames piped into `ffmpeg` (raw RGBA in, H.264 out).
+struct Video {
+    child: std::process::Child,
+    path: PathBuf,
+    size: Option<(u32, u32)>,
+    fps: f64,
+}
+
+impl Video {
+    fn start(path: &Path, fps: f64) -> Result<Self, Failure> {
+        which_ffmpeg().ok_or_else(|| {
+            bad_input(anyhow!(
+                "--video needs ffmpeg on PATH (Debian: apt-get install ffmpeg); \
+                 without it, write frames with --all -o DIR and encode them elsewhere"
+            ))
+        })?;
+        // Started on the first frame, when the size is known.
+        Ok(Self {
+            child: std::process::Command::new("true").spawn().map_err(other)?,
+            path: path.to_owned(),
+            size: None,
+            fps,
+        })
+    }
+
+    fn push(&mut self, image: &image::RgbaImage) -> Result<(), Failure> {
+        use std::io::Write;
+        if self.size.is_none() {
+            let _ = self.child.wait();
+            let (w, h) = image.dimensions();
+            self.child = std::process::Command::new("ffmpeg")
+                .args(["-y", "-loglevel", "error", "-f", "rawvideo", "-pix_fmt", "rgba", "-s"])
+                .arg(format!("{w}x{h}"))
+                .arg("-r")
+                .arg(format!("{}", self.fps))
+                .args(["-i", "-", "-pix_fmt", "yuv420p", "-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2"])
+                .arg(&self.path)
+                .stdin(std::process::Stdio::piped())
+                .spawn()
+                .context("starting ffmpeg")
+                .map_err(other)?;
+            self.size = Some((w, h));
+        }
+        let stdin = self.child.stdin.as_mut().ok_or_else(|| other(anyhow!("ffmpeg has no stdin")))?;
+        stdin.write_all(image.as_raw()).context("writing to ffmpeg").map_err(other)
+    }
+
+    fn finish(mut self) -> Result<(), Failure> {
+        drop(self.child.stdin.take());
+        let status = self.child.wait().context("waiting for ffmpeg").map_err(other)?;
+        if !status.success() {
+            return Err(other(anyhow!("ffmpeg failed ({status}) writing {}", self.path.display())));
+        }
+        Ok(())
+    }
+}
+
+fn which_ffmpeg() -> Option<PathBuf> {
+    std::env::var_os("PATH")
+        .iter()
+        .flat_map(std::env::split_paths)
+        .map(|dir| dir.join("ffmpeg"))
+        .find(|p| p.is_file())
+}
+
+/// `.rrd` input: not drawn yet in this build.
+fn render_rrd(args: &RenderArgs, _camera: &OrbitCamera) -> Result<(), Failure> {
+    Err(bad_input(anyhow!(
+        "{}: rendering .rrd recordings is not wired up yet",
+        args.input.display()
+    )))
+}
