@@ -5,6 +5,7 @@
 //! 1 on other failures.
 
 mod cli;
+mod gui;
 mod playback;
 mod rerun_log;
 mod scene3d;

@@ -26,30 +26,21 @@ impl<T> Default for Track<T> {
 }
 
 impl<T> Track<T> {
-    /// The latest value at or before `t` (the first one before it starts: a view at t = 0 shows
-    /// the first state even when it was stamped a little later).
+    /// The latest value at or before `t` (`None` before the first one).
     pub fn at(&self, t: f64) -> Option<&T> {
         self.index_at(t).map(|i| &self.0[i].1)
     }
 
     /// Index of [`at`](Self::at)'s value.
     pub fn index_at(&self, t: f64) -> Option<usize> {
-        if self.0.is_empty() {
-            return None;
-        }
         let after = self.0.partition_point(|(s, _)| *s <= t + 1e-9);
-        Some(after.saturating_sub(1))
+        after.checked_sub(1)
     }
 
     /// Values up to and including `t`.
     pub fn until(&self, t: f64) -> &[(f64, T)] {
         let after = self.0.partition_point(|(s, _)| *s <= t + 1e-9);
         &self.0[..after]
-    }
-
-    /// Number of records.
-    pub fn len(&self) -> usize {
-        self.0.len()
     }
 
     /// Whether there are none.
@@ -148,21 +139,8 @@ impl Playback {
     /// Reads every record of `path` (an episode `.mcap`).
     pub fn open(path: &Path) -> anyhow::Result<Self> {
         let reader = EpisodeReader::open(path).with_context(|| format!("opening {}", path.display()))?;
-        let mut out = Self {
-            path: path.to_owned(),
-            meta: reader.meta().clone(),
-            duration: 0.0,
-            cameras: BTreeMap::new(),
-            transforms: BTreeMap::new(),
-            tool: Track::default(),
-            tool_ground_truth: Track::default(),
-            predicted_horizons: Track::default(),
-            joints: Track::default(),
-            gripper: Track::default(),
-            actions: Track::default(),
-            chunks: Track::default(),
-            quality: Track::default(),
-        };
+        let mut out = Self::live("", reader.meta().clone());
+        out.path = path.to_owned();
         for record in reader.records() {
             let record = record.with_context(|| format!("reading {}", path.display()))?;
             out.add(record);
@@ -187,7 +165,27 @@ impl Playback {
         Ok(out)
     }
 
-    fn add(&mut self, record: Record) {
+    /// An empty playback that records are added to as they arrive (a live rollout).
+    pub fn live(label: &str, meta: EpisodeMeta) -> Self {
+        Self {
+            path: PathBuf::from(label),
+            meta,
+            duration: 0.0,
+            cameras: BTreeMap::new(),
+            transforms: BTreeMap::new(),
+            tool: Track::default(),
+            tool_ground_truth: Track::default(),
+            predicted_horizons: Track::default(),
+            joints: Track::default(),
+            gripper: Track::default(),
+            actions: Track::default(),
+            chunks: Track::default(),
+            quality: Track::default(),
+        }
+    }
+
+    /// Adds a record (records must come in time order per track; [`open`](Self::open) sorts).
+    pub fn add(&mut self, record: Record) {
         let t = record.time();
         self.duration = self.duration.max(t);
         match record {
@@ -323,14 +321,21 @@ impl Playback {
         }
     }
 
-    /// World positions of the tool from the start to `t` (or the whole episode with `f64::INFINITY`).
-    pub fn tool_path(&self, t: f64) -> Vec<nalgebra::Point3<f64>> {
+    /// The tool's world poses with their times from the start to `t` (`f64::INFINITY`: all).
+    pub fn tool_poses(&self, t: f64) -> Vec<(f64, Pose)> {
         let (track, _) = self.tool_track();
         track
             .until(t)
             .iter()
-            .filter_map(|(s, p)| self.world_from(&p.frame, *s).map(|w| w * p.pose))
-            .map(|p| nalgebra::Point3::from(p.translation()))
+            .filter_map(|(s, p)| self.world_from(&p.frame, *s).map(|w| (*s, w * p.pose)))
+            .collect()
+    }
+
+    /// World positions of the tool from the start to `t` (or the whole episode with `f64::INFINITY`).
+    pub fn tool_path(&self, t: f64) -> Vec<nalgebra::Point3<f64>> {
+        self.tool_poses(t)
+            .into_iter()
+            .map(|(_, p)| nalgebra::Point3::from(p.translation()))
             .collect()
     }
 

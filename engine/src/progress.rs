@@ -9,6 +9,11 @@ pub trait Progress: Sync {
     fn advance(&self, units: u64);
     /// The stage is finished.
     fn end(&self) {}
+    /// Whether the user asked to stop: long work checks it between units and stops early with
+    /// [`crate::sim::SimError::Cancelled`] (or its own error of that kind). Default: never.
+    fn cancelled(&self) -> bool {
+        false
+    }
 }
 
 /// Ignores progress.

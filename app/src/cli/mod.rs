@@ -13,7 +13,7 @@ mod tools;
 
 use clap::{Parser, Subcommand};
 
-pub use output::Failure;
+pub use output::{Failure, bad_input, other};
 
 /// P2P-T workstation: learn robot tool use from the tool's 6D pose trajectory.
 #[derive(Debug, Parser)]
@@ -60,6 +60,8 @@ pub enum Command {
     Eval(sim::EvalArgs),
     /// Render an episode or a Rerun recording to PNG (or video) without a window or GPU.
     Render(render::RenderArgs),
+    /// The desktop app: inspect, verify, collect and evaluate (`--screenshot` for CI).
+    App(crate::gui::AppArgs),
 }
 
 /// Sets up `tracing` on stderr.
@@ -97,5 +99,6 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         Command::Sim(cmd) => sim::run(cmd, cli.quiet),
         Command::Eval(args) => sim::run_eval(args, cli.quiet),
         Command::Render(args) => render::run(args, cli.quiet),
+        Command::App(args) => crate::gui::run(args),
     }
 }

@@ -141,41 +141,8 @@ impl EpisodeRecorder {
                 millimetres,
             })?;
         }
-        let mut positions = state.q.to_vec();
-        positions.push(state.finger);
-        let mut velocities = state.qd.to_vec();
-        velocities.push(0.0);
-        self.writer.write(Record::JointState {
-            t,
-            positions,
-            velocities,
-        })?;
-        self.writer.write(Record::Gripper {
-            t,
-            width: state.gripper_width,
-            angle: state.finger,
-        })?;
-        self.writer.write(Record::ToolPose {
-            t,
-            frame: "world".into(),
-            frame_from_tool: state.tool,
-            ground_truth: true,
-        })?;
-        self.writer.write(Record::Action {
-            t,
-            joint_targets: action.joint_targets.to_vec(),
-            gripper: action.gripper,
-        })?;
-        if let Some(chunk) = chunk {
-            self.writer.write(Record::ActionChunk {
-                t,
-                dt: control_dt,
-                actions: chunk
-                    .actions
-                    .iter()
-                    .map(|a| a.joint_targets.iter().copied().chain([a.gripper]).collect())
-                    .collect(),
-            })?;
+        for record in step_records(state, action, chunk, control_dt) {
+            self.writer.write(record)?;
         }
         Ok(())
     }
@@ -229,6 +196,53 @@ pub struct CollectReport {
     pub wall_seconds: f64,
 }
 
+/// The records of one control step (without images): joint state (6 arm joints +
+/// `finger_joint`), gripper, the simulator's tool pose on the ground-truth channel, the action,
+/// and the chunk when one was just predicted. What [`EpisodeRecorder::record`] writes and what
+/// a live view of a rollout shows.
+pub fn step_records(state: &RobotState, action: &Action, chunk: Option<&ActionChunk>, control_dt: f64) -> Vec<Record> {
+    let t = state.t;
+    let mut positions = state.q.to_vec();
+    positions.push(state.finger);
+    let mut velocities = state.qd.to_vec();
+    velocities.push(0.0);
+    let mut records = vec![
+        Record::JointState {
+            t,
+            positions,
+            velocities,
+        },
+        Record::Gripper {
+            t,
+            width: state.gripper_width,
+            angle: state.finger,
+        },
+        Record::ToolPose {
+            t,
+            frame: "world".into(),
+            frame_from_tool: state.tool,
+            ground_truth: true,
+        },
+        Record::Action {
+            t,
+            joint_targets: action.joint_targets.to_vec(),
+            gripper: action.gripper,
+        },
+    ];
+    if let Some(chunk) = chunk {
+        records.push(Record::ActionChunk {
+            t,
+            dt: control_dt,
+            actions: chunk
+                .actions
+                .iter()
+                .map(|a| a.joint_targets.iter().copied().chain([a.gripper]).collect())
+                .collect(),
+        });
+    }
+    records
+}
+
 /// One collected episode: its file (none when dropped) and result, or the seed and why it failed.
 type EpisodeOutcome = Result<(Option<PathBuf>, TrialResult), (u64, String)>;
 
@@ -253,6 +267,9 @@ pub fn collect(
         .into_par_iter()
         .map(|k| {
             let seed = config.seed + k as u64;
+            if progress.cancelled() {
+                return Err((seed, SimError::Cancelled.to_string()));
+            }
             let run = || -> Result<(Option<PathBuf>, TrialResult), SimError> {
                 let instance = TaskInstance::generate(config.task, seed, tool, &config.thresholds)?;
                 let mut world = World::new(assets.clone(), config.sim.clone(), instance, super::expert::HOME)?;

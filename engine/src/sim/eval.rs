@@ -15,9 +15,9 @@ use crate::progress::Progress;
 
 use super::SimError;
 use super::collect::{EpisodeRecorder, RecordOptions};
-use super::policy::{Observation, Policy, PolicyFactory};
-use super::task::{TaskInstance, TaskKind, Thresholds};
-use super::world::{SimAssets, SimConfig, World, WorldCounters};
+use super::policy::{ActionChunk, Observation, Policy, PolicyFactory};
+use super::task::{TaskInstance, TaskKind, TaskStatus, Thresholds};
+use super::world::{Action, RobotState, SimAssets, SimConfig, World, WorldCounters};
 
 /// How long a rollout may run.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -68,13 +68,42 @@ pub struct TrialResult {
     pub episode: Option<PathBuf>,
 }
 
+/// One control step as a rollout observer sees it, just before the action is applied.
+#[derive(Debug)]
+pub struct StepView<'a> {
+    /// The world (its state is `state`'s).
+    pub world: &'a World,
+    /// The robot and tool now.
+    pub state: &'a RobotState,
+    /// The action about to be applied.
+    pub action: &'a Action,
+    /// The chunk the policy just predicted, on steps where it predicted one.
+    pub chunk: Option<&'a ActionChunk>,
+    /// The success test now.
+    pub status: &'a TaskStatus,
+    /// Control period (s).
+    pub control_dt: f64,
+}
+
 /// Runs `policy` in `world` until it is done, the task fails, time runs out, or (optionally)
 /// shortly after success; records every step when a recorder is given.
 pub fn rollout(
     world: &mut World,
     policy: &mut dyn Policy,
     options: &RolloutOptions,
+    recorder: Option<&mut EpisodeRecorder>,
+) -> Result<TrialResult, SimError> {
+    rollout_observed(world, policy, options, recorder, &mut |_| true)
+}
+
+/// [`rollout`] calling `observer` at every control step (e.g. to watch it live); the observer
+/// returning `false` stops the rollout with [`SimError::Cancelled`].
+pub fn rollout_observed(
+    world: &mut World,
+    policy: &mut dyn Policy,
+    options: &RolloutOptions,
     mut recorder: Option<&mut EpisodeRecorder>,
+    observer: &mut dyn FnMut(&StepView<'_>) -> bool,
 ) -> Result<TrialResult, SimError> {
     let started = Instant::now();
     policy.reset(world.instance())?;
@@ -124,6 +153,17 @@ pub fn rollout(
         let Some(action) = queue.pop_front() else { break };
         if let Some(r) = recorder.as_deref_mut() {
             r.record(&state, &rendered, &action, new_chunk.as_ref(), control_dt)?;
+        }
+        let keep_going = observer(&StepView {
+            world,
+            state: &state,
+            action: &action,
+            chunk: new_chunk.as_ref(),
+            status: &status,
+            control_dt,
+        });
+        if !keep_going {
+            return Err(SimError::Cancelled);
         }
         world.step(&action)?;
         steps += 1;
@@ -280,6 +320,9 @@ pub fn evaluate(
     let results: Vec<Result<TrialResult, SimError>> = jobs
         .par_iter()
         .map(|&(task, k)| {
+            if progress.cancelled() {
+                return Err(SimError::Cancelled);
+            }
             let out = run_trial(assets, factory, config, task, k);
             progress.advance(1);
             out

@@ -110,4 +110,8 @@ pub enum SimError {
     /// Episode error.
     #[error(transparent)]
     Episode(#[from] crate::episode::EpisodeError),
+    /// The user stopped the work (via [`crate::progress::Progress::cancelled`] or a rollout
+    /// observer); files finished before stay.
+    #[error("cancelled")]
+    Cancelled,
 }

@@ -1,0 +1,387 @@
+//! Engine work on worker threads: each job reports progress through [`JobProgress`] (the
+//! engine's `Progress`, with cancel), sends its outcome over a channel, and wakes the UI. The UI
+//! thread only polls; it never waits on a job.
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, Sender, channel};
+use std::sync::{Arc, Mutex, OnceLock};
+use std::time::{Duration, Instant};
+
+use p2pt_engine::episode::dataset::Dataset;
+use p2pt_engine::episode::{EpisodeMeta, Record, Source};
+use p2pt_engine::progress::Progress;
+use p2pt_engine::sim::collect::{CollectConfig, CollectReport, collect, step_records};
+use p2pt_engine::sim::eval::{EvalConfig, EvalReport, RolloutOptions, evaluate, rollout_observed};
+use p2pt_engine::sim::policy::PolicySpec;
+use p2pt_engine::sim::task::TaskStatus;
+use p2pt_engine::sim::{SimAssets, SimConfig, TaskInstance, TaskKind, Thresholds, World};
+
+use crate::playback::Playback;
+use crate::scene3d::SceneBuilder;
+
+/// The simulator's assets (robot model, meshes, tools), loaded once per process.
+pub fn assets() -> Result<Arc<SimAssets>, String> {
+    static ASSETS: OnceLock<Result<Arc<SimAssets>, String>> = OnceLock::new();
+    ASSETS
+        .get_or_init(|| SimAssets::load().map_err(|e| e.to_string()))
+        .clone()
+}
+
+/// Progress of a job, shared between its thread and the UI.
+pub struct JobProgress {
+    stage: Mutex<String>,
+    total: AtomicU64,
+    done: AtomicU64,
+    cancel: AtomicBool,
+    ctx: egui::Context,
+}
+
+impl JobProgress {
+    fn new(ctx: egui::Context) -> Arc<Self> {
+        Arc::new(Self {
+            stage: Mutex::new(String::new()),
+            total: AtomicU64::new(0),
+            done: AtomicU64::new(0),
+            cancel: AtomicBool::new(false),
+            ctx,
+        })
+    }
+
+    /// The stage's name and the fraction done (0–1; `None` before the first stage).
+    pub fn fraction(&self) -> (String, Option<f32>) {
+        let stage = self.stage.lock().map(|s| s.clone()).unwrap_or_default();
+        let total = self.total.load(Ordering::Relaxed);
+        let done = self.done.load(Ordering::Relaxed);
+        (stage, (total > 0).then(|| (done as f32 / total as f32).min(1.0)))
+    }
+
+    /// Asks the job to stop at its next check.
+    pub fn cancel(&self) {
+        self.cancel.store(true, Ordering::Relaxed);
+    }
+}
+
+impl Progress for JobProgress {
+    fn begin(&self, stage: &str, total: u64) {
+        if let Ok(mut s) = self.stage.lock() {
+            *s = stage.to_owned();
+        }
+        self.total.store(total, Ordering::Relaxed);
+        self.done.store(0, Ordering::Relaxed);
+        self.ctx.request_repaint();
+    }
+
+    fn advance(&self, units: u64) {
+        self.done.fetch_add(units, Ordering::Relaxed);
+        self.ctx.request_repaint();
+    }
+
+    fn cancelled(&self) -> bool {
+        self.cancel.load(Ordering::Relaxed)
+    }
+}
+
+/// What a job produced.
+pub enum Outcome {
+    /// An episode, ready to view.
+    Episode(Box<(Playback, SceneBuilder)>),
+    /// A dataset folder, indexed, with a QC flag per episode file.
+    Dataset(Box<Dataset>, Vec<(String, QcFlag)>),
+    /// Demonstrations collected.
+    Collected(CollectReport, PathBuf),
+    /// An evaluation.
+    Evaluated(Box<EvalReport>),
+    /// A Rerun recording written.
+    Rrd(PathBuf),
+    /// It failed (the message names the file or value).
+    Failed(String),
+}
+
+/// A running (or finished) job.
+pub struct Job {
+    /// What it does, for the list.
+    pub name: String,
+    /// Its progress.
+    pub progress: Arc<JobProgress>,
+    /// When it started.
+    pub started: Instant,
+    receiver: Receiver<Outcome>,
+}
+
+impl Job {
+    /// Starts `work` on a new thread.
+    pub fn spawn(ctx: &egui::Context, name: String, work: impl FnOnce(&JobProgress) -> Outcome + Send + 'static) -> Self {
+        let progress = JobProgress::new(ctx.clone());
+        let (sender, receiver) = channel();
+        let shared = progress.clone();
+        let ctx = ctx.clone();
+        std::thread::spawn(move || {
+            let outcome = work(&shared);
+            let _ = sender.send(outcome);
+            ctx.request_repaint();
+        });
+        Self {
+            name,
+            progress,
+            started: Instant::now(),
+            receiver,
+        }
+    }
+
+    /// The outcome, once it is there.
+    pub fn poll(&self) -> Option<Outcome> {
+        self.receiver.try_recv().ok()
+    }
+}
+
+/// Loads an episode and prepares its scene builder.
+pub fn load_episode(path: PathBuf) -> impl FnOnce(&JobProgress) -> Outcome + Send + 'static {
+    move |progress| {
+        progress.begin("reading", 2);
+        let playback = match Playback::open(&path) {
+            Ok(p) => p,
+            Err(e) => return Outcome::Failed(format!("{e:#}")),
+        };
+        progress.advance(1);
+        let assets = match assets() {
+            Ok(a) => a,
+            Err(e) => return Outcome::Failed(format!("loading the robot and tools: {e}")),
+        };
+        let builder = SceneBuilder::new(assets, &playback);
+        progress.advance(1);
+        Outcome::Episode(Box::new((playback, builder)))
+    }
+}
+
+/// A dataset episode's quality-control flag, from its `/quality` record.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum QcFlag {
+    /// No quality values recorded.
+    None,
+    /// Passed (success 1, mask IoU ≥ 0.5 where recorded).
+    Pass,
+    /// Failed or below the limits.
+    Fail,
+}
+
+impl QcFlag {
+    /// A short label.
+    pub fn label(self) -> &'static str {
+        match self {
+            QcFlag::None => "—",
+            QcFlag::Pass => "ok",
+            QcFlag::Fail => "flag",
+        }
+    }
+}
+
+/// The flag of one episode's quality values.
+pub fn qc_flag(values: &[(String, f64)]) -> QcFlag {
+    if values.is_empty() {
+        return QcFlag::None;
+    }
+    let bad = values.iter().any(|(name, v)| match name.as_str() {
+        "success" => *v < 0.5,
+        n if n.contains("iou") => *v < 0.5,
+        _ => false,
+    });
+    if bad { QcFlag::Fail } else { QcFlag::Pass }
+}
+
+/// Indexes a folder of episodes and reads their quality values.
+pub fn load_dataset(root: PathBuf) -> impl FnOnce(&JobProgress) -> Outcome + Send + 'static {
+    move |progress| {
+        progress.begin("indexing", 1);
+        let dataset = match Dataset::open(&root) {
+            Ok(d) => d,
+            Err(e) => return Outcome::Failed(e.to_string()),
+        };
+        progress.begin("reading QC values", dataset.entries.len() as u64);
+        let mut flags = Vec::new();
+        for entry in &dataset.entries {
+            if progress.cancelled() {
+                break;
+            }
+            let path = root.join(&entry.file);
+            let mut last = Vec::new();
+            if let Ok(reader) = p2pt_engine::episode::reader::EpisodeReader::open(&path) {
+                for record in reader.records_on(p2pt_engine::episode::topics::QUALITY).flatten() {
+                    if let Record::Quality { values, .. } = record {
+                        last.extend(values);
+                    }
+                }
+            }
+            flags.push((entry.file.clone(), qc_flag(&last)));
+            progress.advance(1);
+        }
+        Outcome::Dataset(Box::new(dataset), flags)
+    }
+}
+
+/// Collects expert demonstrations (`p2pt sim collect`'s engine call).
+pub fn collect_demos(config: CollectConfig, dir: PathBuf) -> impl FnOnce(&JobProgress) -> Outcome + Send + 'static {
+    move |progress| {
+        let assets = match assets() {
+            Ok(a) => a,
+            Err(e) => return Outcome::Failed(e),
+        };
+        match collect(&assets, &config, &dir, progress) {
+            Ok(report) => Outcome::Collected(report, dir),
+            Err(e) => Outcome::Failed(e.to_string()),
+        }
+    }
+}
+
+/// Evaluates a policy (`p2pt eval`'s engine call).
+pub fn evaluate_policy(spec: PolicySpec, config: EvalConfig) -> impl FnOnce(&JobProgress) -> Outcome + Send + 'static {
+    move |progress| {
+        let assets = match assets() {
+            Ok(a) => a,
+            Err(e) => return Outcome::Failed(e),
+        };
+        let factory = match spec.factory(&assets, config.sim.control_hz) {
+            Ok(f) => f,
+            Err(e) => return Outcome::Failed(e.to_string()),
+        };
+        match evaluate(&assets, &factory, &config, progress) {
+            Ok(report) => Outcome::Evaluated(Box::new(report)),
+            Err(e) => Outcome::Failed(e.to_string()),
+        }
+    }
+}
+
+/// Writes an episode or folder as a Rerun recording.
+pub fn save_rrd(input: PathBuf, output: PathBuf) -> impl FnOnce(&JobProgress) -> Outcome + Send + 'static {
+    move |progress| {
+        progress.begin("writing .rrd", 1);
+        match crate::rerun_log::log_path(&input, Some(&output), None) {
+            Ok(_) => Outcome::Rrd(output),
+            Err(e) => Outcome::Failed(format!("{e:#}")),
+        }
+    }
+}
+
+/// What a live rollout sends the UI per control step.
+pub struct LiveStep {
+    /// The step's records (joint state, gripper, tool pose, action, chunk).
+    pub records: Vec<Record>,
+    /// The success test.
+    pub status: TaskStatus,
+}
+
+/// A rollout running in the simulator while the UI watches, paced to real time × `speed`.
+pub struct LiveRollout {
+    /// What the UI shows (records appended as they arrive).
+    pub playback: Playback,
+    /// Its scene builder (props of the task instance).
+    pub builder: SceneBuilder,
+    /// The success test's latest state.
+    pub status: Option<TaskStatus>,
+    /// Set when finished: the result line.
+    pub finished: Option<String>,
+    receiver: Receiver<LiveStep>,
+    done: Receiver<String>,
+    cancel: Arc<AtomicBool>,
+}
+
+impl LiveRollout {
+    /// Starts `policy` on `task` with `seed`.
+    pub fn start(ctx: &egui::Context, task: TaskKind, seed: u64, spec: PolicySpec, speed: f64) -> Result<Self, String> {
+        let assets = assets()?;
+        let thresholds = Thresholds::shipped().map_err(|e| e.to_string())?;
+        let tool = assets.tool(task.tool()).map_err(|e| e.to_string())?.clone();
+        let instance = TaskInstance::generate(task, seed, &tool, &thresholds).map_err(|e| e.to_string())?;
+        let config = SimConfig {
+            cameras: Vec::new(),
+            ..SimConfig::default()
+        };
+        let mut meta = EpisodeMeta::new(task.name(), task.tool(), instance.instruction.clone(), Source::Rollout, config.control_hz);
+        meta.seed = Some(seed);
+        let playback = Playback::live(&format!("live {} seed {seed}", task.name()), meta);
+        let builder = SceneBuilder::new(assets.clone(), &playback);
+        let factory = spec.factory(&assets, config.control_hz).map_err(|e| e.to_string())?;
+        let mut world = World::new(assets, config, instance, p2pt_engine::sim::expert::HOME).map_err(|e| e.to_string())?;
+        let (sender, receiver): (Sender<LiveStep>, _) = channel();
+        let (done_sender, done) = channel();
+        let cancel = Arc::new(AtomicBool::new(false));
+        let stop = cancel.clone();
+        let ctx = ctx.clone();
+        std::thread::spawn(move || {
+            let mut policy = factory.make();
+            let started = Instant::now();
+            let mut observer = |step: &p2pt_engine::sim::eval::StepView<'_>| {
+                if stop.load(Ordering::Relaxed) {
+                    return false;
+                }
+                // Real-time pacing: wait until the wall clock catches up with the simulation.
+                let due = Duration::from_secs_f64((step.state.t / speed.max(0.05)).max(0.0));
+                if let Some(wait) = due.checked_sub(started.elapsed()) {
+                    std::thread::sleep(wait.min(Duration::from_millis(200)));
+                }
+                let records = step_records(step.state, step.action, step.chunk, step.control_dt);
+                let ok = sender
+                    .send(LiveStep {
+                        records,
+                        status: step.status.clone(),
+                    })
+                    .is_ok();
+                ctx.request_repaint();
+                ok
+            };
+            let options = RolloutOptions {
+                max_seconds: 60.0,
+                stop_after_success_s: Some(1.0),
+            };
+            let line = match rollout_observed(&mut world, policy.as_mut(), &options, None, &mut observer) {
+                Ok(result) => format!(
+                    "{}: {} after {:.1} s — {}",
+                    result.task,
+                    if result.success { "success" } else { "failure" },
+                    result.sim_seconds,
+                    result.message
+                ),
+                Err(e) => format!("stopped: {e}"),
+            };
+            let _ = done_sender.send(line);
+            ctx.request_repaint();
+        });
+        Ok(Self {
+            playback,
+            builder,
+            status: None,
+            finished: None,
+            receiver,
+            done,
+            cancel,
+        })
+    }
+
+    /// Takes what arrived; returns whether anything did.
+    pub fn poll(&mut self) -> bool {
+        let mut any = false;
+        while let Ok(step) = self.receiver.try_recv() {
+            for record in step.records {
+                self.playback.add(record);
+            }
+            self.status = Some(step.status);
+            any = true;
+        }
+        if let Ok(line) = self.done.try_recv() {
+            self.finished = Some(line);
+            any = true;
+        }
+        any
+    }
+
+    /// Stops the rollout.
+    pub fn stop(&self) {
+        self.cancel.store(true, Ordering::Relaxed);
+    }
+}
+
+impl Drop for LiveRollout {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}

@@ -1,0 +1,544 @@
+//! The desktop app (`p2pt app`): open an episode or a dataset folder, watch it in the 3D view
+//! and the camera panels with overlays on one timeline, plot its signals, verify clips, and run
+//! the simulator's collection and evaluation (or watch a rollout live) on worker threads.
+//!
+//! Panels call the same engine functions as the CLI (`collect`, `evaluate`, `set_verification`,
+//! the Rerun logger); later issues add their panels (pipeline, training, inference, teleop) the
+//! same way: a [`jobs::Job`] for the work, a panel for its controls and results.
+
+mod jobs;
+mod panels;
+mod view3d;
+
+use std::collections::VecDeque;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use anyhow::anyhow;
+use clap::Args;
+use p2pt_engine::episode::dataset::Dataset;
+use p2pt_viewer::camera::OrbitCamera;
+
+use crate::cli::Failure;
+use crate::playback::Playback;
+use crate::scene3d::{Layers, SceneBuilder};
+use jobs::{Job, LiveRollout, Outcome, QcFlag};
+
+/// Arguments of `p2pt app`.
+#[derive(Debug, Args)]
+pub struct AppArgs {
+    /// An episode (`.mcap`) or a folder of episodes to open.
+    #[arg(long)]
+    pub open: Option<PathBuf>,
+    /// Start playing the opened episode.
+    #[arg(long)]
+    pub play: bool,
+    /// Run this many frames, print the frame-time figures and quit (with `--screenshot`, save
+    /// the window first).
+    #[arg(long)]
+    pub frames: Option<u64>,
+    /// Save a screenshot of the window to this PNG after `--frames` frames (default 60).
+    #[arg(long)]
+    pub screenshot: Option<PathBuf>,
+    /// Window size, WIDTHxHEIGHT.
+    #[arg(long, default_value = "1600x900")]
+    pub size: String,
+}
+
+/// Settings kept between runs (eframe storage).
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
+pub struct Settings {
+    /// Recently opened files and folders, newest first.
+    pub recent: Vec<PathBuf>,
+    /// 3D layers.
+    pub layers: Layers,
+    /// Playback speed.
+    pub speed: f64,
+    /// Loop at the end.
+    pub looping: bool,
+    /// Frame-time overlay.
+    pub debug_overlay: bool,
+    /// Camera overlays: tool silhouette.
+    pub overlay_silhouette: bool,
+    /// Camera overlays: segmentation mask.
+    pub overlay_mask: bool,
+    /// Camera overlays: predicted poses.
+    pub overlay_predicted: bool,
+    /// Runner: folder for collected demos.
+    pub collect_dir: String,
+    /// Runner: demos per task.
+    pub collect_episodes: usize,
+    /// Runner: trials per task.
+    pub eval_trials: usize,
+    /// Runner: policy (`expert` or `replay:<folder>`).
+    pub policy: String,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Self {
+            recent: Vec::new(),
+            layers: Layers::default(),
+            speed: 1.0,
+            looping: true,
+            debug_overlay: false,
+            overlay_silhouette: true,
+            overlay_mask: true,
+            overlay_predicted: true,
+            collect_dir: "recordings/collected".into(),
+            collect_episodes: 4,
+            eval_trials: 5,
+            policy: "expert".into(),
+        }
+    }
+}
+
+/// The episode on screen.
+pub struct Opened {
+    /// Its records.
+    pub playback: Playback,
+    /// Its scene builder.
+    pub builder: SceneBuilder,
+}
+
+/// A dataset folder on screen.
+pub struct OpenedDataset {
+    /// The index.
+    pub dataset: Dataset,
+    /// QC flag per file.
+    pub qc: std::collections::HashMap<String, QcFlag>,
+}
+
+/// Frame times measured inside the app.
+#[derive(Debug, Default)]
+pub struct FrameStats {
+    /// Time spent building the UI per frame (ms).
+    pub ui_ms: VecDeque<f64>,
+    /// Time between frames (ms), present included.
+    pub interval_ms: VecDeque<f64>,
+    last: Option<Instant>,
+    /// Frames so far.
+    pub frames: u64,
+    /// Every frame's (ui, interval) when `--frames` asks for figures.
+    pub all: Vec<(f64, f64)>,
+}
+
+/// p50 and p99 (ms) of a sample.
+pub fn percentiles(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let mut v: Vec<f64> = values.collect();
+    if v.is_empty() {
+        return (0.0, 0.0);
+    }
+    v.sort_by(f64::total_cmp);
+    let q = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
+    (q(0.5), q(0.99))
+}
+
+impl FrameStats {
+    fn begin(&mut self) {
+        let now = Instant::now();
+        if let Some(last) = self.last {
+            push(&mut self.interval_ms, (now - last).as_secs_f64() * 1e3);
+        }
+        self.last = Some(now);
+    }
+
+    fn end(&mut self, started: Instant, keep_all: bool) {
+        let ui = started.elapsed().as_secs_f64() * 1e3;
+        push(&mut self.ui_ms, ui);
+        if keep_all && self.frames > 0 {
+            let interval = self.interval_ms.back().copied().unwrap_or(0.0);
+            self.all.push((ui, interval));
+        }
+        self.frames += 1;
+    }
+}
+
+fn push(q: &mut VecDeque<f64>, v: f64) {
+    if q.len() >= 600 {
+        q.pop_front();
+    }
+    q.push_back(v);
+}
+
+/// Which plot the bottom panel shows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum PlotTab {
+    /// Tool pose components.
+    #[default]
+    Pose,
+    /// Quality values.
+    Quality,
+    /// Joint positions.
+    Joints,
+    /// Executed actions and the current chunk.
+    Actions,
+}
+
+/// A screenshot in flight.
+enum Shot {
+    None,
+    Requested(std::sync::mpsc::Receiver<Arc<egui::ColorImage>>),
+    Done,
+}
+
+/// The app.
+pub struct Workstation {
+    settings: Settings,
+    episode: Option<Opened>,
+    dataset: Option<OpenedDataset>,
+    live: Option<LiveRollout>,
+    jobs: Vec<Job>,
+    orbit: OrbitCamera,
+    time: f64,
+    playing: bool,
+    last_tick: Option<Instant>,
+    messages: VecDeque<(String, bool)>,
+    open_text: String,
+    note_text: String,
+    plot_tab: PlotTab,
+    stats: FrameStats,
+    args_frames: Option<u64>,
+    screenshot: Option<PathBuf>,
+    shot: Shot,
+    /// A finished evaluation's table.
+    last_report: Option<String>,
+    /// Runner choices.
+    runner_task: usize,
+    live_seed: u64,
+    textures: panels::Textures,
+    has_wgpu: bool,
+    browser_filter: panels::BrowserFilter,
+    /// Where `--frames` leaves its figures for [`run`] to print after the window closes.
+    figures: Arc<std::sync::Mutex<Option<String>>>,
+}
+
+/// Runs the app (blocks until the window closes).
+pub fn run(args: AppArgs) -> Result<(), Failure> {
+    let size = parse_window_size(&args.size).map_err(crate::cli::bad_input)?;
+    if let Some(path) = &args.open
+        && !path.exists()
+    {
+        return Err(crate::cli::bad_input(anyhow!("{}: no such file or folder", path.display())));
+    }
+    let options = eframe::NativeOptions {
+        viewport: egui::ViewportBuilder::default()
+            .with_inner_size(size)
+            .with_title("P2P-T workstation"),
+        renderer: eframe::Renderer::Wgpu,
+        ..Default::default()
+    };
+    let figures = Arc::new(std::sync::Mutex::new(None::<String>));
+    let out = figures.clone();
+    let result = eframe::run_native(
+        "p2pt",
+        options,
+        Box::new(move |cc| Ok(Box::new(Workstation::new(cc, args, out)))),
+    );
+    if let Ok(text) = figures.lock()
+        && let Some(text) = text.as_ref()
+    {
+        println!("{text}");
+    }
+    result.map_err(|e| crate::cli::other(anyhow!("the window could not run: {e}")))
+}
+
+fn parse_window_size(text: &str) -> anyhow::Result<[f32; 2]> {
+    let (w, h) = text
+        .split_once(['x', 'X'])
+        .ok_or_else(|| anyhow!("--size '{text}' is not WIDTHxHEIGHT"))?;
+    let w: f32 = w.trim().parse().map_err(|_| anyhow!("--size '{text}': bad width"))?;
+    let h: f32 = h.trim().parse().map_err(|_| anyhow!("--size '{text}': bad height"))?;
+    if !(200.0..=8192.0).contains(&w) || !(200.0..=8192.0).contains(&h) {
+        return Err(anyhow!("--size '{text}': each side must be 200–8192"));
+    }
+    Ok([w, h])
+}
+
+impl Workstation {
+    fn new(cc: &eframe::CreationContext<'_>, args: AppArgs, figures: Arc<std::sync::Mutex<Option<String>>>) -> Self {
+        let settings: Settings = cc
+            .storage
+            .and_then(|s| eframe::get_value(s, eframe::APP_KEY))
+            .unwrap_or_default();
+        let has_wgpu = if let Some(rs) = cc.wgpu_render_state.as_ref() {
+            p2pt_viewer::egui_view::install(rs, 4);
+            true
+        } else {
+            false
+        };
+        let mut app = Self {
+            settings,
+            episode: None,
+            dataset: None,
+            live: None,
+            jobs: Vec::new(),
+            orbit: OrbitCamera::default(),
+            time: 0.0,
+            playing: args.play,
+            last_tick: None,
+            messages: VecDeque::new(),
+            open_text: String::new(),
+            note_text: String::new(),
+            plot_tab: PlotTab::default(),
+            stats: FrameStats::default(),
+            args_frames: args.frames.or(args.screenshot.as_ref().map(|_| 60)),
+            screenshot: args.screenshot,
+            shot: Shot::None,
+            last_report: None,
+            runner_task: 0,
+            live_seed: 0,
+            textures: panels::Textures::default(),
+            has_wgpu,
+            browser_filter: panels::BrowserFilter::default(),
+            figures,
+        };
+        if let Some(path) = args.open {
+            app.open(&cc.egui_ctx, &path);
+        }
+        app
+    }
+
+    /// Says something in the status bar (and the log).
+    fn say(&mut self, text: impl Into<String>, error: bool) {
+        let text = text.into();
+        if error {
+            tracing::error!("{text}");
+        } else {
+            tracing::info!("{text}");
+        }
+        self.messages.push_back((text, error));
+        while self.messages.len() > 6 {
+            self.messages.pop_front();
+        }
+    }
+
+    /// Opens an episode or a folder (on a worker thread).
+    fn open(&mut self, ctx: &egui::Context, path: &Path) {
+        if !path.exists() {
+            self.say(format!("{}: no such file or folder", path.display()), true);
+            return;
+        }
+        self.settings.recent.retain(|p| p != path);
+        self.settings.recent.insert(0, path.to_owned());
+        self.settings.recent.truncate(12);
+        if path.is_dir() {
+            self.jobs.push(Job::spawn(
+                ctx,
+                format!("open {}", path.display()),
+                jobs::load_dataset(path.to_owned()),
+            ));
+        } else {
+            self.jobs.push(Job::spawn(
+                ctx,
+                format!("open {}", path.display()),
+                jobs::load_episode(path.to_owned()),
+            ));
+        }
+    }
+
+    /// Takes finished jobs' outcomes.
+    fn poll_jobs(&mut self) {
+        let mut finished = Vec::new();
+        for (i, job) in self.jobs.iter().enumerate() {
+            if let Some(outcome) = job.poll() {
+                finished.push((i, outcome));
+            }
+        }
+        for (i, outcome) in finished.into_iter().rev() {
+            let job = self.jobs.remove(i);
+            let seconds = job.started.elapsed().as_secs_f64();
+            match outcome {
+                Outcome::Episode(boxed) => {
+                    let (playback, builder) = *boxed;
+                    self.say(format!("opened {} ({seconds:.1} s)", playback.title()), false);
+                    self.note_text = self.current_note(&playback);
+                    self.time = 0.0;
+                    self.textures = panels::Textures::default();
+                    self.live = None;
+                    self.episode = Some(Opened { playback, builder });
+                }
+                Outcome::Dataset(dataset, flags) => {
+                    self.say(
+                        format!(
+                            "opened {} ({} episodes, {} unreadable)",
+                            dataset.root.display(),
+                            dataset.entries.len(),
+                            dataset.bad.len()
+                        ),
+                        false,
+                    );
+                    for bad in &dataset.bad {
+                        self.say(format!("{}: {}", bad.file, bad.error), true);
+                    }
+                    self.dataset = Some(OpenedDataset {
+                        dataset: *dataset,
+                        qc: flags.into_iter().collect(),
+                    });
+                }
+                Outcome::Collected(report, dir) => {
+                    self.say(
+                        format!(
+                            "{}: {} of {} demos succeeded in {:.0} s → {}",
+                            report.task,
+                            report.succeeded,
+                            report.attempted,
+                            report.wall_seconds,
+                            dir.display()
+                        ),
+                        false,
+                    );
+                    for (seed, why) in report.failures.iter().take(3) {
+                        self.say(format!("seed {seed}: {why}"), true);
+                    }
+                }
+                Outcome::Evaluated(report) => {
+                    self.say(
+                        format!("evaluated {}: average {:.1}%", report.policy, 100.0 * report.average),
+                        false,
+                    );
+                    self.last_report = Some(report.table());
+                }
+                Outcome::Rrd(path) => self.say(format!("wrote {}", path.display()), false),
+                Outcome::Failed(message) => self.say(format!("{}: {message}", job.name), true),
+            }
+        }
+        if let Some(live) = &mut self.live
+            && live.poll()
+        {
+            self.time = live.playback.duration;
+            if let Some(line) = live.finished.clone() {
+                live.finished = None;
+                self.say(line, false);
+            }
+        }
+    }
+
+    /// The verification note of an episode (sidecar first).
+    fn current_note(&self, playback: &Playback) -> String {
+        self.dataset
+            .as_ref()
+            .and_then(|d| {
+                let file = playback.path.file_name()?.to_string_lossy().into_owned();
+                d.dataset.entries.iter().find(|e| e.file == file).map(|e| e.note.clone())
+            })
+            .unwrap_or_else(|| playback.meta.note.clone())
+    }
+
+    /// Advances the playhead.
+    fn tick(&mut self, ctx: &egui::Context) {
+        let now = Instant::now();
+        let dt = self.last_tick.map(|l| (now - l).as_secs_f64()).unwrap_or(0.0);
+        self.last_tick = Some(now);
+        if self.live.is_some() {
+            return;
+        }
+        let Some(episode) = &self.episode else {
+            return;
+        };
+        if self.playing {
+            self.time += dt.min(0.1) * self.settings.speed;
+            if self.time > episode.playback.duration {
+                if self.settings.looping {
+                    self.time = 0.0;
+                } else {
+                    self.time = episode.playback.duration;
+                    self.playing = false;
+                }
+            }
+            ctx.request_repaint();
+        }
+    }
+
+    /// The playback on screen: the live rollout when one runs, else the opened episode.
+    fn shown(&mut self) -> Option<(&Playback, &mut SceneBuilder)> {
+        if let Some(live) = &mut self.live {
+            return Some((&live.playback, &mut live.builder));
+        }
+        self.episode.as_mut().map(|e| (&e.playback, &mut e.builder))
+    }
+
+    fn frame_limits(&mut self, ctx: &egui::Context) {
+        let Some(limit) = self.args_frames else {
+            return;
+        };
+        ctx.request_repaint();
+        // Wait for the opened episode before counting down (loading is not a frame).
+        let loading = !self.jobs.is_empty();
+        if loading && self.stats.frames < limit * 20 {
+            self.stats.all.clear();
+            return;
+        }
+        match &self.shot {
+            Shot::None if self.stats.all.len() as u64 >= limit => {
+                if self.screenshot.is_some() {
+                    let (sender, receiver) = std::sync::mpsc::channel();
+                    ctx.request_screenshot(move |image| {
+                        let _ = sender.send(image);
+                    });
+                    self.shot = Shot::Requested(receiver);
+                } else {
+                    self.shot = Shot::Done;
+                }
+            }
+            Shot::Requested(receiver) => {
+                if let Ok(image) = receiver.try_recv() {
+                    if let Some(path) = &self.screenshot {
+                        let [w, h] = image.size;
+                        let bytes: Vec<u8> = image.pixels.iter().flat_map(|c| c.to_array()).collect();
+                        match image::RgbaImage::from_raw(w as u32, h as u32, bytes).map(|img| img.save(path)) {
+                            Some(Ok(())) => println!("screenshot: {} ({w}x{h})", path.display()),
+                            Some(Err(e)) => eprintln!("error: writing {}: {e}", path.display()),
+                            None => eprintln!("error: the screenshot has the wrong size"),
+                        }
+                    }
+                    self.shot = Shot::Done;
+                }
+            }
+            Shot::Done => {
+                let (ui50, ui99) = percentiles(self.stats.all.iter().map(|f| f.0));
+                let (fr50, fr99) = percentiles(self.stats.all.iter().map(|f| f.1));
+                let text = format!(
+                    "frames: {}  ui work p50 {ui50:.2} ms p99 {ui99:.2} ms  frame interval p50 {fr50:.2} ms p99 {fr99:.2} ms ({:.1} fps)",
+                    self.stats.all.len(),
+                    if fr50 > 0.0 { 1000.0 / fr50 } else { 0.0 }
+                );
+                if let Ok(mut slot) = self.figures.lock() {
+                    *slot = Some(text);
+                }
+                ctx.send_viewport_cmd(egui::ViewportCommand::Close);
+            }
+            Shot::None => {}
+        }
+    }
+}
+
+impl eframe::App for Workstation {
+    fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
+        let started = Instant::now();
+        self.stats.begin();
+        let ctx = ui.ctx().clone();
+        self.poll_jobs();
+        self.tick(&ctx);
+        self.handle_input(&ctx);
+        self.menu_bar(ui);
+        self.status_bar(ui);
+        self.timeline_and_plots(ui);
+        self.side_panels(ui);
+        self.central(ui);
+        if self.settings.debug_overlay {
+            self.debug_overlay(&ctx);
+        }
+        self.stats.end(started, self.args_frames.is_some());
+        self.frame_limits(&ctx);
+        if !self.jobs.is_empty() || self.live.is_some() {
+            ctx.request_repaint_after(std::time::Duration::from_millis(100));
+        }
+    }
+
+    fn save(&mut self, storage: &mut dyn eframe::Storage) {
+        eframe::set_value(storage, eframe::APP_KEY, &self.settings);
+    }
+}

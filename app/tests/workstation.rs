@@ -1,0 +1,198 @@
+//! The workstation end to end on this machine's software renderer (Mesa lavapipe, installed by
+//! `scripts/setup.sh`): `p2pt render` of a simulated episode matches its golden images within
+//! a tolerance, and the full app under Xvfb shows the robot and the video panel.
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic, missing_docs)]
+
+use std::path::{Path, PathBuf};
+
+use assert_cmd::Command;
+
+fn p2pt() -> Command {
+    Command::cargo_bin("p2pt").unwrap()
+}
+
+/// One expert hammer demonstration (seed 0: deterministic, byte for byte).
+fn episode(dir: &Path) -> PathBuf {
+    let out = p2pt()
+        .args(["sim", "collect", "--task", "hammer", "--episodes", "1", "--seed", "0", "-o"])
+        .arg(dir)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    dir.join("hammer_000000.mcap")
+}
+
+/// Mean absolute difference per channel and the fraction of pixels off by more than 24.
+fn difference(a: &image::RgbaImage, b: &image::RgbaImage) -> (f64, f64) {
+    assert_eq!(a.dimensions(), b.dimensions());
+    let mut sum = 0u64;
+    let mut off = 0usize;
+    for (p, q) in a.pixels().zip(b.pixels()) {
+        let d: Vec<u32> = (0..3).map(|c| (p[c] as i32 - q[c] as i32).unsigned_abs()).collect();
+        sum += d.iter().map(|&x| x as u64).sum::<u64>();
+        if d.iter().any(|&x| x > 24) {
+            off += 1;
+        }
+    }
+    let n = (a.width() * a.height()) as f64;
+    (sum as f64 / (3.0 * n), off as f64 / n)
+}
+
+/// Compares with `tests/golden/<name>`, (re)writing it when `P2PT_UPDATE_GOLDEN` is set.
+fn matches_golden(image: &image::RgbaImage, name: &str) {
+    let golden_path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/golden").join(name);
+    if std::env::var_os("P2PT_UPDATE_GOLDEN").is_some() {
+        image.save(&golden_path).unwrap();
+    }
+    let golden = image::open(&golden_path)
+        .unwrap_or_else(|e| panic!("{}: {e} (P2PT_UPDATE_GOLDEN=1 writes it)", golden_path.display()))
+        .to_rgba8();
+    let (mean, off) = difference(image, &golden);
+    let actual = std::env::temp_dir().join(format!("p2pt-actual-{name}"));
+    image.save(&actual).unwrap();
+    assert!(
+        mean < 2.5 && off < 0.015,
+        "{name}: mean difference {mean:.2} levels, {:.2}% of pixels off by > 24 (actual: {})",
+        100.0 * off,
+        actual.display()
+    );
+}
+
+/// Pixels of the UR10e's blue joint covers (sRGB ≈ 89, 140, 199, shaded).
+fn robot_blue(image: &image::RgbaImage, x: std::ops::Range<u32>, y: std::ops::Range<u32>) -> usize {
+    let mut n = 0;
+    for v in y {
+        for u in x.clone() {
+            let p = image.get_pixel(u, v);
+            let (r, g, b) = (p[0] as i32, p[1] as i32, p[2] as i32);
+            if b > 110 && b > r + 50 && b > g + 25 {
+                n += 1;
+            }
+        }
+    }
+    n
+}
+
+fn render(args: &[&str]) -> image::RgbaImage {
+    let out = p2pt().arg("render").args(args).output().unwrap();
+    assert!(out.status.success(), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
+    let path = args.iter().skip_while(|a| **a != "-o").nth(1).unwrap();
+    image::open(path).unwrap().to_rgba8()
+}
+
+#[test]
+fn render_matches_the_golden_images_and_refuses_bad_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let ep = episode(dir.path());
+    let ep = ep.to_str().unwrap();
+    let out3d = dir.path().join("3d.png");
+    // The full scene: robot, gripper, tool in hand, props, trajectories, chunk ghosts, cameras.
+    let image = render(&[ep, "--frame", "150", "--size", "640x360", "-o", out3d.to_str().unwrap()]);
+    assert_eq!(image.dimensions(), (640, 360));
+    assert!(robot_blue(&image, 0..640, 0..360) > 300, "no robot in the 3D render");
+    matches_golden(&image, "hammer_frame150_3d.png");
+    // Another frame is another picture (the check is not blind).
+    let other = render(&[ep, "--frame", "40", "--size", "640x360", "-o", dir.path().join("40.png").to_str().unwrap()]);
+    let (_, off) = difference(&image, &other);
+    assert!(off > 0.01, "frames 40 and 150 look the same ({:.2}% differ)", 100.0 * off);
+    // A recorded camera's picture with the overlays.
+    let front = dir.path().join("front.png");
+    let image = render(&[ep, "--frame", "150", "--view", "front", "-o", front.to_str().unwrap()]);
+    assert_eq!(image.dimensions(), (320, 240));
+    matches_golden(&image, "hammer_frame150_front.png");
+    // All frames into a folder.
+    let all = dir.path().join("all");
+    let out = p2pt().args(["render", ep, "--all", "--size", "64x48", "--samples", "1", "-o"]).arg(&all).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let frames = std::fs::read_dir(&all).unwrap().count();
+    assert!(frames > 200, "{frames} frames");
+    // Bad input: a clear message and exit code 2.
+    for (args, needle) in [
+        (vec![ep, "--view", "nope", "-o", "x.png"], "no camera 'nope'"),
+        (vec![ep, "--size", "12", "-o", "x.png"], "WIDTHxHEIGHT"),
+        (vec!["/no/such.mcap", "-o", "x.png"], "no such file"),
+        (vec![ep, "--eye", "1,2", "-o", "x.png"], "--eye"),
+    ] {
+        let out = p2pt().arg("render").args(&args).output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(stderr.contains(needle), "{args:?}: {stderr}");
+    }
+    let garbage = dir.path().join("garbage.mcap");
+    std::fs::write(&garbage, b"not an mcap file").unwrap();
+    let out = p2pt().args(["render"]).arg(&garbage).args(["-o", "x.png"]).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("garbage.mcap") && !stderr.contains("panicked"), "{stderr}");
+}
+
+/// Runs the app under Xvfb for a few frames and returns its screenshot.
+fn app_screenshot(open: Option<&Path>, out: &Path) -> String {
+    assert!(
+        which("xvfb-run"),
+        "xvfb-run is missing: scripts/setup.sh installs it (Debian packages xvfb, xauth)"
+    );
+    let mut cmd = std::process::Command::new("xvfb-run");
+    cmd.args(["-a", "-s", "-screen 0 1600x900x24"])
+        .arg(assert_cmd::cargo::cargo_bin("p2pt"))
+        .args(["app", "--size", "1600x900", "--frames", "20", "--screenshot"])
+        .arg(out);
+    if let Some(open) = open {
+        cmd.arg("--open").arg(open);
+    }
+    let output = cmd.output().unwrap();
+    let stdout = String::from_utf8_lossy(&output.stdout).into_owned();
+    assert!(
+        output.status.success(),
+        "app: {}\n{stdout}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    stdout
+}
+
+fn which(name: &str) -> bool {
+    std::env::var_os("PATH")
+        .iter()
+        .flat_map(std::env::split_paths)
+        .any(|dir| dir.join(name).is_file())
+}
+
+#[test]
+fn the_app_under_xvfb_shows_the_robot_and_the_video_panel() {
+    let dir = tempfile::tempdir().unwrap();
+    let ep = episode(dir.path());
+    let shot = dir.path().join("app.png");
+    let stdout = app_screenshot(Some(&ep), &shot);
+    assert!(stdout.contains("ui work p50"), "no frame-time figures: {stdout}");
+    let image = image::open(&shot).unwrap().to_rgba8();
+    let (w, h) = image.dimensions();
+    assert!(w >= 1200 && h >= 700, "{w}x{h}");
+    // Layout: the 3D view fills the left 60% of the central area, the camera panels the rest
+    // up to the inspector on the right (300 points).
+    let central = w - 300;
+    let split = central * 6 / 10;
+    let top = 30;
+    let bottom = h - 260;
+    let robot_3d = robot_blue(&image, 8..split - 8, top..bottom);
+    assert!(robot_3d > 500, "the 3D view shows no robot ({robot_3d} blue pixels)");
+    // The camera panels show the recorded pictures: the light backdrop of the simulated
+    // cameras and the robot in them.
+    let (x0, x1) = (split + 8, central - 8);
+    let mut bright = 0usize;
+    for v in top..bottom {
+        for u in x0..x1 {
+            let p = image.get_pixel(u, v);
+            if p[0] > 170 && p[1] > 170 && p[2] > 170 {
+                bright += 1;
+            }
+        }
+    }
+    let area = ((x1 - x0) * (bottom - top)) as usize;
+    assert!(bright > area / 10, "the video panel shows no picture ({bright} of {area} bright pixels)");
+    assert!(robot_blue(&image, x0..x1, top..bottom) > 200, "no robot in the camera pictures");
+    // Without an episode the same regions are empty: the checks can fail.
+    let empty = dir.path().join("empty.png");
+    app_screenshot(None, &empty);
+    let image = image::open(&empty).unwrap().to_rgba8();
+    assert!(robot_blue(&image, 8..split - 8, top..bottom) < 50);
+}
