@@ -355,3 +355,73 @@ impl Playback {
         )
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use p2pt_engine::tool::ToolCategory;
+
+    fn live() -> Playback {
+        let meta = EpisodeMeta::new("hammer", ToolCategory::Hammer, "strike", p2pt_engine::episode::Source::Human, 10.0);
+        Playback::live("test", meta)
+    }
+
+    #[test]
+    fn tracks_answer_the_latest_value_at_or_before_a_time() {
+        let mut track = Track::default();
+        for (t, v) in [(0.0, 'a'), (0.5, 'b'), (1.0, 'c')] {
+            track.0.push((t, v));
+        }
+        assert_eq!(track.at(-0.1), None);
+        assert_eq!(track.at(0.0), Some(&'a'));
+        assert_eq!(track.at(0.49), Some(&'a'));
+        assert_eq!(track.at(0.5), Some(&'b'));
+        assert_eq!(track.at(7.0), Some(&'c'));
+        assert_eq!(track.until(0.5).len(), 2);
+        assert!(Track::<u8>::default().at(1.0).is_none());
+    }
+
+    #[test]
+    fn frames_compose_from_world_and_the_tool_follows_its_frame() {
+        let mut p = live();
+        // world ← camera_main moves at t = 1; the tool is given in the camera frame.
+        p.add(Record::Transform {
+            t: 0.0,
+            parent: "world".into(),
+            child: "camera_main".into(),
+            parent_from_child: Pose::from_translation(1.0, 0.0, 0.0),
+        });
+        p.add(Record::Transform {
+            t: 1.0,
+            parent: "world".into(),
+            child: "camera_main".into(),
+            parent_from_child: Pose::from_translation(2.0, 0.0, 0.0),
+        });
+        for t in [0.0, 1.0] {
+            p.add(Record::ToolPose {
+                t,
+                frame: "camera_main".into(),
+                frame_from_tool: Pose::from_translation(0.0, 0.5, 0.0),
+                ground_truth: false,
+            });
+        }
+        let (pose, ground_truth) = p.world_from_tool(0.5).unwrap();
+        assert!(!ground_truth);
+        assert!((pose.translation() - nalgebra::Vector3::new(1.0, 0.5, 0.0)).norm() < 1e-12);
+        let (pose, _) = p.world_from_tool(1.0).unwrap();
+        assert!((pose.translation().x - 2.0).abs() < 1e-12);
+        assert_eq!(p.tool_path(f64::INFINITY).len(), 2);
+        assert!((p.world_from_camera("main", 1.0).unwrap().translation().x - 2.0).abs() < 1e-12);
+        // A frame nothing reaches: no pose rather than a wrong one.
+        p.add(Record::ToolPose {
+            t: 2.0,
+            frame: "nowhere".into(),
+            frame_from_tool: Pose::identity(),
+            ground_truth: false,
+        });
+        assert!(p.world_from_tool(2.0).is_none());
+        assert_eq!(p.frames(), 21);
+        assert_eq!(p.frame_at(0.26), 3);
+        assert_eq!(p.frame_at(99.0), 20);
+    }
+}

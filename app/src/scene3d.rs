@@ -461,3 +461,91 @@ impl SceneBuilder {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use p2pt_engine::episode::{EpisodeMeta, Record, Source};
+
+    fn playback() -> Playback {
+        let mut meta = EpisodeMeta::new("hammer", p2pt_engine::tool::ToolCategory::Hammer, "strike", Source::Robot, 30.0);
+        meta.seed = Some(3);
+        let mut p = Playback::live("test", meta);
+        let home = p2pt_engine::sim::expert::HOME;
+        let mut q = home.to_vec();
+        q.push(0.0);
+        p.add(Record::JointState {
+            t: 0.0,
+            positions: q.clone(),
+            velocities: vec![0.0; 7],
+        });
+        p.add(Record::ToolPose {
+            t: 0.0,
+            frame: "world".into(),
+            frame_from_tool: Pose::from_translation(-0.6, 0.0, 0.05),
+            ground_truth: true,
+        });
+        let mut later = home;
+        later[0] += 0.3;
+        let actions: Vec<Vec<f64>> = (0..64)
+            .map(|k| {
+                let mut a = home.to_vec();
+                a[0] += 0.3 * k as f64 / 63.0;
+                a.push(0.1);
+                a
+            })
+            .collect();
+        p.add(Record::ActionChunk {
+            t: 0.0,
+            dt: 1.0 / 30.0,
+            actions,
+        });
+        p
+    }
+
+    #[test]
+    fn the_scene_has_what_the_layers_ask_for() {
+        let assets = SimAssets::load().unwrap();
+        let p = playback();
+        let mut builder = SceneBuilder::new(assets, &p);
+        let view = View::orbit(&p2pt_viewer::camera::OrbitCamera::default(), 640, 480);
+        let all = builder.scene(&p, 0.0, &Layers::default(), &view);
+        let none = Layers {
+            robot: false,
+            tool: false,
+            trajectory: false,
+            predicted: false,
+            chunk: false,
+            cameras: false,
+            points: false,
+            props: false,
+            grid: false,
+        };
+        let empty = builder.scene(&p, 0.0, &none, &view);
+        assert_eq!(empty.triangles(), 0);
+        // Robot alone: the links' meshes, placed by FK (the TCP far from the base).
+        let robot = builder.scene(&p, 0.0, &Layers { robot: true, ..none }, &view);
+        assert!(robot.meshes.triangles() > 1000, "{}", robot.meshes.triangles());
+        let tool = builder.scene(&p, 0.0, &Layers { tool: true, ..none }, &view);
+        let tool_triangles = builder.tool().unwrap().parts.iter().map(|p| p.mesh.triangles.len()).sum::<usize>();
+        assert_eq!(tool.meshes.triangles(), tool_triangles);
+        // The tool sits where its pose says: the same bounds as its mesh placed at the pose.
+        let placed = builder.tool().unwrap().mesh_at(&Pose::from_translation(-0.6, 0.0, 0.05));
+        for axis in 0..3 {
+            let lo = placed.vertices.iter().map(|v| v[axis]).fold(f64::INFINITY, f64::min);
+            let hi = placed.vertices.iter().map(|v| v[axis]).fold(f64::NEG_INFINITY, f64::max);
+            let got_lo = tool.meshes.vertices.iter().map(|v| v.position[axis] as f64).fold(f64::INFINITY, f64::min);
+            let got_hi = tool.meshes.vertices.iter().map(|v| v.position[axis] as f64).fold(f64::NEG_INFINITY, f64::max);
+            assert!((lo - got_lo).abs() < 1e-4 && (hi - got_hi).abs() < 1e-4, "axis {axis}: {lo} {hi} vs {got_lo} {got_hi}");
+        }
+        // The chunk: three translucent ghost arms and a fading TCP path.
+        let chunk = builder.scene(&p, 0.0, &Layers { chunk: true, ..none }, &view);
+        assert_eq!(chunk.ghosts.triangles(), 3 * robot.meshes.triangles());
+        assert!(chunk.ghosts.vertices.iter().all(|v| v.colour[3] < 0.3));
+        assert!(chunk.lines.triangles() > 0);
+        // Props: the table and the hammer task's nail block, regenerated from the seed.
+        let props = builder.scene(&p, 0.0, &Layers { props: true, ..none }, &view);
+        assert!(props.meshes.triangles() > 12, "{}", props.meshes.triangles());
+        assert!(all.triangles() > robot.triangles() + tool.triangles());
+    }
+}
