@@ -298,10 +298,14 @@ impl Playback {
 
     /// The camera's optical frame in the world at `t`.
     pub fn world_from_camera(&self, camera: &str, t: f64) -> Option<Pose> {
-        [format!("{camera}_optical"), format!("camera_{camera}"), camera.to_owned()]
-            .iter()
-            .find(|f| self.transforms.contains_key(f.as_str()))
-            .and_then(|f| self.world_from(f, t))
+        [
+            format!("{camera}_optical"),
+            format!("camera_{camera}"),
+            camera.to_owned(),
+        ]
+        .iter()
+        .find(|f| self.transforms.contains_key(f.as_str()))
+        .and_then(|f| self.world_from(f, t))
     }
 
     /// The tool's pose in the world at `t`: tracked when the episode has it, else the ground
@@ -348,7 +352,11 @@ impl Playback {
 
     /// One line for lists and titles.
     pub fn title(&self) -> String {
-        let name = self.path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        let name = self
+            .path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
         format!(
             "{name} — {} ({}, {:?}), {:.1} s",
             self.meta.task, self.meta.tool, self.meta.source, self.duration
@@ -362,7 +370,13 @@ mod tests {
     use p2pt_engine::tool::ToolCategory;
 
     fn live() -> Playback {
-        let meta = EpisodeMeta::new("hammer", ToolCategory::Hammer, "strike", p2pt_engine::episode::Source::Human, 10.0);
+        let meta = EpisodeMeta::new(
+            "hammer",
+            ToolCategory::Hammer,
+            "strike",
+            p2pt_engine::episode::Source::Human,
+            10.0,
+        );
         Playback::live("test", meta)
     }
 

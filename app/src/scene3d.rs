@@ -64,7 +64,11 @@ impl Default for Layers {
 pub fn linear(rgb: [u8; 3], alpha: f32) -> [f32; 4] {
     let c = |v: u8| {
         let s = v as f32 / 255.0;
-        if s <= 0.04045 { s / 12.92 } else { ((s + 0.055) / 1.055).powf(2.4) }
+        if s <= 0.04045 {
+            s / 12.92
+        } else {
+            ((s + 0.055) / 1.055).powf(2.4)
+        }
     };
     [c(rgb[0]), c(rgb[1]), c(rgb[2]), alpha]
 }
@@ -99,7 +103,9 @@ pub struct SceneBuilder {
 
 impl std::fmt::Debug for SceneBuilder {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("SceneBuilder").field("tool", &self.tool.as_ref().map(|t| &t.name)).finish()
+        f.debug_struct("SceneBuilder")
+            .field("tool", &self.tool.as_ref().map(|t| &t.name))
+            .finish()
     }
 }
 
@@ -202,9 +208,13 @@ impl SceneBuilder {
         let mut scene = Scene::new();
         let towards = |p: &Point3<f64>| view.direction_to(p);
         if layers.grid {
-            scene
-                .lines
-                .grid(&Point3::new(-0.4, 0.0, 0.001), 1.5, 0.25, 0.004, linear([90, 95, 105], 1.0));
+            scene.lines.grid(
+                &Point3::new(-0.4, 0.0, 0.001),
+                1.5,
+                0.25,
+                0.004,
+                linear([90, 95, 105], 1.0),
+            );
         }
         if layers.props {
             scene.meshes.vertices.extend_from_slice(&self.props.vertices);
@@ -231,7 +241,9 @@ impl SceneBuilder {
                     .map(|p| Point3::from(p.translation()))
                     .collect();
                 if let Some(last) = path.last() {
-                    scene.lines.polyline(&path, 0.003, &towards(last), linear(colours::TCP, 0.6), false);
+                    scene
+                        .lines
+                        .polyline(&path, 0.003, &towards(last), linear(colours::TCP, 0.6), false);
                 }
             }
         }
@@ -242,7 +254,12 @@ impl SceneBuilder {
             {
                 for part in &tool.parts {
                     let pose = world_from_tool * part.tool_from_part;
-                    place(&mut scene.meshes, &part.mesh, &pose, linear(material_colour(&part.material.name), 1.0));
+                    place(
+                        &mut scene.meshes,
+                        &part.mesh,
+                        &pose,
+                        linear(material_colour(&part.material.name), 1.0),
+                    );
                 }
                 let origin = Point3::from(world_from_tool.translation());
                 let r = world_from_tool.rotation();
@@ -252,11 +269,15 @@ impl SceneBuilder {
             if layers.trajectory {
                 let whole = playback.tool_path(f64::INFINITY);
                 if let Some(p) = whole.first() {
-                    scene.lines.polyline(&whole, 0.003, &towards(p), linear(colours::PATH, 0.25), false);
+                    scene
+                        .lines
+                        .polyline(&whole, 0.003, &towards(p), linear(colours::PATH, 0.25), false);
                 }
                 let so_far = playback.tool_path(t);
                 if let Some(p) = so_far.last() {
-                    scene.lines.polyline(&so_far, 0.006, &towards(p), linear(colours::PATH, 1.0), false);
+                    scene
+                        .lines
+                        .polyline(&so_far, 0.006, &towards(p), linear(colours::PATH, 1.0), false);
                 }
             }
         }
@@ -265,14 +286,19 @@ impl SceneBuilder {
         {
             let points: Vec<Point3<f64>> = horizon.iter().map(|p| Point3::from(p.translation())).collect();
             if let Some(p) = points.first() {
-                scene.lines.polyline(&points, 0.006, &towards(p), linear(colours::PREDICTED, 1.0), true);
+                scene
+                    .lines
+                    .polyline(&points, 0.006, &towards(p), linear(colours::PREDICTED, 1.0), true);
             }
             for pose in horizon.iter().step_by(4) {
                 let origin = Point3::from(pose.translation());
                 let r = pose.rotation();
-                scene
-                    .lines
-                    .axes(&origin, [r * Vector3::x(), r * Vector3::y(), r * Vector3::z()], 0.025, &towards(&origin));
+                scene.lines.axes(
+                    &origin,
+                    [r * Vector3::x(), r * Vector3::y(), r * Vector3::z()],
+                    0.025,
+                    &towards(&origin),
+                );
             }
         }
         if layers.chunk {
@@ -435,10 +461,17 @@ impl SceneBuilder {
             {
                 let picture = self.picture(playback, &name, t);
                 let step = ((depth.width * depth.height) as f64 / 40_000.0).sqrt().ceil().max(1.0) as u32;
-                let (sx, sy) = (k.width as f64 / depth.width as f64, k.height as f64 / depth.height as f64);
+                let (sx, sy) = (
+                    k.width as f64 / depth.width as f64,
+                    k.height as f64 / depth.height as f64,
+                );
                 for v in (0..depth.height).step_by(step as usize) {
                     for u in (0..depth.width).step_by(step as usize) {
-                        let mm = depth.millimetres.get((v * depth.width + u) as usize).copied().unwrap_or(0);
+                        let mm = depth
+                            .millimetres
+                            .get((v * depth.width + u) as usize)
+                            .copied()
+                            .unwrap_or(0);
                         if mm == 0 {
                             continue;
                         }
@@ -468,7 +501,13 @@ mod tests {
     use p2pt_engine::episode::{EpisodeMeta, Record, Source};
 
     fn playback() -> Playback {
-        let mut meta = EpisodeMeta::new("hammer", p2pt_engine::tool::ToolCategory::Hammer, "strike", Source::Robot, 30.0);
+        let mut meta = EpisodeMeta::new(
+            "hammer",
+            p2pt_engine::tool::ToolCategory::Hammer,
+            "strike",
+            Source::Robot,
+            30.0,
+        );
         meta.seed = Some(3);
         let mut p = Playback::live("test", meta);
         let home = p2pt_engine::sim::expert::HOME;
@@ -485,8 +524,6 @@ mod tests {
             frame_from_tool: Pose::from_translation(-0.6, 0.0, 0.05),
             ground_truth: true,
         });
-        let mut later = home;
-        later[0] += 0.3;
         let actions: Vec<Vec<f64>> = (0..64)
             .map(|k| {
                 let mut a = home.to_vec();
@@ -527,16 +564,42 @@ mod tests {
         let robot = builder.scene(&p, 0.0, &Layers { robot: true, ..none }, &view);
         assert!(robot.meshes.triangles() > 1000, "{}", robot.meshes.triangles());
         let tool = builder.scene(&p, 0.0, &Layers { tool: true, ..none }, &view);
-        let tool_triangles = builder.tool().unwrap().parts.iter().map(|p| p.mesh.triangles.len()).sum::<usize>();
+        let tool_triangles = builder
+            .tool()
+            .unwrap()
+            .parts
+            .iter()
+            .map(|p| p.mesh.triangles.len())
+            .sum::<usize>();
         assert_eq!(tool.meshes.triangles(), tool_triangles);
         // The tool sits where its pose says: the same bounds as its mesh placed at the pose.
-        let placed = builder.tool().unwrap().mesh_at(&Pose::from_translation(-0.6, 0.0, 0.05));
+        let placed = builder
+            .tool()
+            .unwrap()
+            .mesh_at(&Pose::from_translation(-0.6, 0.0, 0.05));
         for axis in 0..3 {
             let lo = placed.vertices.iter().map(|v| v[axis]).fold(f64::INFINITY, f64::min);
-            let hi = placed.vertices.iter().map(|v| v[axis]).fold(f64::NEG_INFINITY, f64::max);
-            let got_lo = tool.meshes.vertices.iter().map(|v| v.position[axis] as f64).fold(f64::INFINITY, f64::min);
-            let got_hi = tool.meshes.vertices.iter().map(|v| v.position[axis] as f64).fold(f64::NEG_INFINITY, f64::max);
-            assert!((lo - got_lo).abs() < 1e-4 && (hi - got_hi).abs() < 1e-4, "axis {axis}: {lo} {hi} vs {got_lo} {got_hi}");
+            let hi = placed
+                .vertices
+                .iter()
+                .map(|v| v[axis])
+                .fold(f64::NEG_INFINITY, f64::max);
+            let got_lo = tool
+                .meshes
+                .vertices
+                .iter()
+                .map(|v| v.position[axis] as f64)
+                .fold(f64::INFINITY, f64::min);
+            let got_hi = tool
+                .meshes
+                .vertices
+                .iter()
+                .map(|v| v.position[axis] as f64)
+                .fold(f64::NEG_INFINITY, f64::max);
+            assert!(
+                (lo - got_lo).abs() < 1e-4 && (hi - got_hi).abs() < 1e-4,
+                "axis {axis}: {lo} {hi} vs {got_lo} {got_hi}"
+            );
         }
         // The chunk: three translucent ghost arms and a fading TCP path.
         let chunk = builder.scene(&p, 0.0, &Layers { chunk: true, ..none }, &view);

@@ -14,7 +14,17 @@ fn p2pt() -> Command {
 /// One expert hammer demonstration (seed 0: deterministic, byte for byte).
 fn episode(dir: &Path) -> PathBuf {
     let out = p2pt()
-        .args(["sim", "collect", "--task", "hammer", "--episodes", "1", "--seed", "0", "-o"])
+        .args([
+            "sim",
+            "collect",
+            "--task",
+            "hammer",
+            "--episodes",
+            "1",
+            "--seed",
+            "0",
+            "-o",
+        ])
         .arg(dir)
         .output()
         .unwrap();
@@ -75,7 +85,11 @@ fn robot_blue(image: &image::RgbaImage, x: std::ops::Range<u32>, y: std::ops::Ra
 
 fn render(args: &[&str]) -> image::RgbaImage {
     let out = p2pt().arg("render").args(args).output().unwrap();
-    assert!(out.status.success(), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let path = args.iter().skip_while(|a| **a != "-o").nth(1).unwrap();
     image::open(path).unwrap().to_rgba8()
 }
@@ -92,9 +106,21 @@ fn render_matches_the_golden_images_and_refuses_bad_input() {
     assert!(robot_blue(&image, 0..640, 0..360) > 300, "no robot in the 3D render");
     matches_golden(&image, "hammer_frame150_3d.png");
     // Another frame is another picture (the check is not blind).
-    let other = render(&[ep, "--frame", "40", "--size", "640x360", "-o", dir.path().join("40.png").to_str().unwrap()]);
+    let other = render(&[
+        ep,
+        "--frame",
+        "40",
+        "--size",
+        "640x360",
+        "-o",
+        dir.path().join("40.png").to_str().unwrap(),
+    ]);
     let (_, off) = difference(&image, &other);
-    assert!(off > 0.01, "frames 40 and 150 look the same ({:.2}% differ)", 100.0 * off);
+    assert!(
+        off > 0.01,
+        "frames 40 and 150 look the same ({:.2}% differ)",
+        100.0 * off
+    );
     // A recorded camera's picture with the overlays.
     let front = dir.path().join("front.png");
     let image = render(&[ep, "--frame", "150", "--view", "front", "-o", front.to_str().unwrap()]);
@@ -102,7 +128,11 @@ fn render_matches_the_golden_images_and_refuses_bad_input() {
     matches_golden(&image, "hammer_frame150_front.png");
     // All frames into a folder.
     let all = dir.path().join("all");
-    let out = p2pt().args(["render", ep, "--all", "--size", "64x48", "--samples", "1", "-o"]).arg(&all).output().unwrap();
+    let out = p2pt()
+        .args(["render", ep, "--all", "--size", "64x48", "--samples", "1", "-o"])
+        .arg(&all)
+        .output()
+        .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let frames = std::fs::read_dir(&all).unwrap().count();
     assert!(frames > 200, "{frames} frames");
@@ -120,10 +150,18 @@ fn render_matches_the_golden_images_and_refuses_bad_input() {
     }
     let garbage = dir.path().join("garbage.mcap");
     std::fs::write(&garbage, b"not an mcap file").unwrap();
-    let out = p2pt().args(["render"]).arg(&garbage).args(["-o", "x.png"]).output().unwrap();
+    let out = p2pt()
+        .args(["render"])
+        .arg(&garbage)
+        .args(["-o", "x.png"])
+        .output()
+        .unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");
-    assert!(stderr.contains("garbage.mcap") && !stderr.contains("panicked"), "{stderr}");
+    assert!(
+        stderr.contains("garbage.mcap") && !stderr.contains("panicked"),
+        "{stderr}"
+    );
 }
 
 /// Runs the app under Xvfb for a few frames and returns its screenshot.
@@ -188,11 +226,93 @@ fn the_app_under_xvfb_shows_the_robot_and_the_video_panel() {
         }
     }
     let area = ((x1 - x0) * (bottom - top)) as usize;
-    assert!(bright > area / 10, "the video panel shows no picture ({bright} of {area} bright pixels)");
-    assert!(robot_blue(&image, x0..x1, top..bottom) > 200, "no robot in the camera pictures");
+    assert!(
+        bright > area / 10,
+        "the video panel shows no picture ({bright} of {area} bright pixels)"
+    );
+    assert!(
+        robot_blue(&image, x0..x1, top..bottom) > 200,
+        "no robot in the camera pictures"
+    );
     // Without an episode the same regions are empty: the checks can fail.
     let empty = dir.path().join("empty.png");
     app_screenshot(None, &empty);
     let image = image::open(&empty).unwrap().to_rgba8();
     assert!(robot_blue(&image, 8..split - 8, top..bottom) < 50);
+}
+
+#[test]
+fn render_draws_a_rerun_recording_of_an_episode() {
+    let dir = tempfile::tempdir().unwrap();
+    let ep = episode(dir.path());
+    let rrd = dir.path().join("ep.rrd");
+    let out = p2pt().arg("log-rerun").arg(&ep).arg("-o").arg(&rrd).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let rrd = rrd.to_str().unwrap();
+    let a = dir.path().join("a.png");
+    let image = render(&[
+        rrd,
+        "--timeline",
+        "frame",
+        "--time",
+        "150",
+        "--size",
+        "640x360",
+        "-o",
+        a.to_str().unwrap(),
+    ]);
+    assert!(robot_blue(&image, 0..640, 0..360) > 300, "no robot in the .rrd render");
+    // The same frame of the episode drawn from the .mcap shows the robot in the same place:
+    // most of its blue joint-cover pixels are blue in the .rrd render too (which adds the
+    // depth point clouds the episode carries, coloured by depth).
+    let b = dir.path().join("b.png");
+    let from_mcap = render(&[
+        ep.to_str().unwrap(),
+        "--frame",
+        "150",
+        "--size",
+        "640x360",
+        "-o",
+        b.to_str().unwrap(),
+    ]);
+    let blue = |p: &image::Rgba<u8>| {
+        let (r, g, b) = (p[0] as i32, p[1] as i32, p[2] as i32);
+        b > 110 && b > r + 50 && b > g + 25
+    };
+    let (mut both, mut total) = (0usize, 0usize);
+    for (x, y, p) in from_mcap.enumerate_pixels() {
+        if blue(p) {
+            total += 1;
+            both += usize::from(blue(image.get_pixel(x, y)));
+        }
+    }
+    assert!(
+        total > 300 && both * 10 > total * 6,
+        "{both} of {total} robot pixels agree"
+    );
+    // Another time on the duration timeline is another picture.
+    let c = dir.path().join("c.png");
+    let early = render(&[
+        rrd,
+        "--timeline",
+        "time",
+        "--time",
+        "1.0",
+        "--size",
+        "640x360",
+        "-o",
+        c.to_str().unwrap(),
+    ]);
+    let (_, off) = difference(&image, &early);
+    assert!(off > 0.01, "{:.2}% differ", 100.0 * off);
+    let out = p2pt()
+        .args(["render", rrd, "--timeline", "nope", "-o", "x.png"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("no timeline 'nope'") && stderr.contains("frame"),
+        "{stderr}"
+    );
 }

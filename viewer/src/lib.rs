@@ -12,6 +12,7 @@
 //! - [`egui_view`]: the same renderer inside egui via an `egui_wgpu` paint callback.
 //! - [`gpu`]: the `Pod` structs mirroring the WGSL shaders (validated by naga in the tests).
 //! - [`camera`]: the orbit camera with picking.
+//! - [`rrd`]: Rerun recordings (`.rrd`) read back as scenes at a chosen time, for headless renders.
 
 pub mod camera;
 pub mod draw;
@@ -19,6 +20,7 @@ pub mod egui_view;
 pub mod gpu;
 pub mod offscreen;
 pub mod render;
+pub mod rrd;
 pub mod scene;
 
 /// Re-exports so downstream code uses the same wgpu as the renderer.

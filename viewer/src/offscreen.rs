@@ -143,10 +143,18 @@ impl Offscreen {
             return Err(OffscreenError::Size { width, height, max });
         }
         if self.target.as_ref().is_none_or(|t| t.size != [width, height]) {
-            self.target = Some(RenderTarget::new(&self.device, [width, height], self.renderer.samples()));
+            self.target = Some(RenderTarget::new(
+                &self.device,
+                [width, height],
+                self.renderer.samples(),
+            ));
         }
         let row = padded_row(width);
-        if self.readback.as_ref().is_none_or(|(b, r)| *r != row || b.size() != u64::from(row) * u64::from(height)) {
+        if self
+            .readback
+            .as_ref()
+            .is_none_or(|(b, r)| *r != row || b.size() != u64::from(row) * u64::from(height))
+        {
             self.readback = Some((
                 self.device.create_buffer(&wgpu::BufferDescriptor {
                     label: Some("p2pt readback"),
@@ -162,9 +170,9 @@ impl Offscreen {
         };
         self.renderer.prepare(&self.device, &self.queue, scene, view);
         for k in 0..frames.max(1) {
-            let mut encoder = self
-                .device
-                .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("p2pt offscreen") });
+            let mut encoder = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("p2pt offscreen"),
+            });
             self.renderer.render(&mut encoder, target);
             if k + 1 == frames.max(1) {
                 encoder.copy_texture_to_buffer(

@@ -53,14 +53,26 @@ impl RenderTarget {
             "p2pt scene colour",
             COLOUR_FORMAT,
             1,
-            wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_SRC,
+            wgpu::TextureUsages::RENDER_ATTACHMENT
+                | wgpu::TextureUsages::TEXTURE_BINDING
+                | wgpu::TextureUsages::COPY_SRC,
         );
         let msaa = (samples > 1).then(|| {
-            texture("p2pt scene msaa", COLOUR_FORMAT, samples, wgpu::TextureUsages::RENDER_ATTACHMENT)
-                .create_view(&Default::default())
+            texture(
+                "p2pt scene msaa",
+                COLOUR_FORMAT,
+                samples,
+                wgpu::TextureUsages::RENDER_ATTACHMENT,
+            )
+            .create_view(&Default::default())
         });
-        let depth = texture("p2pt scene depth", DEPTH_FORMAT, samples, wgpu::TextureUsages::RENDER_ATTACHMENT)
-            .create_view(&Default::default());
+        let depth = texture(
+            "p2pt scene depth",
+            DEPTH_FORMAT,
+            samples,
+            wgpu::TextureUsages::RENDER_ATTACHMENT,
+        )
+        .create_view(&Default::default());
         Self {
             size,
             samples,
@@ -284,13 +296,12 @@ impl SceneRenderer {
                 cache: None,
             })
         };
-        let vertex_layout = |stride: usize, attributes: &'static [wgpu::VertexAttribute], step_mode| {
-            wgpu::VertexBufferLayout {
+        let vertex_layout =
+            |stride: usize, attributes: &'static [wgpu::VertexAttribute], step_mode| wgpu::VertexBufferLayout {
                 array_stride: stride as u64,
                 step_mode,
                 attributes,
-            }
-        };
+            };
         let mesh_layout = || {
             vertex_layout(
                 std::mem::size_of::<MeshVertex>(),
@@ -299,8 +310,22 @@ impl SceneRenderer {
             )
         };
         // Meshes from URDFs and files do not all wind consistently: draw both faces.
-        let mesh = pipeline("p2pt meshes", &frame_only, &mesh_module, mesh_layout(), Blending::Opaque, false);
-        let ghost = pipeline("p2pt ghosts", &frame_only, &mesh_module, mesh_layout(), Blending::Translucent, true);
+        let mesh = pipeline(
+            "p2pt meshes",
+            &frame_only,
+            &mesh_module,
+            mesh_layout(),
+            Blending::Opaque,
+            false,
+        );
+        let ghost = pipeline(
+            "p2pt ghosts",
+            &frame_only,
+            &mesh_module,
+            mesh_layout(),
+            Blending::Translucent,
+            true,
+        );
         let lines = pipeline(
             "p2pt lines",
             &frame_only,

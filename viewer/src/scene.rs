@@ -50,7 +50,11 @@ impl Scene {
 
     /// Triangles in all batches (points count two each, images two each).
     pub fn triangles(&self) -> usize {
-        self.meshes.triangles() + self.ghosts.triangles() + self.lines.triangles() + 2 * self.points.len() + 2 * self.images.len()
+        self.meshes.triangles()
+            + self.ghosts.triangles()
+            + self.lines.triangles()
+            + 2 * self.points.len()
+            + 2 * self.images.len()
     }
 }
 
@@ -101,7 +105,12 @@ impl View {
     /// A pinhole camera's view: `world_from_optical` (x right, y down, z forward) and its
     /// intrinsics for a `width × height` image, so that the render lines up with the camera's
     /// own picture pixel for pixel.
-    pub fn pinhole(world_from_optical: &Isometry3<f64>, intrinsics: PinholeIntrinsics, width: u32, height: u32) -> Self {
+    pub fn pinhole(
+        world_from_optical: &Isometry3<f64>,
+        intrinsics: PinholeIntrinsics,
+        width: u32,
+        height: u32,
+    ) -> Self {
         let (w, h) = (width.max(1) as f64, height.max(1) as f64);
         let PinholeIntrinsics { fx, fy, cx, cy } = intrinsics;
         let (near, far) = CLIP_RANGE;
@@ -156,7 +165,12 @@ pub struct PinholeIntrinsics {
 impl PinholeIntrinsics {
     /// The image corners 1 m in front of the eye in `world_from_optical` (top left, top right,
     /// bottom right, bottom left), for [`LineBatch::frustum`] and image planes.
-    pub fn corners_at_one_metre(&self, world_from_optical: &Isometry3<f64>, width: u32, height: u32) -> [Point3<f64>; 4] {
+    pub fn corners_at_one_metre(
+        &self,
+        world_from_optical: &Isometry3<f64>,
+        width: u32,
+        height: u32,
+    ) -> [Point3<f64>; 4] {
         let (w, h) = (width as f64, height as f64);
         [(0.0, 0.0), (w, 0.0), (w, h), (0.0, h)]
             .map(|(u, v)| world_from_optical * Point3::new((u - self.cx) / self.fx, (v - self.cy) / self.fy, 1.0))
@@ -188,14 +202,20 @@ mod tests {
                 intrinsics.fy * optical.y / optical.z + intrinsics.cy,
             ];
             let got = view.project(&p, 640, 480).unwrap();
-            assert!((got[0] - expected[0]).abs() < 1e-6 && (got[1] - expected[1]).abs() < 1e-6, "{got:?} {expected:?}");
+            assert!(
+                (got[0] - expected[0]).abs() < 1e-6 && (got[1] - expected[1]).abs() < 1e-6,
+                "{got:?} {expected:?}"
+            );
         }
         // Behind the camera: nothing.
         assert!(view.project(&Point3::new(0.0, 0.0, 3.0), 640, 480).is_none());
         // The corners at 1 m project onto the image corners.
         let corners = intrinsics.corners_at_one_metre(&world_from_optical, 640, 480);
         let got = view.project(&corners[2], 640, 480).unwrap();
-        assert!((got[0] - 640.0).abs() < 1e-6 && (got[1] - 480.0).abs() < 1e-6, "{got:?}");
+        assert!(
+            (got[0] - 640.0).abs() < 1e-6 && (got[1] - 480.0).abs() < 1e-6,
+            "{got:?}"
+        );
     }
 
     #[test]

@@ -29,8 +29,16 @@ fn cube(batch: &mut MeshBatch, centre: [f64; 3], half: f64, rgba: [f32; 4]) {
         [0, 4, 6, 2],
         [1, 3, 7, 5],
     ];
-    let triangles: Vec<[u32; 3]> = faces.iter().flat_map(|f| [[f[0], f[1], f[2]], [f[0], f[2], f[3]]]).collect();
-    batch.mesh(&p, &triangles, &Isometry3::translation(centre[0], centre[1], centre[2]), rgba);
+    let triangles: Vec<[u32; 3]> = faces
+        .iter()
+        .flat_map(|f| [[f[0], f[1], f[2]], [f[0], f[2], f[3]]])
+        .collect();
+    batch.mesh(
+        &p,
+        &triangles,
+        &Isometry3::translation(centre[0], centre[1], centre[2]),
+        rgba,
+    );
 }
 
 /// A scene with one of each primitive kind at known places.
@@ -39,7 +47,9 @@ fn test_scene(view: &View) -> Scene {
     scene.background = [0.0, 0.0, 0.0, 1.0];
     cube(&mut scene.meshes, [0.0, 0.0, 0.0], 0.2, [0.9, 0.1, 0.1, 1.0]);
     let grid_dir = view.direction_to(&Point3::origin());
-    scene.lines.grid(&Point3::new(0.0, 0.0, -0.2), 1.0, 0.25, 0.01, [0.5, 0.5, 0.5, 1.0]);
+    scene
+        .lines
+        .grid(&Point3::new(0.0, 0.0, -0.2), 1.0, 0.25, 0.01, [0.5, 0.5, 0.5, 1.0]);
     let path: Vec<Point3<f64>> = (0..=20)
         .map(|k| {
             let s = k as f64 / 20.0;
@@ -55,7 +65,11 @@ fn test_scene(view: &View) -> Scene {
     let (w, h) = (4u32, 2u32);
     let mut rgba = Vec::new();
     for k in 0..(w * h) {
-        rgba.extend_from_slice(if k % 2 == 0 { &[255, 255, 0, 255] } else { &[255, 0, 255, 255] });
+        rgba.extend_from_slice(if k % 2 == 0 {
+            &[255, 255, 0, 255]
+        } else {
+            &[255, 0, 255, 255]
+        });
     }
     scene.images.push(ImagePlane {
         corners: [
@@ -116,7 +130,10 @@ fn every_primitive_lands_where_the_view_puts_it() {
     let yellow = at(Point3::new(-0.15, 0.7, 0.45));
     assert!(yellow[0] > 200 && yellow[1] > 200 && yellow[2] < 80, "image {yellow:?}");
     let magenta = at(Point3::new(-0.05, 0.7, 0.45));
-    assert!(magenta[0] > 200 && magenta[1] < 80 && magenta[2] > 200, "image {magenta:?}");
+    assert!(
+        magenta[0] > 200 && magenta[1] < 80 && magenta[2] > 200,
+        "image {magenta:?}"
+    );
     // The translucent ghost lets the background through: grey, not white.
     let ghost = at(Point3::new(0.0, -0.6, 0.0));
     assert!(ghost[0] > 60 && ghost[0] < 220, "ghost {ghost:?}");
@@ -184,6 +201,10 @@ fn the_primitive_scene_matches_its_golden_image() {
     changed.meshes = MeshBatch::new();
     let other = renderer.render(&changed, &view, w, h).unwrap();
     let (_, off) = difference(&other, &golden);
-    assert!(off > 0.02, "removing the cube changed only {:.2}% of pixels", 100.0 * off);
+    assert!(
+        off > 0.02,
+        "removing the cube changed only {:.2}% of pixels",
+        100.0 * off
+    );
     let _ = LineBatch::new();
 }

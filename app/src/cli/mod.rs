@@ -1,5 +1,6 @@
 //! Command-line definitions and dispatch.
 
+mod bench;
 mod demo;
 mod doctor;
 mod episode;
@@ -62,6 +63,9 @@ pub enum Command {
     Render(render::RenderArgs),
     /// The desktop app: inspect, verify, collect and evaluate (`--screenshot` for CI).
     App(crate::gui::AppArgs),
+    /// Benchmarks on this machine (each against a baseline measured in the same run).
+    #[command(subcommand)]
+    Bench(bench::BenchCommand),
 }
 
 /// Sets up `tracing` on stderr.
@@ -100,5 +104,6 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         Command::Eval(args) => sim::run_eval(args, cli.quiet),
         Command::Render(args) => render::run(args, cli.quiet),
         Command::App(args) => crate::gui::run(args),
+        Command::Bench(cmd) => bench::run(cmd),
     }
 }

@@ -13,9 +13,9 @@ use p2pt_viewer::scene::View;
 
 use super::output::{Failure, bad_input, other, parse_numbers};
 use super::progress::TerminalProgress;
-use p2pt_engine::progress::Progress;
 use crate::playback::Playback;
 use crate::scene3d::{Layers, SceneBuilder};
+use p2pt_engine::progress::Progress;
 
 /// Arguments of `p2pt render`.
 #[derive(Debug, Args)]
@@ -60,7 +60,7 @@ pub struct RenderArgs {
     pub output: Option<PathBuf>,
 }
 
-fn parse_size(text: &str) -> Result<[u32; 2], String> {
+pub fn parse_size(text: &str) -> Result<[u32; 2], String> {
     let (w, h) = text
         .split_once(['x', 'X'])
         .ok_or_else(|| format!("size '{text}' is not WIDTHxHEIGHT (e.g. 1280x720)"))?;
@@ -104,11 +104,11 @@ pub fn run(args: RenderArgs, quiet: bool) -> Result<(), Failure> {
     if !args.input.exists() {
         return Err(bad_input(anyhow!("{}: no such file", args.input.display())));
     }
-    let camera = orbit_camera(point(&args.eye, "--eye")?, point(&args.target, "--target")?);
     let is_rrd = args.input.extension().is_some_and(|e| e.eq_ignore_ascii_case("rrd"));
     if is_rrd {
-        return render_rrd(&args, &camera);
+        return render_rrd(&args, quiet);
     }
+    let camera = orbit_camera(point(&args.eye, "--eye")?, point(&args.target, "--target")?);
     let playback = Playback::open(&args.input).map_err(bad_input)?;
     let assets = SimAssets::load().map_err(other)?;
     let mut builder = SceneBuilder::new(assets, &playback);
@@ -149,16 +149,27 @@ pub fn run(args: RenderArgs, quiet: bool) -> Result<(), Failure> {
     };
     if frames.len() == 1 && args.video.is_none() {
         let image = render_frame(frames[0])?;
-        let out = args.output.clone().unwrap_or_else(|| default_png(&args.input, frames[0]));
+        let out = args
+            .output
+            .clone()
+            .unwrap_or_else(|| default_png(&args.input, frames[0]));
         save_png(&image, &out)?;
         if !quiet {
-            println!("{} ({}x{}, frame {})", out.display(), image.width(), image.height(), frames[0]);
+            println!(
+                "{} ({}x{}, frame {})",
+                out.display(),
+                image.width(),
+                image.height(),
+                frames[0]
+            );
         }
         return Ok(());
     }
     let dir = args.output.clone();
     if let Some(dir) = &dir {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display())).map_err(other)?;
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("creating {}", dir.display()))
+            .map_err(other)?;
     }
     let mut video = match &args.video {
         Some(path) => Some(Video::start(path, playback.fps())?),
@@ -192,7 +203,10 @@ pub fn run(args: RenderArgs, quiet: bool) -> Result<(), Failure> {
 }
 
 fn default_png(input: &Path, frame: usize) -> PathBuf {
-    let stem = input.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "render".into());
+    let stem = input
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "render".into());
     input.with_file_name(format!("{stem}_frame{frame:05}.png"))
 }
 
@@ -251,15 +265,25 @@ impl Video {
                 .map_err(other)?;
             self.size = Some((w, h));
         }
-        let stdin = self.child.stdin.as_mut().ok_or_else(|| other(anyhow!("ffmpeg has no stdin")))?;
-        stdin.write_all(image.as_raw()).context("writing to ffmpeg").map_err(other)
+        let stdin = self
+            .child
+            .stdin
+            .as_mut()
+            .ok_or_else(|| other(anyhow!("ffmpeg has no stdin")))?;
+        stdin
+            .write_all(image.as_raw())
+            .context("writing to ffmpeg")
+            .map_err(other)
     }
 
     fn finish(mut self) -> Result<(), Failure> {
         drop(self.child.stdin.take());
         let status = self.child.wait().context("waiting for ffmpeg").map_err(other)?;
         if !status.success() {
-            return Err(other(anyhow!("ffmpeg failed ({status}) writing {}", self.path.display())));
+            return Err(other(anyhow!(
+                "ffmpeg failed ({status}) writing {}",
+                self.path.display()
+            )));
         }
         Ok(())
     }
@@ -273,10 +297,115 @@ fn which_ffmpeg() -> Option<PathBuf> {
         .find(|p| p.is_file())
 }
 
-/// `.rrd` input: not drawn yet in this build.
-fn render_rrd(args: &RenderArgs, _camera: &OrbitCamera) -> Result<(), Failure> {
-    Err(bad_input(anyhow!(
-        "{}: rendering .rrd recordings is not wired up yet",
-        args.input.display()
-    )))
+/// The default camera for a recording of another producer: the default heading and pitch,
+/// aimed at the centre of what is drawn, far enough back to see all of it.
+fn framing(bounds: Option<p2pt_viewer::rrd::Bounds>) -> OrbitCamera {
+    let mut camera = OrbitCamera::default();
+    if let Some((lo, hi)) = bounds {
+        let centre = nalgebra::center(&lo, &hi);
+        let radius = ((hi - lo).norm() / 2.0).max(0.05);
+        camera.target = centre;
+        camera.distance = (radius / (camera.fov_y / 2.0).sin() * 1.1).clamp(0.1, 40.0);
+    }
+    camera
+}
+
+/// `.rrd` input: its 3D content at `--time` (or `--frame`) on `--timeline`, or every step of
+/// the timeline with `--all`.
+fn render_rrd(args: &RenderArgs, quiet: bool) -> Result<(), Failure> {
+    use p2pt_viewer::rrd::{RrdFile, SceneOptions, TimelineKind};
+    if args.view != "3d" {
+        return Err(bad_input(anyhow!(
+            "{}: a Rerun recording is drawn in 3D only (--view 3d)",
+            args.input.display()
+        )));
+    }
+    let file = RrdFile::open(&args.input).map_err(bad_input)?;
+    let timelines = file.timelines();
+    let timeline = timelines.iter().find(|t| t.name == args.timeline).ok_or_else(|| {
+        let known: Vec<&str> = timelines.iter().map(|t| t.name.as_str()).collect();
+        bad_input(anyhow!(
+            "{}: no timeline '{}' (timelines: {})",
+            args.input.display(),
+            args.timeline,
+            if known.is_empty() {
+                "none".to_owned()
+            } else {
+                known.join(", ")
+            }
+        ))
+    })?;
+    let times: Vec<f64> = if args.all || args.video.is_some() {
+        let step = match timeline.kind {
+            TimelineKind::Sequence => 1.0,
+            TimelineKind::Duration | TimelineKind::Timestamp => 1.0 / 30.0,
+        };
+        let n = ((timeline.max - timeline.min) / step).floor().max(0.0) as usize;
+        (0..=n.min(100_000)).map(|k| timeline.min + k as f64 * step).collect()
+    } else {
+        vec![args.time.or(args.frame.map(|f| f as f64)).unwrap_or(timeline.max)]
+    };
+    let [w, h] = args.size.unwrap_or([1280, 720]);
+    let options = SceneOptions {
+        viewport_height: h,
+        ..SceneOptions::default()
+    };
+    let camera = if args.eye.is_some() || args.target.is_some() {
+        orbit_camera(point(&args.eye, "--eye")?, point(&args.target, "--target")?)
+    } else if file.first().application_id() == crate::rerun_log::APPLICATION_ID {
+        // This project's recordings: the work cell as the app frames it.
+        OrbitCamera::default()
+    } else {
+        framing(file.bounds(&timeline.name, times[times.len() / 2]).map_err(bad_input)?)
+    };
+    let view = View::orbit(&camera, w, h);
+    let mut renderer = Offscreen::new(args.samples).map_err(other)?;
+    let mut render_at = |time: f64| -> Result<image::RgbaImage, Failure> {
+        let scene = file
+            .scene_at_with(&timeline.name, time, &view, &options)
+            .map_err(bad_input)?;
+        renderer.render(&scene, &view, w, h).map_err(other)
+    };
+    if times.len() == 1 && args.video.is_none() {
+        let image = render_at(times[0])?;
+        let out = args
+            .output
+            .clone()
+            .unwrap_or_else(|| default_png(&args.input, times[0].max(0.0) as usize));
+        save_png(&image, &out)?;
+        if !quiet {
+            println!("{} ({w}x{h}, {} = {})", out.display(), timeline.name, times[0]);
+        }
+        return Ok(());
+    }
+    let dir = args.output.clone();
+    if let Some(dir) = &dir {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("creating {}", dir.display()))
+            .map_err(other)?;
+    }
+    let mut video = match &args.video {
+        Some(path) => Some(Video::start(path, 30.0)?),
+        None => None,
+    };
+    let progress = TerminalProgress::new(quiet);
+    progress.begin("rendering", times.len() as u64);
+    for (k, &time) in times.iter().enumerate() {
+        let image = render_at(time)?;
+        if let Some(dir) = &dir {
+            save_png(&image, &dir.join(format!("frame_{k:05}.png")))?;
+        }
+        if let Some(video) = &mut video {
+            video.push(&image)?;
+        }
+        progress.advance(1);
+    }
+    progress.end();
+    if let Some(video) = video {
+        video.finish()?;
+    }
+    if !quiet && let Some(dir) = &dir {
+        println!("{} frames in {}", times.len(), dir.display());
+    }
+    Ok(())
 }

@@ -111,7 +111,11 @@ pub struct Job {
 
 impl Job {
     /// Starts `work` on a new thread.
-    pub fn spawn(ctx: &egui::Context, name: String, work: impl FnOnce(&JobProgress) -> Outcome + Send + 'static) -> Self {
+    pub fn spawn(
+        ctx: &egui::Context,
+        name: String,
+        work: impl FnOnce(&JobProgress) -> Outcome + Send + 'static,
+    ) -> Self {
         let progress = JobProgress::new(ctx.clone());
         let (sender, receiver) = channel();
         let shared = progress.clone();
@@ -296,12 +300,19 @@ impl LiveRollout {
             cameras: Vec::new(),
             ..SimConfig::default()
         };
-        let mut meta = EpisodeMeta::new(task.name(), task.tool(), instance.instruction.clone(), Source::Rollout, config.control_hz);
+        let mut meta = EpisodeMeta::new(
+            task.name(),
+            task.tool(),
+            instance.instruction.clone(),
+            Source::Rollout,
+            config.control_hz,
+        );
         meta.seed = Some(seed);
         let playback = Playback::live(&format!("live {} seed {seed}", task.name()), meta);
         let builder = SceneBuilder::new(assets.clone(), &playback);
         let factory = spec.factory(&assets, config.control_hz).map_err(|e| e.to_string())?;
-        let mut world = World::new(assets, config, instance, p2pt_engine::sim::expert::HOME).map_err(|e| e.to_string())?;
+        let mut world =
+            World::new(assets, config, instance, p2pt_engine::sim::expert::HOME).map_err(|e| e.to_string())?;
         let (sender, receiver): (Sender<LiveStep>, _) = channel();
         let (done_sender, done) = channel();
         let cancel = Arc::new(AtomicBool::new(false));

@@ -221,7 +221,10 @@ pub fn run(args: AppArgs) -> Result<(), Failure> {
     if let Some(path) = &args.open
         && !path.exists()
     {
-        return Err(crate::cli::bad_input(anyhow!("{}: no such file or folder", path.display())));
+        return Err(crate::cli::bad_input(anyhow!(
+            "{}: no such file or folder",
+            path.display()
+        )));
     }
     let options = eframe::NativeOptions {
         viewport: egui::ViewportBuilder::default()
@@ -264,7 +267,9 @@ impl Workstation {
             .and_then(|s| eframe::get_value(s, eframe::APP_KEY))
             .unwrap_or_default();
         let has_wgpu = if let Some(rs) = cc.wgpu_render_state.as_ref() {
-            p2pt_viewer::egui_view::install(rs, 4);
+            // 4× MSAA on a GPU; one sample on a software rasterizer, where MSAA costs ~3× the frame.
+            let software = rs.adapter.get_info().device_type == egui_wgpu::wgpu::DeviceType::Cpu;
+            p2pt_viewer::egui_view::install(rs, if software { 1 } else { 4 });
             true
         } else {
             false
@@ -422,7 +427,11 @@ impl Workstation {
             .as_ref()
             .and_then(|d| {
                 let file = playback.path.file_name()?.to_string_lossy().into_owned();
-                d.dataset.entries.iter().find(|e| e.file == file).map(|e| e.note.clone())
+                d.dataset
+                    .entries
+                    .iter()
+                    .find(|e| e.file == file)
+                    .map(|e| e.note.clone())
             })
             .unwrap_or_else(|| playback.meta.note.clone())
     }

@@ -66,7 +66,14 @@ fn status_colour(v: Verification) -> Color32 {
 impl Workstation {
     /// Keyboard shortcuts (ignored while a text field has focus) and dropped files.
     pub(super) fn handle_input(&mut self, ctx: &egui::Context) {
-        let dropped: Vec<PathBuf> = ctx.input(|i| i.raw.dropped_files.iter().map(|f| f.path().to_owned()).filter(|p| !p.as_os_str().is_empty()).collect());
+        let dropped: Vec<PathBuf> = ctx.input(|i| {
+            i.raw
+                .dropped_files
+                .iter()
+                .map(|f| f.path().to_owned())
+                .filter(|p| !p.as_os_str().is_empty())
+                .collect()
+        });
         for path in dropped {
             self.open(ctx, &path);
         }
@@ -202,7 +209,11 @@ impl Workstation {
         egui::Panel::bottom("timeline").show(ui, |ui| {
             ui.horizontal(|ui| {
                 let live = self.live.is_some();
-                if ui.button(if self.playing { "Pause" } else { "Play" }).on_hover_text("Space").clicked() {
+                if ui
+                    .button(if self.playing { "Pause" } else { "Play" })
+                    .on_hover_text("Space")
+                    .clicked()
+                {
                     self.playing = !self.playing;
                 }
                 if ui.button("|<").on_hover_text("Home").clicked() {
@@ -221,7 +232,12 @@ impl Workstation {
                         .show_value(false)
                         .smart_aim(false),
                 );
-                ui.label(format!("{:.2} / {:.2} s · frame {}", self.time, duration, (self.time * fps).round()));
+                ui.label(format!(
+                    "{:.2} / {:.2} s · frame {}",
+                    self.time,
+                    duration,
+                    (self.time * fps).round()
+                ));
                 egui::ComboBox::from_id_salt("speed")
                     .selected_text(format!("{}×", self.settings.speed))
                     .width(60.0)
@@ -233,124 +249,138 @@ impl Workstation {
                 ui.checkbox(&mut self.settings.looping, "loop");
             });
         });
-        egui::Panel::bottom("plots").resizable(true).default_size(200.0).min_size(140.0).show(ui, |ui| {
-            ui.horizontal(|ui| {
-                ui.selectable_value(&mut self.plot_tab, PlotTab::Pose, "Tool pose");
-                ui.selectable_value(&mut self.plot_tab, PlotTab::Quality, "QC");
-                ui.selectable_value(&mut self.plot_tab, PlotTab::Joints, "Joints");
-                ui.selectable_value(&mut self.plot_tab, PlotTab::Actions, "Actions");
-            });
-            let time = self.time;
-            let tab = self.plot_tab;
-            let Some((playback, _)) = self.shown() else {
-                ui.label("no episode");
-                return;
-            };
-            let mut lines: Vec<(String, Vec<[f64; 2]>, Option<Color32>)> = Vec::new();
-            match tab {
-                PlotTab::Pose => {
-                    let poses = playback.tool_poses(f64::INFINITY);
-                    let names = ["x (m)", "y (m)", "z (m)", "rx (rad)", "ry (rad)", "rz (rad)"];
-                    for (k, name) in names.iter().enumerate() {
-                        let points = poses
-                            .iter()
-                            .map(|(t, p)| {
-                                let v = if k < 3 {
-                                    p.translation()[k]
-                                } else {
-                                    p.rotation().scaled_axis()[k - 3]
-                                };
-                                [*t, v]
-                            })
-                            .collect();
-                        lines.push((name.to_string(), points, None));
-                    }
-                }
-                PlotTab::Quality => {
-                    let mut by_name: std::collections::BTreeMap<String, Vec<[f64; 2]>> = Default::default();
-                    for (t, values) in &playback.quality.0 {
-                        for (name, v) in values {
-                            by_name.entry(name.clone()).or_default().push([*t, *v]);
-                        }
-                    }
-                    lines.extend(by_name.into_iter().map(|(n, p)| (n, p, None)));
-                }
-                PlotTab::Joints => {
-                    let n = playback.joints.0.first().map(|(_, q)| q.len()).unwrap_or(0);
-                    for j in 0..n {
-                        let points = playback
-                            .joints
-                            .0
-                            .iter()
-                            .filter_map(|(t, q)| q.get(j).map(|v| [*t, *v]))
-                            .collect();
-                        lines.push((format!("joint {j} (rad)"), points, None));
-                    }
-                }
-                PlotTab::Actions => {
-                    let n = playback.actions.0.first().map(|(_, a)| a.len()).unwrap_or(0);
-                    for j in 0..n {
-                        let points = playback
-                            .actions
-                            .0
-                            .iter()
-                            .filter_map(|(t, a)| a.get(j).map(|v| [*t, *v]))
-                            .collect();
-                        let name = if j + 1 == n { "gripper (m)".to_owned() } else { format!("target {j} (rad)") };
-                        lines.push((name, points, None));
-                    }
-                    if let Some(i) = playback.chunks.index_at(time)
-                        && let Some((t0, chunk)) = playback.chunks.0.get(i)
-                    {
-                        for j in 0..n {
-                            let points = chunk
-                                .actions
-                                .iter()
-                                .enumerate()
-                                .filter_map(|(k, a)| a.get(j).map(|v| [t0 + k as f64 * chunk.dt, *v]))
-                                .collect();
-                            lines.push((format!("chunk {j}"), points, Some(Color32::from_rgb(170, 120, 255))));
-                        }
-                    }
-                }
-            }
-            if lines.is_empty() {
-                ui.label("nothing recorded for this plot");
-                return;
-            }
-            Plot::new(("plot", tab as u8))
-                .legend(egui_plot::Legend::default())
-                .allow_scroll(false)
-                .show(ui, |plot| {
-                    for (name, points, colour) in lines {
-                        let mut line = Line::new(name, PlotPoints::from(points));
-                        if let Some(c) = colour {
-                            line = line.color(c).style(egui_plot::LineStyle::dashed_loose());
-                        }
-                        plot.line(line);
-                    }
-                    plot.vline(VLine::new("now", time).color(Color32::WHITE));
+        egui::Panel::bottom("plots")
+            .resizable(true)
+            .default_size(200.0)
+            .min_size(140.0)
+            .show(ui, |ui| {
+                ui.horizontal(|ui| {
+                    ui.selectable_value(&mut self.plot_tab, PlotTab::Pose, "Tool pose");
+                    ui.selectable_value(&mut self.plot_tab, PlotTab::Quality, "QC");
+                    ui.selectable_value(&mut self.plot_tab, PlotTab::Joints, "Joints");
+                    ui.selectable_value(&mut self.plot_tab, PlotTab::Actions, "Actions");
                 });
-        });
+                let time = self.time;
+                let tab = self.plot_tab;
+                let Some((playback, _)) = self.shown() else {
+                    ui.label("no episode");
+                    return;
+                };
+                let mut lines: Vec<(String, Vec<[f64; 2]>, Option<Color32>)> = Vec::new();
+                match tab {
+                    PlotTab::Pose => {
+                        let poses = playback.tool_poses(f64::INFINITY);
+                        let names = ["x (m)", "y (m)", "z (m)", "rx (rad)", "ry (rad)", "rz (rad)"];
+                        for (k, name) in names.iter().enumerate() {
+                            let points = poses
+                                .iter()
+                                .map(|(t, p)| {
+                                    let v = if k < 3 {
+                                        p.translation()[k]
+                                    } else {
+                                        p.rotation().scaled_axis()[k - 3]
+                                    };
+                                    [*t, v]
+                                })
+                                .collect();
+                            lines.push((name.to_string(), points, None));
+                        }
+                    }
+                    PlotTab::Quality => {
+                        let mut by_name: std::collections::BTreeMap<String, Vec<[f64; 2]>> = Default::default();
+                        for (t, values) in &playback.quality.0 {
+                            for (name, v) in values {
+                                by_name.entry(name.clone()).or_default().push([*t, *v]);
+                            }
+                        }
+                        lines.extend(by_name.into_iter().map(|(n, p)| (n, p, None)));
+                    }
+                    PlotTab::Joints => {
+                        let n = playback.joints.0.first().map(|(_, q)| q.len()).unwrap_or(0);
+                        for j in 0..n {
+                            let points = playback
+                                .joints
+                                .0
+                                .iter()
+                                .filter_map(|(t, q)| q.get(j).map(|v| [*t, *v]))
+                                .collect();
+                            lines.push((format!("joint {j} (rad)"), points, None));
+                        }
+                    }
+                    PlotTab::Actions => {
+                        let n = playback.actions.0.first().map(|(_, a)| a.len()).unwrap_or(0);
+                        for j in 0..n {
+                            let points = playback
+                                .actions
+                                .0
+                                .iter()
+                                .filter_map(|(t, a)| a.get(j).map(|v| [*t, *v]))
+                                .collect();
+                            let name = if j + 1 == n {
+                                "gripper (m)".to_owned()
+                            } else {
+                                format!("target {j} (rad)")
+                            };
+                            lines.push((name, points, None));
+                        }
+                        if let Some(i) = playback.chunks.index_at(time)
+                            && let Some((t0, chunk)) = playback.chunks.0.get(i)
+                        {
+                            for j in 0..n {
+                                let points = chunk
+                                    .actions
+                                    .iter()
+                                    .enumerate()
+                                    .filter_map(|(k, a)| a.get(j).map(|v| [t0 + k as f64 * chunk.dt, *v]))
+                                    .collect();
+                                lines.push((format!("chunk {j}"), points, Some(Color32::from_rgb(170, 120, 255))));
+                            }
+                        }
+                    }
+                }
+                if lines.is_empty() {
+                    ui.label("nothing recorded for this plot");
+                    return;
+                }
+                Plot::new(("plot", tab as u8))
+                    .legend(egui_plot::Legend::default())
+                    .allow_scroll(false)
+                    .show(ui, |plot| {
+                        for (name, points, colour) in lines {
+                            let mut line = Line::new(name, PlotPoints::from(points));
+                            if let Some(c) = colour {
+                                line = line.color(c).style(egui_plot::LineStyle::dashed_loose());
+                            }
+                            plot.line(line);
+                        }
+                        plot.vline(VLine::new("now", time).color(Color32::WHITE));
+                    });
+            });
     }
 
     pub(super) fn side_panels(&mut self, ui: &mut egui::Ui) {
         if self.dataset.is_some() {
-            egui::Panel::left("browser").resizable(true).default_size(430.0).show(ui, |ui| {
-                self.browser(ui);
-            });
+            egui::Panel::left("browser")
+                .resizable(true)
+                .default_size(430.0)
+                .show(ui, |ui| {
+                    self.browser(ui);
+                });
         }
-        egui::Panel::right("inspector").resizable(true).default_size(300.0).show(ui, |ui| {
-            egui::ScrollArea::vertical().show(ui, |ui| {
-                self.episode_info(ui);
-                ui.separator();
-                self.verification_panel(ui);
-                ui.separator();
-                self.runner(ui);
-                ui.separator();
-                self.jobs_panel(ui);
+        egui::Panel::right("inspector")
+            .resizable(true)
+            .default_size(300.0)
+            .show(ui, |ui| {
+                egui::ScrollArea::vertical().show(ui, |ui| {
+                    self.episode_info(ui);
+                    ui.separator();
+                    self.verification_panel(ui);
+                    ui.separator();
+                    self.runner(ui);
+                    ui.separator();
+                    self.jobs_panel(ui);
+                });
             });
-        });
     }
 
     fn episode_info(&mut self, ui: &mut egui::Ui) {
@@ -463,9 +493,10 @@ impl Workstation {
             .and_then(|c| order.iter().position(|i| &d.dataset.entries[*i].file == c))
             .map(|p| p + 1)
             .unwrap_or(0);
-        let next = (0..order.len())
-            .map(|k| order[(start + k) % order.len()])
-            .find(|&i| d.dataset.entries[i].verification == Verification::NeedsReview && Some(&d.dataset.entries[i].file) != current.as_ref());
+        let next = (0..order.len()).map(|k| order[(start + k) % order.len()]).find(|&i| {
+            d.dataset.entries[i].verification == Verification::NeedsReview
+                && Some(&d.dataset.entries[i].file) != current.as_ref()
+        });
         match next {
             Some(i) => {
                 let path = d.dataset.root.join(&d.dataset.entries[i].file);
@@ -559,11 +590,18 @@ impl Workstation {
             ui.label("policy");
             ui.text_edit_singleline(&mut self.settings.policy);
         });
-        let spec: Result<PolicySpec, String> = self.settings.policy.parse().map_err(|e: p2pt_engine::sim::SimError| e.to_string());
+        let spec: Result<PolicySpec, String> = self
+            .settings
+            .policy
+            .parse()
+            .map_err(|e: p2pt_engine::sim::SimError| e.to_string());
         ui.horizontal(|ui| {
             ui.label("seed");
             ui.add(egui::DragValue::new(&mut self.live_seed));
-            let live_running = self.live.as_ref().is_some_and(|l| l.finished.is_none() && l.status.as_ref().is_none_or(|_| true));
+            let live_running = self
+                .live
+                .as_ref()
+                .is_some_and(|l| l.finished.is_none() && l.status.as_ref().is_none_or(|_| true));
             if self.live.is_some() && live_running {
                 if ui.button("Stop live").clicked() {
                     if let Some(live) = &self.live {
@@ -573,14 +611,16 @@ impl Workstation {
                 }
             } else if ui.button("Watch live").clicked() {
                 match &spec {
-                    Ok(spec) => match LiveRollout::start(ui.ctx(), task, self.live_seed, spec.clone(), self.settings.speed) {
-                        Ok(live) => {
-                            self.live = Some(live);
-                            self.textures = Textures::default();
-                            self.playing = false;
+                    Ok(spec) => {
+                        match LiveRollout::start(ui.ctx(), task, self.live_seed, spec.clone(), self.settings.speed) {
+                            Ok(live) => {
+                                self.live = Some(live);
+                                self.textures = Textures::default();
+                                self.playing = false;
+                            }
+                            Err(e) => self.say(format!("live rollout: {e}"), true),
                         }
-                        Err(e) => self.say(format!("live rollout: {e}"), true),
-                    },
+                    }
                     Err(e) => self.say(e.clone(), true),
                 }
             }
@@ -609,7 +649,8 @@ impl Workstation {
                     };
                     let dir = PathBuf::from(&self.settings.collect_dir).join(task.name());
                     let name = format!("collect {} × {}", self.settings.collect_episodes, task.name());
-                    self.jobs.push(Job::spawn(ui.ctx(), name, jobs::collect_demos(config, dir)));
+                    self.jobs
+                        .push(Job::spawn(ui.ctx(), name, jobs::collect_demos(config, dir)));
                 }
                 Err(e) => self.say(e.to_string(), true),
             }
@@ -634,7 +675,8 @@ impl Workstation {
                             save_dir: None,
                         };
                         let name = format!("evaluate {} × {}", self.settings.policy, self.settings.eval_trials);
-                        self.jobs.push(Job::spawn(ui.ctx(), name, jobs::evaluate_policy(spec.clone(), config)));
+                        self.jobs
+                            .push(Job::spawn(ui.ctx(), name, jobs::evaluate_policy(spec.clone(), config)));
                     }
                     (Err(e), _) => self.say(e.clone(), true),
                     (_, Err(e)) => self.say(e.to_string(), true),
@@ -653,7 +695,11 @@ impl Workstation {
         }
         for job in &self.jobs {
             let (stage, fraction) = job.progress.fraction();
-            ui.label(format!("{} — {stage} ({:.0} s)", job.name, job.started.elapsed().as_secs_f64()));
+            ui.label(format!(
+                "{} — {stage} ({:.0} s)",
+                job.name,
+                job.started.elapsed().as_secs_f64()
+            ));
             ui.horizontal(|ui| {
                 match fraction {
                     Some(f) => ui.add(egui::ProgressBar::new(f).show_percentage().desired_width(180.0)),
@@ -697,7 +743,11 @@ impl Workstation {
                 Err(e) => self.say(format!("starting rerun: {e}"), true),
             }
         } else {
-            self.jobs.push(Job::spawn(ctx, format!("save {}", output.display()), jobs::save_rrd(input, output)));
+            self.jobs.push(Job::spawn(
+                ctx,
+                format!("save {}", output.display()),
+                jobs::save_rrd(input, output),
+            ));
         }
     }
 
@@ -744,11 +794,16 @@ impl Workstation {
             return;
         };
         ui.heading(format!("Dataset · {}", d.dataset.root.display()));
-        let tasks: std::collections::BTreeSet<String> = d.dataset.entries.iter().map(|e| e.info.meta.task.clone()).collect();
+        let tasks: std::collections::BTreeSet<String> =
+            d.dataset.entries.iter().map(|e| e.info.meta.task.clone()).collect();
         let f = &mut self.browser_filter;
         ui.horizontal(|ui| {
             egui::ComboBox::from_id_salt("filter task")
-                .selected_text(if f.task.is_empty() { "all tasks" } else { f.task.as_str() })
+                .selected_text(if f.task.is_empty() {
+                    "all tasks"
+                } else {
+                    f.task.as_str()
+                })
                 .show_ui(ui, |ui| {
                     ui.selectable_value(&mut f.task, String::new(), "all tasks");
                     for t in &tasks {
@@ -756,7 +811,11 @@ impl Workstation {
                     }
                 });
             egui::ComboBox::from_id_salt("filter source")
-                .selected_text(f.source.map(|s| format!("{s:?}").to_lowercase()).unwrap_or_else(|| "all sources".into()))
+                .selected_text(
+                    f.source
+                        .map(|s| format!("{s:?}").to_lowercase())
+                        .unwrap_or_else(|| "all sources".into()),
+                )
                 .show_ui(ui, |ui| {
                     ui.selectable_value(&mut f.source, None, "all sources");
                     for s in [Source::Human, Source::Robot, Source::Rollout] {
@@ -767,7 +826,11 @@ impl Workstation {
                 .selected_text(f.status.map(status_label).unwrap_or("any status"))
                 .show_ui(ui, |ui| {
                     ui.selectable_value(&mut f.status, None, "any status");
-                    for s in [Verification::NeedsReview, Verification::Accepted, Verification::Rejected] {
+                    for s in [
+                        Verification::NeedsReview,
+                        Verification::Accepted,
+                        Verification::Rejected,
+                    ] {
                         ui.selectable_value(&mut f.status, Some(s), status_label(s));
                     }
                 });
@@ -851,8 +914,15 @@ impl Workstation {
     pub(super) fn central(&mut self, ui: &mut egui::Ui) {
         egui::CentralPanel::default().show(ui, |ui| {
             let rect = ui.available_rect_before_wrap();
-            let cameras: Vec<String> = self.shown().map(|(p, _)| p.cameras.keys().cloned().collect()).unwrap_or_default();
-            let split = if cameras.is_empty() { rect.width() } else { (rect.width() * 0.6).round() };
+            let cameras: Vec<String> = self
+                .shown()
+                .map(|(p, _)| p.cameras.keys().cloned().collect())
+                .unwrap_or_default();
+            let split = if cameras.is_empty() {
+                rect.width()
+            } else {
+                (rect.width() * 0.6).round()
+            };
             let view_rect = Rect::from_min_size(rect.min, Vec2::new(split - 4.0, rect.height()));
             self.view3d(ui, view_rect);
             if cameras.is_empty() {
@@ -888,7 +958,13 @@ impl Workstation {
             return;
         };
         let Some(k) = track.intrinsics.at(time).cloned() else {
-            painter.text(cell.center(), egui::Align2::CENTER_CENTER, format!("{camera}: no calibration"), egui::FontId::proportional(13.0), Color32::GRAY);
+            painter.text(
+                cell.center(),
+                egui::Align2::CENTER_CENTER,
+                format!("{camera}: no calibration"),
+                egui::FontId::proportional(13.0),
+                Color32::GRAY,
+            );
             return;
         };
         // The picture, fitted into the cell.
@@ -902,24 +978,36 @@ impl Workstation {
         if let Some(index) = track.images.index_at(time) {
             let stale = textures.images.get(camera).is_none_or(|(i, _)| *i != index);
             if stale && let Some(picture) = builder.picture(playback, camera, time) {
-                let colour = egui::ColorImage::from_rgba_unmultiplied([picture.width() as usize, picture.height() as usize], picture.as_raw());
+                let colour = egui::ColorImage::from_rgba_unmultiplied(
+                    [picture.width() as usize, picture.height() as usize],
+                    picture.as_raw(),
+                );
                 match textures.images.get_mut(camera) {
                     Some((i, handle)) => {
                         handle.set(colour, egui::TextureOptions::LINEAR);
                         *i = index;
                     }
                     None => {
-                        let handle = ui.ctx().load_texture(format!("camera {camera}"), colour, egui::TextureOptions::LINEAR);
+                        let handle =
+                            ui.ctx()
+                                .load_texture(format!("camera {camera}"), colour, egui::TextureOptions::LINEAR);
                         textures.images.insert(camera.to_owned(), (index, handle));
                     }
                 }
             }
         }
         if let Some((_, handle)) = textures.images.get(camera) {
-            painter.image(handle.id(), image_rect, Rect::from_min_max(Pos2::ZERO, Pos2::new(1.0, 1.0)), Color32::WHITE);
+            painter.image(
+                handle.id(),
+                image_rect,
+                Rect::from_min_max(Pos2::ZERO, Pos2::new(1.0, 1.0)),
+                Color32::WHITE,
+            );
         }
         // The segmentation mask, tinted.
-        if settings.overlay_mask && let Some(index) = track.masks.index_at(time) {
+        if settings.overlay_mask
+            && let Some(index) = track.masks.index_at(time)
+        {
             let stale = textures.masks.get(camera).is_none_or(|(i, _)| *i != index);
             if stale && let Some((_, png)) = track.masks.0.get(index) {
                 match image::load_from_memory(png) {
@@ -927,17 +1015,30 @@ impl Workstation {
                         let mask = mask.to_luma8();
                         let pixels: Vec<Color32> = mask
                             .pixels()
-                            .map(|p| if p[0] > 0 { Color32::from_rgba_unmultiplied(60, 255, 120, 110) } else { Color32::TRANSPARENT })
+                            .map(|p| {
+                                if p[0] > 0 {
+                                    Color32::from_rgba_unmultiplied(60, 255, 120, 110)
+                                } else {
+                                    Color32::TRANSPARENT
+                                }
+                            })
                             .collect();
                         let colour = egui::ColorImage::new([mask.width() as usize, mask.height() as usize], pixels);
-                        let handle = ui.ctx().load_texture(format!("mask {camera}"), colour, egui::TextureOptions::NEAREST);
+                        let handle =
+                            ui.ctx()
+                                .load_texture(format!("mask {camera}"), colour, egui::TextureOptions::NEAREST);
                         textures.masks.insert(camera.to_owned(), (index, handle));
                     }
                     Err(e) => tracing::warn!("{}: mask of '{camera}': {e}", playback.path.display()),
                 }
             }
             if let Some((_, handle)) = textures.masks.get(camera) {
-                painter.image(handle.id(), image_rect, Rect::from_min_max(Pos2::ZERO, Pos2::new(1.0, 1.0)), Color32::WHITE);
+                painter.image(
+                    handle.id(),
+                    image_rect,
+                    Rect::from_min_max(Pos2::ZERO, Pos2::new(1.0, 1.0)),
+                    Color32::WHITE,
+                );
             }
         }
         // Overlays projected with the camera's own pose and intrinsics.
@@ -1000,7 +1101,10 @@ impl Workstation {
         if settings.overlay_predicted
             && let Some(horizon) = playback.predicted_at(time)
         {
-            let points: Vec<Pos2> = horizon.iter().filter_map(|p| to_screen(&Point3::from(p.translation()))).collect();
+            let points: Vec<Pos2> = horizon
+                .iter()
+                .filter_map(|p| to_screen(&Point3::from(p.translation())))
+                .collect();
             let n = points.len().max(2) as f32;
             for (i, pair) in points.windows(2).enumerate() {
                 let alpha = 1.0 - 0.85 * i as f32 / (n - 1.0);

@@ -93,13 +93,26 @@ impl Workstation {
             .map(|(t, p)| ("tool".to_owned(), t, p))
             .collect();
         if let Some(horizon) = playback.predicted_at(time) {
-            candidates.extend(horizon.into_iter().enumerate().map(|(k, p)| (format!("predicted +{k}"), time, p)));
+            candidates.extend(
+                horizon
+                    .into_iter()
+                    .enumerate()
+                    .map(|(k, p)| (format!("predicted +{k}"), time, p)),
+            );
         }
         let mut jump = None;
         if let Some(pointer) = response.hover_pos() {
             let local = pointer - rect.min;
-            let ray = orbit.ray(local.x as f64, local.y as f64, rect.width() as f64, rect.height() as f64);
-            let points: Vec<Point3<f64>> = candidates.iter().map(|(_, _, p)| Point3::from(p.translation())).collect();
+            let ray = orbit.ray(
+                local.x as f64,
+                local.y as f64,
+                rect.width() as f64,
+                rect.height() as f64,
+            );
+            let points: Vec<Point3<f64>> = candidates
+                .iter()
+                .map(|(_, _, p)| Point3::from(p.translation()))
+                .collect();
             if let Some(i) = pick(&ray, &points, PICK_RADIUS) {
                 let (what, t, pose) = &candidates[i];
                 let text = format!("{what} at {t:.2} s\n{}", describe_pose(pose));

@@ -1,0 +1,219 @@
+//! `p2pt bench render`: throughput of the 3D view on this machine's adapter (software Vulkan on
+//! a GPU-less machine), for a full scene against a baseline measured in the same run.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::anyhow;
+use clap::{Args, Subcommand};
+use p2pt_engine::progress::NoProgress;
+use p2pt_engine::sim::collect::{CollectConfig, RecordOptions, collect};
+use p2pt_engine::sim::world::default_cameras;
+use p2pt_engine::sim::{SimAssets, SimConfig, TaskKind, Thresholds};
+use p2pt_viewer::offscreen::Offscreen;
+use p2pt_viewer::scene::{Scene, View};
+use serde::Serialize;
+
+use super::output::{Failure, bad_input, other, print_json};
+use super::render::orbit_camera;
+use crate::playback::Playback;
+use crate::scene3d::{Layers, SceneBuilder, linear};
+
+/// What to measure.
+#[derive(Debug, Subcommand)]
+pub enum BenchCommand {
+    /// Offscreen rendering of the full work-cell scene vs an empty one (grid only).
+    Render(RenderBenchArgs),
+}
+
+/// Arguments of `p2pt bench render`.
+#[derive(Debug, Args)]
+pub struct RenderBenchArgs {
+    /// Episode to draw (default: a hammer expert demonstration collected on the fly).
+    #[arg(long)]
+    pub episode: Option<PathBuf>,
+    /// Image size, WIDTHxHEIGHT.
+    #[arg(long, default_value = "1280x720")]
+    pub size: String,
+    /// Frames per measurement.
+    #[arg(long, default_value_t = 200)]
+    pub frames: u32,
+    /// Samples per pixel (1 or 4).
+    #[arg(long, default_value_t = 4)]
+    pub samples: u32,
+    /// JSON on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The figures.
+#[derive(Debug, Serialize)]
+pub struct RenderBench {
+    /// The adapter.
+    pub adapter: String,
+    /// Image size.
+    pub size: [u32; 2],
+    /// Samples per pixel.
+    pub samples: u32,
+    /// Triangles in the full scene.
+    pub triangles: usize,
+    /// Baseline (grid only): frames per second, GPU only.
+    pub baseline_fps: f64,
+    /// Full scene, GPU only (drawn again without upload or read-back).
+    pub full_fps: f64,
+    /// Full scene per frame end to end: build on the CPU + upload + draw + read-back.
+    pub full_with_build_and_readback_fps: f64,
+    /// Building the scene on the CPU (ms per frame).
+    pub build_ms: f64,
+    /// full_fps / baseline_fps.
+    pub ratio_to_baseline: f64,
+    /// Each layer alone (with the grid): name, fps.
+    pub per_layer_fps: Vec<(String, f64)>,
+}
+
+/// Runs `p2pt bench`.
+pub fn run(cmd: BenchCommand) -> Result<(), Failure> {
+    match cmd {
+        BenchCommand::Render(args) => render(args),
+    }
+}
+
+fn render(args: RenderBenchArgs) -> Result<(), Failure> {
+    let [w, h] = super::render::parse_size(&args.size).map_err(|e| bad_input(anyhow!(e)))?;
+    let assets = SimAssets::load().map_err(other)?;
+    let mut tmp = None;
+    let episode = match &args.episode {
+        Some(path) => path.clone(),
+        None => {
+            let dir = tempfile_dir()?;
+            tmp = Some(dir.clone());
+            let config = CollectConfig {
+                task: TaskKind::Hammer,
+                episodes: 1,
+                seed: 0,
+                sim: SimConfig {
+                    cameras: default_cameras(320, 240),
+                    ..SimConfig::default()
+                },
+                thresholds: Thresholds::shipped().map_err(other)?,
+                record: RecordOptions::default(),
+                keep_failures: true,
+            };
+            let report = collect(&assets, &config, &dir, &NoProgress).map_err(other)?;
+            report
+                .files
+                .first()
+                .cloned()
+                .ok_or_else(|| other(anyhow!("collecting the benchmark episode failed")))?
+        }
+    };
+    let playback = Playback::open(&episode).map_err(bad_input)?;
+    if let Some(dir) = tmp {
+        let _ = std::fs::remove_dir_all(dir);
+    }
+    let mut builder = SceneBuilder::new(assets, &playback);
+    let mut renderer = Offscreen::new(args.samples).map_err(other)?;
+    let view = View::orbit(&orbit_camera(None, None), w, h);
+    let t = playback.duration * 0.6;
+    let frames = args.frames.max(1);
+    // Baseline: the grid alone.
+    let mut baseline = Scene::new();
+    baseline.lines.grid(
+        &nalgebra::Point3::new(-0.4, 0.0, 0.0),
+        1.5,
+        0.25,
+        0.004,
+        linear([90, 95, 105], 1.0),
+    );
+    let timed = |renderer: &mut Offscreen, scene: &Scene| -> Result<f64, Failure> {
+        renderer.render_frames(scene, &view, w, h, 3).map_err(other)?;
+        let started = Instant::now();
+        renderer.render_frames(scene, &view, w, h, frames).map_err(other)?;
+        Ok(frames as f64 / started.elapsed().as_secs_f64())
+    };
+    let baseline_fps = timed(&mut renderer, &baseline)?;
+    let layers = Layers::default();
+    let full = builder.scene(&playback, t, &layers, &view);
+    let full_fps = timed(&mut renderer, &full)?;
+    let none = Layers {
+        robot: false,
+        tool: false,
+        trajectory: false,
+        predicted: false,
+        chunk: false,
+        cameras: false,
+        points: false,
+        props: false,
+        grid: true,
+    };
+    let mut per_layer_fps = Vec::new();
+    for (name, layer) in [
+        ("robot", Layers { robot: true, ..none }),
+        ("tool", Layers { tool: true, ..none }),
+        (
+            "trajectories",
+            Layers {
+                trajectory: true,
+                ..none
+            },
+        ),
+        ("action chunk + ghosts", Layers { chunk: true, ..none }),
+        ("cameras + pictures", Layers { cameras: true, ..none }),
+        ("table + props", Layers { props: true, ..none }),
+    ] {
+        let scene = builder.scene(&playback, t, &layer, &view);
+        per_layer_fps.push((name.to_owned(), timed(&mut renderer, &scene)?));
+    }
+    // End to end: a new scene (the playhead moving) every frame, read back every frame.
+    let n = (frames / 4).max(10);
+    let started = Instant::now();
+    let mut build = 0.0;
+    for k in 0..n {
+        let tk = playback.duration * k as f64 / n as f64;
+        let b = Instant::now();
+        let scene = builder.scene(&playback, tk, &layers, &view);
+        build += b.elapsed().as_secs_f64();
+        renderer.render(&scene, &view, w, h).map_err(other)?;
+    }
+    let end_to_end = n as f64 / started.elapsed().as_secs_f64();
+    let report = RenderBench {
+        adapter: renderer.describe(),
+        size: [w, h],
+        samples: args.samples,
+        triangles: full.triangles(),
+        baseline_fps,
+        full_fps,
+        full_with_build_and_readback_fps: end_to_end,
+        build_ms: 1e3 * build / n as f64,
+        ratio_to_baseline: full_fps / baseline_fps,
+        per_layer_fps,
+    };
+    if args.json {
+        return print_json(&report);
+    }
+    println!("adapter: {}", report.adapter);
+    println!(
+        "{w}x{h}, {} samples per pixel, {} triangles in the full scene",
+        report.samples, report.triangles
+    );
+    println!("baseline (grid only)           {:8.1} fps", report.baseline_fps);
+    println!(
+        "full scene (GPU)               {:8.1} fps  ({:.2}x the baseline's frame rate)",
+        report.full_fps, report.ratio_to_baseline
+    );
+    println!(
+        "full scene, built + read back  {:8.1} fps  (scene build {:.2} ms/frame)",
+        report.full_with_build_and_readback_fps, report.build_ms
+    );
+    for (name, fps) in &report.per_layer_fps {
+        println!("  {name:<28} {fps:8.1} fps alone (with the grid)");
+    }
+    Ok(())
+}
+
+/// A fresh temporary folder for the benchmark's episode.
+fn tempfile_dir() -> Result<PathBuf, Failure> {
+    let dir = std::env::temp_dir().join(format!("p2pt-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).map_err(|e| other(anyhow!("creating {}: {e}", dir.display())))?;
+    Ok(dir)
+}
