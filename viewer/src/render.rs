@@ -1,11 +1,14 @@
-//! The scene renderer: one wgpu pipeline per primitive kind (lit meshes, translucent ghosts,
-//! ribbons, point sprites, image planes), fed each frame by a [`Scene`] and drawn into a
-//! [`RenderTarget`] — the same code path inside egui and offscreen.
+//! The scene renderer: one renderer per primitive kind ([`MeshRenderer`] for lit meshes and
+//! translucent ghosts, [`LineRenderer`] for ribbons, [`PointRenderer`] for point sprites,
+//! [`ImageRenderer`] for image planes), each with its pipeline and buffers, fed each frame by a
+//! [`Scene`] and drawn into a [`RenderTarget`] by [`SceneRenderer`] — the same code path inside
+//! egui and offscreen.
 
 use wgpu::util::DeviceExt;
 
 use crate::gpu::{FrameUniforms, ImageVertex, LineVertex, MeshVertex, PointInstance};
-use crate::scene::{Scene, View};
+use crate::draw::{LineBatch, MeshBatch};
+use crate::scene::{ImagePlane, Scene, View};
 
 /// Depth buffer format of every target.
 pub const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
@@ -154,28 +157,6 @@ pub struct DrawCounts {
     pub images: u32,
 }
 
-/// The pipelines and buffers drawing a [`Scene`].
-#[derive(Debug)]
-pub struct SceneRenderer {
-    samples: u32,
-    uniforms: wgpu::Buffer,
-    frame_bind_group: wgpu::BindGroup,
-    image_layout: wgpu::BindGroupLayout,
-    sampler: wgpu::Sampler,
-    mesh: wgpu::RenderPipeline,
-    ghost: wgpu::RenderPipeline,
-    lines: wgpu::RenderPipeline,
-    points: wgpu::RenderPipeline,
-    images: wgpu::RenderPipeline,
-    mesh_buffer: GrowingBuffer,
-    ghost_buffer: GrowingBuffer,
-    line_buffer: GrowingBuffer,
-    point_buffer: GrowingBuffer,
-    image_slots: Vec<ImageSlot>,
-    image_count: usize,
-    background: wgpu::Color,
-}
-
 /// How a pipeline blends and writes depth.
 #[derive(Clone, Copy)]
 enum Blending {
@@ -186,232 +167,268 @@ enum Blending {
     Translucent,
 }
 
-impl SceneRenderer {
-    /// Pipelines for [`COLOUR_FORMAT`] targets with `samples` per pixel (1 or 4; the target
-    /// must match).
-    pub fn new(device: &wgpu::Device, samples: u32) -> Self {
-        let frame_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("p2pt frame uniforms"),
-            entries: &[wgpu::BindGroupLayoutEntry {
-                binding: 0,
-                visibility: wgpu::ShaderStages::VERTEX | wgpu::ShaderStages::FRAGMENT,
-                ty: wgpu::BindingType::Buffer {
-                    ty: wgpu::BufferBindingType::Uniform,
-                    has_dynamic_offset: false,
-                    min_binding_size: None,
-                },
-                count: None,
-            }],
+/// What every primitive pipeline shares: the device's frame-uniform layout and the sample count.
+struct PipelineSetup<'a> {
+    device: &'a wgpu::Device,
+    frame_layout: &'a wgpu::BindGroupLayout,
+    samples: u32,
+}
+
+impl PipelineSetup<'_> {
+    /// A triangle-list pipeline drawing into [`COLOUR_FORMAT`] + [`DEPTH_FORMAT`] targets.
+    fn pipeline(
+        &self,
+        label: &str,
+        source: &str,
+        extra_layout: Option<&wgpu::BindGroupLayout>,
+        buffer: wgpu::VertexBufferLayout<'_>,
+        blending: Blending,
+        cull: bool,
+    ) -> wgpu::RenderPipeline {
+        let device = self.device;
+        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some(label),
+            source: wgpu::ShaderSource::Wgsl(source.into()),
         });
-        let uniforms = device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("p2pt frame uniforms"),
-            size: std::mem::size_of::<FrameUniforms>() as u64,
-            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
+        let layouts: Vec<Option<&wgpu::BindGroupLayout>> =
+            std::iter::once(Some(self.frame_layout)).chain(extra_layout.map(Some)).collect();
+        let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some(label),
+            bind_group_layouts: &layouts,
+            immediate_size: 0,
         });
-        let frame_bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("p2pt frame uniforms"),
-            layout: &frame_layout,
-            entries: &[wgpu::BindGroupEntry {
-                binding: 0,
-                resource: uniforms.as_entire_binding(),
-            }],
-        });
-        let image_layout = image_bind_group_layout(device);
-        let sampler = device.create_sampler(&wgpu::SamplerDescriptor {
+        let (blend, write) = match blending {
+            Blending::Opaque => (None, true),
+            Blending::Blended => (Some(wgpu::BlendState::ALPHA_BLENDING), true),
+            Blending::Translucent => (Some(wgpu::BlendState::ALPHA_BLENDING), false),
+        };
+        device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some(label),
+            layout: Some(&layout),
+            vertex: wgpu::VertexState {
+                module: &module,
+                entry_point: Some("vs_main"),
+                compilation_options: Default::default(),
+                buffers: &[Some(buffer)],
+            },
+            primitive: wgpu::PrimitiveState {
+                topology: wgpu::PrimitiveTopology::TriangleList,
+                front_face: wgpu::FrontFace::Ccw,
+                cull_mode: cull.then_some(wgpu::Face::Back),
+                ..Default::default()
+            },
+            depth_stencil: Some(wgpu::DepthStencilState {
+                format: DEPTH_FORMAT,
+                depth_write_enabled: Some(write),
+                depth_compare: Some(wgpu::CompareFunction::LessEqual),
+                stencil: Default::default(),
+                bias: Default::default(),
+            }),
+            multisample: wgpu::MultisampleState {
+                count: self.samples,
+                ..Default::default()
+            },
+            fragment: Some(wgpu::FragmentState {
+                module: &module,
+                entry_point: Some("fs_main"),
+                compilation_options: Default::default(),
+                targets: &[Some(wgpu::ColorTargetState {
+                    format: COLOUR_FORMAT,
+                    blend,
+                    write_mask: wgpu::ColorWrites::ALL,
+                })],
+            }),
+            multiview_mask: None,
+            cache: None,
+        })
+    }
+}
+
+fn vertex_layout<T>(attributes: &'static [wgpu::VertexAttribute], step_mode: wgpu::VertexStepMode) -> wgpu::VertexBufferLayout<'static> {
+    wgpu::VertexBufferLayout {
+        array_stride: std::mem::size_of::<T>() as u64,
+        step_mode,
+        attributes,
+    }
+}
+
+/// Lit meshes ([`MeshBatch`]): opaque, or translucent without depth writes (ghosts).
+#[derive(Debug)]
+pub struct MeshRenderer {
+    pipeline: wgpu::RenderPipeline,
+    vertices: GrowingBuffer,
+}
+
+impl MeshRenderer {
+    fn new(setup: &PipelineSetup<'_>, translucent: bool) -> Self {
+        let layout = vertex_layout::<MeshVertex>(&MeshVertex::ATTRIBUTES, wgpu::VertexStepMode::Vertex);
+        // Meshes from URDFs and files do not all wind consistently: opaque ones draw both faces;
+        // ghosts cull back faces so that a translucent arm does not double its own alpha.
+        let (label, blending, cull) = if translucent {
+            ("p2pt ghosts", Blending::Translucent, true)
+        } else {
+            ("p2pt meshes", Blending::Opaque, false)
+        };
+        Self {
+            pipeline: setup.pipeline(label, crate::gpu::MESH_WGSL, None, layout, blending, cull),
+            vertices: GrowingBuffer::new(label),
+        }
+    }
+
+    /// Uploads the batch.
+    pub fn prepare(&mut self, device: &wgpu::Device, queue: &wgpu::Queue, batch: &MeshBatch) {
+        self.vertices.upload(device, queue, &batch.vertices);
+    }
+
+    /// Draws it (the frame uniforms bound at group 0).
+    pub fn draw(&self, pass: &mut wgpu::RenderPass<'_>) {
+        if let Some((slice, count)) = self.vertices.slice() {
+            pass.set_pipeline(&self.pipeline);
+            pass.set_vertex_buffer(0, slice);
+            pass.draw(0..count, 0..1);
+        }
+    }
+
+    /// Triangles uploaded.
+    pub fn triangles(&self) -> u32 {
+        self.vertices.count / 3
+    }
+}
+
+/// Ribbons ([`LineBatch`]: trajectories, horizons, axes, grid, frustums), alpha-blended.
+#[derive(Debug)]
+pub struct LineRenderer {
+    pipeline: wgpu::RenderPipeline,
+    vertices: GrowingBuffer,
+}
+
+impl LineRenderer {
+    fn new(setup: &PipelineSetup<'_>) -> Self {
+        let layout = vertex_layout::<LineVertex>(&LineVertex::ATTRIBUTES, wgpu::VertexStepMode::Vertex);
+        Self {
+            pipeline: setup.pipeline("p2pt lines", crate::gpu::LINES_WGSL, None, layout, Blending::Blended, false),
+            vertices: GrowingBuffer::new("p2pt line vertices"),
+        }
+    }
+
+    /// Uploads the batch.
+    pub fn prepare(&mut self, device: &wgpu::Device, queue: &wgpu::Queue, batch: &LineBatch) {
+        self.vertices.upload(device, queue, &batch.vertices);
+    }
+
+    /// Draws it.
+    pub fn draw(&self, pass: &mut wgpu::RenderPass<'_>) {
+        if let Some((slice, count)) = self.vertices.slice() {
+            pass.set_pipeline(&self.pipeline);
+            pass.set_vertex_buffer(0, slice);
+            pass.draw(0..count, 0..1);
+        }
+    }
+
+    /// Triangles uploaded.
+    pub fn triangles(&self) -> u32 {
+        self.vertices.count / 3
+    }
+}
+
+/// Round point sprites (point clouds), one instance per point.
+#[derive(Debug)]
+pub struct PointRenderer {
+    pipeline: wgpu::RenderPipeline,
+    instances: GrowingBuffer,
+}
+
+impl PointRenderer {
+    fn new(setup: &PipelineSetup<'_>) -> Self {
+        let layout = vertex_layout::<PointInstance>(&PointInstance::ATTRIBUTES, wgpu::VertexStepMode::Instance);
+        Self {
+            pipeline: setup.pipeline("p2pt points", crate::gpu::POINTS_WGSL, None, layout, Blending::Opaque, false),
+            instances: GrowingBuffer::new("p2pt point instances"),
+        }
+    }
+
+    /// Uploads the points.
+    pub fn prepare(&mut self, device: &wgpu::Device, queue: &wgpu::Queue, points: &[PointInstance]) {
+        self.instances.upload(device, queue, points);
+    }
+
+    /// Draws them.
+    pub fn draw(&self, pass: &mut wgpu::RenderPass<'_>) {
+        if let Some((slice, count)) = self.instances.slice() {
+            pass.set_pipeline(&self.pipeline);
+            pass.set_vertex_buffer(0, slice);
+            pass.draw(0..6, 0..count);
+        }
+    }
+
+    /// Points uploaded.
+    pub fn points(&self) -> u32 {
+        self.instances.count
+    }
+}
+
+/// Textured quads ([`ImagePlane`]: camera pictures on their frustums), one texture each.
+#[derive(Debug)]
+pub struct ImageRenderer {
+    pipeline: wgpu::RenderPipeline,
+    layout: wgpu::BindGroupLayout,
+    sampler: wgpu::Sampler,
+    slots: Vec<ImageSlot>,
+    count: usize,
+}
+
+impl ImageRenderer {
+    fn new(setup: &PipelineSetup<'_>) -> Self {
+        let layout = image_bind_group_layout(setup.device);
+        let vertices = vertex_layout::<ImageVertex>(&ImageVertex::ATTRIBUTES, wgpu::VertexStepMode::Vertex);
+        let pipeline = setup.pipeline(
+            "p2pt images",
+            crate::gpu::IMAGES_WGSL,
+            Some(&layout),
+            vertices,
+            Blending::Blended,
+            false,
+        );
+        let sampler = setup.device.create_sampler(&wgpu::SamplerDescriptor {
             label: Some("p2pt image sampler"),
             mag_filter: wgpu::FilterMode::Linear,
             min_filter: wgpu::FilterMode::Linear,
             ..Default::default()
         });
-        let frame_only = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("p2pt frame only"),
-            bind_group_layouts: &[Some(&frame_layout)],
-            immediate_size: 0,
-        });
-        let with_image = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("p2pt frame + image"),
-            bind_group_layouts: &[Some(&frame_layout), Some(&image_layout)],
-            immediate_size: 0,
-        });
-        let module = |label, source: &str| {
-            device.create_shader_module(wgpu::ShaderModuleDescriptor {
-                label: Some(label),
-                source: wgpu::ShaderSource::Wgsl(source.into()),
-            })
-        };
-        let mesh_module = module("mesh.wgsl", crate::gpu::MESH_WGSL);
-        let lines_module = module("lines.wgsl", crate::gpu::LINES_WGSL);
-        let points_module = module("points.wgsl", crate::gpu::POINTS_WGSL);
-        let images_module = module("images.wgsl", crate::gpu::IMAGES_WGSL);
-
-        let pipeline = |label: &str,
-                        layout: &wgpu::PipelineLayout,
-                        module: &wgpu::ShaderModule,
-                        buffer: wgpu::VertexBufferLayout<'_>,
-                        blending: Blending,
-                        cull: bool| {
-            let (blend, write) = match blending {
-                Blending::Opaque => (None, true),
-                Blending::Blended => (Some(wgpu::BlendState::ALPHA_BLENDING), true),
-                Blending::Translucent => (Some(wgpu::BlendState::ALPHA_BLENDING), false),
-            };
-            device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-                label: Some(label),
-                layout: Some(layout),
-                vertex: wgpu::VertexState {
-                    module,
-                    entry_point: Some("vs_main"),
-                    compilation_options: Default::default(),
-                    buffers: &[Some(buffer)],
-                },
-                primitive: wgpu::PrimitiveState {
-                    topology: wgpu::PrimitiveTopology::TriangleList,
-                    front_face: wgpu::FrontFace::Ccw,
-                    cull_mode: cull.then_some(wgpu::Face::Back),
-                    ..Default::default()
-                },
-                depth_stencil: Some(wgpu::DepthStencilState {
-                    format: DEPTH_FORMAT,
-                    depth_write_enabled: Some(write),
-                    depth_compare: Some(wgpu::CompareFunction::LessEqual),
-                    stencil: Default::default(),
-                    bias: Default::default(),
-                }),
-                multisample: wgpu::MultisampleState {
-                    count: samples,
-                    ..Default::default()
-                },
-                fragment: Some(wgpu::FragmentState {
-                    module,
-                    entry_point: Some("fs_main"),
-                    compilation_options: Default::default(),
-                    targets: &[Some(wgpu::ColorTargetState {
-                        format: COLOUR_FORMAT,
-                        blend,
-                        write_mask: wgpu::ColorWrites::ALL,
-                    })],
-                }),
-                multiview_mask: None,
-                cache: None,
-            })
-        };
-        let vertex_layout =
-            |stride: usize, attributes: &'static [wgpu::VertexAttribute], step_mode| wgpu::VertexBufferLayout {
-                array_stride: stride as u64,
-                step_mode,
-                attributes,
-            };
-        let mesh_layout = || {
-            vertex_layout(
-                std::mem::size_of::<MeshVertex>(),
-                &MeshVertex::ATTRIBUTES,
-                wgpu::VertexStepMode::Vertex,
-            )
-        };
-        // Meshes from URDFs and files do not all wind consistently: draw both faces.
-        let mesh = pipeline(
-            "p2pt meshes",
-            &frame_only,
-            &mesh_module,
-            mesh_layout(),
-            Blending::Opaque,
-            false,
-        );
-        let ghost = pipeline(
-            "p2pt ghosts",
-            &frame_only,
-            &mesh_module,
-            mesh_layout(),
-            Blending::Translucent,
-            true,
-        );
-        let lines = pipeline(
-            "p2pt lines",
-            &frame_only,
-            &lines_module,
-            vertex_layout(
-                std::mem::size_of::<LineVertex>(),
-                &LineVertex::ATTRIBUTES,
-                wgpu::VertexStepMode::Vertex,
-            ),
-            Blending::Blended,
-            false,
-        );
-        let points = pipeline(
-            "p2pt points",
-            &frame_only,
-            &points_module,
-            vertex_layout(
-                std::mem::size_of::<PointInstance>(),
-                &PointInstance::ATTRIBUTES,
-                wgpu::VertexStepMode::Instance,
-            ),
-            Blending::Opaque,
-            false,
-        );
-        let images = pipeline(
-            "p2pt images",
-            &with_image,
-            &images_module,
-            vertex_layout(
-                std::mem::size_of::<ImageVertex>(),
-                &ImageVertex::ATTRIBUTES,
-                wgpu::VertexStepMode::Vertex,
-            ),
-            Blending::Blended,
-            false,
-        );
         Self {
-            samples,
-            uniforms,
-            frame_bind_group,
-            image_layout,
+            pipeline,
+            layout,
             sampler,
-            mesh,
-            ghost,
-            lines,
-            points,
-            images,
-            mesh_buffer: GrowingBuffer::new("p2pt mesh vertices"),
-            ghost_buffer: GrowingBuffer::new("p2pt ghost vertices"),
-            line_buffer: GrowingBuffer::new("p2pt line vertices"),
-            point_buffer: GrowingBuffer::new("p2pt point instances"),
-            image_slots: Vec::new(),
-            image_count: 0,
-            background: wgpu::Color::BLACK,
+            slots: Vec::new(),
+            count: 0,
         }
     }
 
-    /// Samples per pixel the pipelines were made for.
-    pub fn samples(&self) -> u32 {
-        self.samples
-    }
-
-    /// Uploads a frame's draw data and view.
-    pub fn prepare(&mut self, device: &wgpu::Device, queue: &wgpu::Queue, scene: &Scene, view: &View) {
-        let uniforms = FrameUniforms {
-            view_from_world: view.view_from_world.cast::<f32>().into(),
-            clip_from_view: view.clip_from_view.cast::<f32>().into(),
-            light_dir_world: LIGHT,
-        };
-        queue.write_buffer(&self.uniforms, 0, bytemuck::bytes_of(&uniforms));
-        self.mesh_buffer.upload(device, queue, &scene.meshes.vertices);
-        self.ghost_buffer.upload(device, queue, &scene.ghosts.vertices);
-        self.line_buffer.upload(device, queue, &scene.lines.vertices);
-        self.point_buffer.upload(device, queue, &scene.points);
-        let images: Vec<_> = scene.images.iter().filter(|i| i.is_valid()).collect();
-        for (k, image) in images.iter().enumerate() {
+    /// Uploads the planes whose pixels match their size and fit the device's texture limit
+    /// (others are skipped with a warning).
+    pub fn prepare(&mut self, device: &wgpu::Device, queue: &wgpu::Queue, planes: &[ImagePlane]) {
+        let max = device.limits().max_texture_dimension_2d;
+        let planes: Vec<&ImagePlane> = planes
+            .iter()
+            .filter(|p| {
+                let ok = p.is_valid() && p.width <= max && p.height <= max;
+                if !ok {
+                    tracing::warn!("image plane {}x{} skipped (invalid or over {max} pixels a side)", p.width, p.height);
+                }
+                ok
+            })
+            .collect();
+        for (k, image) in planes.iter().enumerate() {
             let size = [image.width, image.height];
-            if self.image_slots.get(k).is_none_or(|s| s.size != size) {
-                let slot = self.image_slot(device, size);
-                if k < self.image_slots.len() {
-                    self.image_slots[k] = slot;
+            if self.slots.get(k).is_none_or(|s| s.size != size) {
+                let slot = self.slot(device, size);
+                if k < self.slots.len() {
+                    self.slots[k] = slot;
                 } else {
-                    self.image_slots.push(slot);
+                    self.slots.push(slot);
                 }
             }
-            let Some(slot) = self.image_slots.get(k) else {
+            let Some(slot) = self.slots.get(k) else {
                 continue;
             };
             queue.write_texture(
@@ -449,12 +466,12 @@ impl SceneRenderer {
             ];
             queue.write_buffer(&slot.vertices, 0, bytemuck::cast_slice(&quad));
         }
-        self.image_count = images.len();
-        let [r, g, b, a] = scene.background.map(f64::from);
-        self.background = wgpu::Color { r, g, b, a };
+        // Keep a few spare slots for reuse; drop the rest.
+        self.slots.truncate(planes.len().max(4));
+        self.count = planes.len();
     }
 
-    fn image_slot(&self, device: &wgpu::Device, size: [u32; 2]) -> ImageSlot {
+    fn slot(&self, device: &wgpu::Device, size: [u32; 2]) -> ImageSlot {
         let texture = device.create_texture(&wgpu::TextureDescriptor {
             label: Some("p2pt image plane"),
             size: wgpu::Extent3d {
@@ -472,7 +489,7 @@ impl SceneRenderer {
         let view = texture.create_view(&Default::default());
         let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("p2pt image plane"),
-            layout: &self.image_layout,
+            layout: &self.layout,
             entries: &[
                 wgpu::BindGroupEntry {
                     binding: 0,
@@ -498,14 +515,124 @@ impl SceneRenderer {
         }
     }
 
+    /// Draws the planes.
+    pub fn draw(&self, pass: &mut wgpu::RenderPass<'_>) {
+        if self.count == 0 {
+            return;
+        }
+        pass.set_pipeline(&self.pipeline);
+        for slot in self.slots.iter().take(self.count) {
+            pass.set_bind_group(1, &slot.bind_group, &[]);
+            pass.set_vertex_buffer(0, slot.vertices.slice(..));
+            pass.draw(0..6, 0..1);
+        }
+    }
+
+    /// Planes uploaded.
+    pub fn images(&self) -> u32 {
+        self.count as u32
+    }
+}
+
+/// The per-primitive renderers drawing a [`Scene`], in order: opaque meshes, point sprites,
+/// image planes, ribbons, ghosts.
+#[derive(Debug)]
+pub struct SceneRenderer {
+    samples: u32,
+    uniforms: wgpu::Buffer,
+    frame_bind_group: wgpu::BindGroup,
+    /// Opaque meshes.
+    pub meshes: MeshRenderer,
+    /// Translucent ghosts.
+    pub ghosts: MeshRenderer,
+    /// Ribbons.
+    pub lines: LineRenderer,
+    /// Point sprites.
+    pub points: PointRenderer,
+    /// Image planes.
+    pub images: ImageRenderer,
+    background: wgpu::Color,
+}
+
+impl SceneRenderer {
+    /// Pipelines for [`COLOUR_FORMAT`] targets with `samples` per pixel (1 or 4; the target
+    /// must match).
+    pub fn new(device: &wgpu::Device, samples: u32) -> Self {
+        let frame_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("p2pt frame uniforms"),
+            entries: &[wgpu::BindGroupLayoutEntry {
+                binding: 0,
+                visibility: wgpu::ShaderStages::VERTEX | wgpu::ShaderStages::FRAGMENT,
+                ty: wgpu::BindingType::Buffer {
+                    ty: wgpu::BufferBindingType::Uniform,
+                    has_dynamic_offset: false,
+                    min_binding_size: None,
+                },
+                count: None,
+            }],
+        });
+        let uniforms = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("p2pt frame uniforms"),
+            size: std::mem::size_of::<FrameUniforms>() as u64,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let frame_bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("p2pt frame uniforms"),
+            layout: &frame_layout,
+            entries: &[wgpu::BindGroupEntry {
+                binding: 0,
+                resource: uniforms.as_entire_binding(),
+            }],
+        });
+        let setup = PipelineSetup {
+            device,
+            frame_layout: &frame_layout,
+            samples,
+        };
+        Self {
+            samples,
+            uniforms,
+            frame_bind_group,
+            meshes: MeshRenderer::new(&setup, false),
+            ghosts: MeshRenderer::new(&setup, true),
+            lines: LineRenderer::new(&setup),
+            points: PointRenderer::new(&setup),
+            images: ImageRenderer::new(&setup),
+            background: wgpu::Color::BLACK,
+        }
+    }
+
+    /// Samples per pixel the pipelines were made for.
+    pub fn samples(&self) -> u32 {
+        self.samples
+    }
+
+    /// Uploads a frame's draw data and view.
+    pub fn prepare(&mut self, device: &wgpu::Device, queue: &wgpu::Queue, scene: &Scene, view: &View) {
+        let uniforms = FrameUniforms {
+            view_from_world: view.view_from_world.cast::<f32>().into(),
+            clip_from_view: view.clip_from_view.cast::<f32>().into(),
+            light_dir_world: LIGHT,
+        };
+        queue.write_buffer(&self.uniforms, 0, bytemuck::bytes_of(&uniforms));
+        self.meshes.prepare(device, queue, &scene.meshes);
+        self.ghosts.prepare(device, queue, &scene.ghosts);
+        self.lines.prepare(device, queue, &scene.lines);
+        self.points.prepare(device, queue, &scene.points);
+        self.images.prepare(device, queue, &scene.images);
+        let [r, g, b, a] = scene.background.map(f64::from);
+        self.background = wgpu::Color { r, g, b, a };
+    }
+
     /// What the last [`prepare`](Self::prepare) uploaded.
     pub fn counts(&self) -> DrawCounts {
         DrawCounts {
-            mesh_triangles: self.mesh_buffer.count / 3,
-            ghost_triangles: self.ghost_buffer.count / 3,
-            line_triangles: self.line_buffer.count / 3,
-            points: self.point_buffer.count,
-            images: self.image_count as u32,
+            mesh_triangles: self.meshes.triangles(),
+            ghost_triangles: self.ghosts.triangles(),
+            line_triangles: self.lines.triangles(),
+            points: self.points.points(),
+            images: self.images.images(),
         }
     }
 
@@ -545,36 +672,11 @@ impl SceneRenderer {
     /// Draws the prepared frame into an open pass (whose attachments match the pipelines).
     pub fn draw(&self, pass: &mut wgpu::RenderPass<'_>) {
         pass.set_bind_group(0, &self.frame_bind_group, &[]);
-        let mut vertices = |pipeline: &wgpu::RenderPipeline, buffer: &GrowingBuffer| {
-            if let Some((slice, count)) = buffer.slice() {
-                pass.set_pipeline(pipeline);
-                pass.set_vertex_buffer(0, slice);
-                pass.draw(0..count, 0..1);
-            }
-        };
-        vertices(&self.mesh, &self.mesh_buffer);
-        if let Some((slice, count)) = self.point_buffer.slice() {
-            pass.set_pipeline(&self.points);
-            pass.set_vertex_buffer(0, slice);
-            pass.draw(0..6, 0..count);
-        }
-        if self.image_count > 0 {
-            pass.set_pipeline(&self.images);
-            for slot in self.image_slots.iter().take(self.image_count) {
-                pass.set_bind_group(1, &slot.bind_group, &[]);
-                pass.set_vertex_buffer(0, slot.vertices.slice(..));
-                pass.draw(0..6, 0..1);
-            }
-        }
-        let mut vertices = |pipeline: &wgpu::RenderPipeline, buffer: &GrowingBuffer| {
-            if let Some((slice, count)) = buffer.slice() {
-                pass.set_pipeline(pipeline);
-                pass.set_vertex_buffer(0, slice);
-                pass.draw(0..count, 0..1);
-            }
-        };
-        vertices(&self.lines, &self.line_buffer);
-        vertices(&self.ghost, &self.ghost_buffer);
+        self.meshes.draw(pass);
+        self.points.draw(pass);
+        self.images.draw(pass);
+        self.lines.draw(pass);
+        self.ghosts.draw(pass);
     }
 }
 
