@@ -15,6 +15,9 @@ use p2pt_engine::episode::reader::EpisodeReader;
 use p2pt_engine::episode::{EpisodeMeta, ImageFormat, Intrinsics, Record};
 use p2pt_engine::pose::Pose;
 
+/// Most frames a playback counts (a day at 30 Hz).
+pub const MAX_FRAMES: usize = 30 * 86_400;
+
 /// Records of one kind, sorted by time.
 #[derive(Debug, Clone)]
 pub struct Track<T>(pub Vec<(f64, T)>);
@@ -187,6 +190,14 @@ impl Playback {
     /// Adds a record (records must come in time order per track; [`open`](Self::open) sorts).
     pub fn add(&mut self, record: Record) {
         let t = record.time();
+        if !t.is_finite() {
+            tracing::warn!(
+                "{}: a {} record at t = {t} skipped",
+                self.path.display(),
+                record.topic()
+            );
+            return;
+        }
         self.duration = self.duration.max(t);
         match record {
             Record::Image {
@@ -255,14 +266,24 @@ impl Playback {
         self.cameras.entry(name).or_default()
     }
 
-    /// Frames at the episode's rate (at least 1).
+    /// Frames at the episode's rate (at least 1, at most [`MAX_FRAMES`]: a file with absurd
+    /// times cannot make a viewer allocate without bound).
     pub fn frames(&self) -> usize {
-        (self.duration * self.fps()).round() as usize + 1
+        let n = (self.duration.max(0.0) * self.fps()).round();
+        if n.is_finite() {
+            (n as usize).min(MAX_FRAMES - 1) + 1
+        } else {
+            1
+        }
     }
 
-    /// The nominal rate (Hz), 30 when the metadata has none.
+    /// The nominal rate (Hz), 30 when the metadata has none (or a non-finite one).
     pub fn fps(&self) -> f64 {
-        if self.meta.fps > 0.0 { self.meta.fps } else { 30.0 }
+        if self.meta.fps.is_finite() && self.meta.fps > 0.0 {
+            self.meta.fps
+        } else {
+            30.0
+        }
     }
 
     /// Time of frame `k` (s).

@@ -44,6 +44,23 @@ pub struct Layers {
     pub grid: bool,
 }
 
+impl Layers {
+    /// Nothing shown.
+    pub fn none() -> Self {
+        Self {
+            robot: false,
+            tool: false,
+            trajectory: false,
+            predicted: false,
+            chunk: false,
+            cameras: false,
+            points: false,
+            props: false,
+            grid: false,
+        }
+    }
+}
+
 impl Default for Layers {
     fn default() -> Self {
         Self {
@@ -98,8 +115,12 @@ pub struct SceneBuilder {
     tool: Option<Tool>,
     props: MeshBatch,
     decoded: HashMap<(String, usize), Arc<image::RgbaImage>>,
+    decoded_bytes: usize,
     tcp: Option<usize>,
 }
+
+/// Most bytes of decoded pictures a builder keeps.
+const PICTURE_CACHE_BYTES: usize = 256 << 20;
 
 impl std::fmt::Debug for SceneBuilder {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -157,6 +178,7 @@ impl SceneBuilder {
             tool,
             props,
             decoded: HashMap::new(),
+            decoded_bytes: 0,
             tcp,
         }
     }
@@ -182,9 +204,13 @@ impl SceneBuilder {
                 return None;
             }
         };
-        if self.decoded.len() > 256 {
+        // Bounded by bytes (a few seconds of two 640×480 views): dropped whole when full.
+        let bytes = decoded.as_raw().len();
+        if self.decoded_bytes + bytes > PICTURE_CACHE_BYTES {
             self.decoded.clear();
+            self.decoded_bytes = 0;
         }
+        self.decoded_bytes += bytes;
         self.decoded.insert(key, decoded.clone());
         Some(decoded)
     }
@@ -405,8 +431,8 @@ impl SceneBuilder {
                 .polyline(&path, 0.005, &view.direction_to(p), linear(colours::CHUNK, 1.0), true);
         }
         let n = configurations.len();
-        for g in 1..=GHOSTS {
-            let Some(poses) = configurations.get((g * n / GHOSTS).saturating_sub(1)) else {
+        for g in 1..=GHOSTS.min(n) {
+            let Some(poses) = configurations.get((g * n / GHOSTS.min(n)).saturating_sub(1)) else {
                 continue;
             };
             let alpha = 0.22 - 0.05 * g as f32;
@@ -547,17 +573,7 @@ mod tests {
         let mut builder = SceneBuilder::new(assets, &p);
         let view = View::orbit(&p2pt_viewer::camera::OrbitCamera::default(), 640, 480);
         let all = builder.scene(&p, 0.0, &Layers::default(), &view);
-        let none = Layers {
-            robot: false,
-            tool: false,
-            trajectory: false,
-            predicted: false,
-            chunk: false,
-            cameras: false,
-            points: false,
-            props: false,
-            grid: false,
-        };
+        let none = Layers::none();
         let empty = builder.scene(&p, 0.0, &none, &view);
         assert_eq!(empty.triangles(), 0);
         // Robot alone: the links' meshes, placed by FK (the TCP far from the base).

@@ -6,8 +6,8 @@
 
 use wgpu::util::DeviceExt;
 
-use crate::gpu::{FrameUniforms, ImageVertex, LineVertex, MeshVertex, PointInstance};
 use crate::draw::{LineBatch, MeshBatch};
+use crate::gpu::{FrameUniforms, ImageVertex, LineVertex, MeshVertex, PointInstance};
 use crate::scene::{ImagePlane, Scene, View};
 
 /// Depth buffer format of every target.
@@ -190,8 +190,9 @@ impl PipelineSetup<'_> {
             label: Some(label),
             source: wgpu::ShaderSource::Wgsl(source.into()),
         });
-        let layouts: Vec<Option<&wgpu::BindGroupLayout>> =
-            std::iter::once(Some(self.frame_layout)).chain(extra_layout.map(Some)).collect();
+        let layouts: Vec<Option<&wgpu::BindGroupLayout>> = std::iter::once(Some(self.frame_layout))
+            .chain(extra_layout.map(Some))
+            .collect();
         let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some(label),
             bind_group_layouts: &layouts,
@@ -244,7 +245,10 @@ impl PipelineSetup<'_> {
     }
 }
 
-fn vertex_layout<T>(attributes: &'static [wgpu::VertexAttribute], step_mode: wgpu::VertexStepMode) -> wgpu::VertexBufferLayout<'static> {
+fn vertex_layout<T>(
+    attributes: &'static [wgpu::VertexAttribute],
+    step_mode: wgpu::VertexStepMode,
+) -> wgpu::VertexBufferLayout<'static> {
     wgpu::VertexBufferLayout {
         array_stride: std::mem::size_of::<T>() as u64,
         step_mode,
@@ -306,7 +310,14 @@ impl LineRenderer {
     fn new(setup: &PipelineSetup<'_>) -> Self {
         let layout = vertex_layout::<LineVertex>(&LineVertex::ATTRIBUTES, wgpu::VertexStepMode::Vertex);
         Self {
-            pipeline: setup.pipeline("p2pt lines", crate::gpu::LINES_WGSL, None, layout, Blending::Blended, false),
+            pipeline: setup.pipeline(
+                "p2pt lines",
+                crate::gpu::LINES_WGSL,
+                None,
+                layout,
+                Blending::Blended,
+                false,
+            ),
             vertices: GrowingBuffer::new("p2pt line vertices"),
         }
     }
@@ -342,7 +353,14 @@ impl PointRenderer {
     fn new(setup: &PipelineSetup<'_>) -> Self {
         let layout = vertex_layout::<PointInstance>(&PointInstance::ATTRIBUTES, wgpu::VertexStepMode::Instance);
         Self {
-            pipeline: setup.pipeline("p2pt points", crate::gpu::POINTS_WGSL, None, layout, Blending::Opaque, false),
+            pipeline: setup.pipeline(
+                "p2pt points",
+                crate::gpu::POINTS_WGSL,
+                None,
+                layout,
+                Blending::Opaque,
+                false,
+            ),
             instances: GrowingBuffer::new("p2pt point instances"),
         }
     }
@@ -413,7 +431,11 @@ impl ImageRenderer {
             .filter(|p| {
                 let ok = p.is_valid() && p.width <= max && p.height <= max;
                 if !ok {
-                    tracing::warn!("image plane {}x{} skipped (invalid or over {max} pixels a side)", p.width, p.height);
+                    tracing::warn!(
+                        "image plane {}x{} skipped (invalid or over {max} pixels a side)",
+                        p.width,
+                        p.height
+                    );
                 }
                 ok
             })

@@ -133,10 +133,10 @@ impl View {
     }
 
     /// Pixel coordinates (origin top left) of a world point in a `width × height` image, `None`
-    /// behind the eye.
+    /// nearer than the near plane (behind the eye, or so close it would land far outside).
     pub fn project(&self, p: &Point3<f64>, width: u32, height: u32) -> Option<[f64; 2]> {
         let clip = self.clip_from_view * self.view_from_world * p.to_homogeneous();
-        if clip.w <= 1e-9 {
+        if clip.w < CLIP_RANGE.0 {
             return None;
         }
         let (x, y) = (clip.x / clip.w, clip.y / clip.w);

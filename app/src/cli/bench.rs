@@ -136,15 +136,8 @@ fn render(args: RenderBenchArgs) -> Result<(), Failure> {
     let full = builder.scene(&playback, t, &layers, &view);
     let full_fps = timed(&mut renderer, &full)?;
     let none = Layers {
-        robot: false,
-        tool: false,
-        trajectory: false,
-        predicted: false,
-        chunk: false,
-        cameras: false,
-        points: false,
-        props: false,
         grid: true,
+        ..Layers::none()
     };
     let mut per_layer_fps = Vec::new();
     for (name, layer) in [

@@ -70,3 +70,12 @@ pub fn parse_numbers(args: &[String], what: &str) -> Result<Vec<f64>, Failure> {
     }
     Ok(out)
 }
+
+/// The first executable `name` on PATH.
+pub fn find_on_path(name: &str) -> Option<std::path::PathBuf> {
+    std::env::var_os("PATH")
+        .iter()
+        .flat_map(std::env::split_paths)
+        .map(|dir| dir.join(name))
+        .find(|p| p.is_file())
+}

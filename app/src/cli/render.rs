@@ -95,7 +95,8 @@ pub fn orbit_camera(eye: Option<Point3<f64>>, target: Option<Point3<f64>>) -> Or
     let d = eye - camera.target;
     camera.distance = d.norm().max(1e-3);
     camera.yaw = d.y.atan2(d.x);
-    camera.pitch = (d.z / camera.distance).asin();
+    // Off the poles, like the orbit controls: straight down would leave no "up" for the view.
+    camera.pitch = (d.z / camera.distance).clamp(-1.0, 1.0).asin().clamp(-1.55, 1.55);
     camera
 }
 
@@ -109,6 +110,11 @@ pub fn run(args: RenderArgs, quiet: bool) -> Result<(), Failure> {
         return render_rrd(&args, quiet);
     }
     let camera = orbit_camera(point(&args.eye, "--eye")?, point(&args.target, "--target")?);
+    if args.all && args.output.is_none() {
+        return Err(bad_input(anyhow!(
+            "--all writes one PNG per frame: name the folder with -o DIR"
+        )));
+    }
     let playback = Playback::open(&args.input).map_err(bad_input)?;
     let assets = SimAssets::load().map_err(other)?;
     let mut builder = SceneBuilder::new(assets, &playback);
@@ -232,7 +238,7 @@ struct Video {
 
 impl Video {
     fn start(path: &Path, fps: f64) -> Result<Self, Failure> {
-        which_ffmpeg().ok_or_else(|| {
+        super::output::find_on_path("ffmpeg").ok_or_else(|| {
             bad_input(anyhow!(
                 "--video needs ffmpeg on PATH (Debian: apt-get install ffmpeg); \
                  without it, write frames with --all -o DIR and encode them elsewhere"
@@ -289,14 +295,6 @@ impl Video {
     }
 }
 
-fn which_ffmpeg() -> Option<PathBuf> {
-    std::env::var_os("PATH")
-        .iter()
-        .flat_map(std::env::split_paths)
-        .map(|dir| dir.join("ffmpeg"))
-        .find(|p| p.is_file())
-}
-
 /// The default camera for a recording of another producer: the default heading and pitch,
 /// aimed at the centre of what is drawn, far enough back to see all of it.
 fn framing(bounds: Option<p2pt_viewer::rrd::Bounds>) -> OrbitCamera {
@@ -318,6 +316,11 @@ fn render_rrd(args: &RenderArgs, quiet: bool) -> Result<(), Failure> {
         return Err(bad_input(anyhow!(
             "{}: a Rerun recording is drawn in 3D only (--view 3d)",
             args.input.display()
+        )));
+    }
+    if args.all && args.output.is_none() {
+        return Err(bad_input(anyhow!(
+            "--all writes one PNG per frame: name the folder with -o DIR"
         )));
     }
     let file = RrdFile::open(&args.input).map_err(bad_input)?;

@@ -92,8 +92,10 @@ pub enum Outcome {
     Collected(CollectReport, PathBuf),
     /// An evaluation.
     Evaluated(Box<EvalReport>),
-    /// A Rerun recording written.
-    Rrd(PathBuf),
+    /// A Rerun recording written; with `true`, open it in Rerun's viewer.
+    Rrd(PathBuf, bool),
+    /// A live rollout, started.
+    Live(Box<LiveRollout>),
     /// It failed (the message names the file or value).
     Failed(String),
 }
@@ -133,9 +135,15 @@ impl Job {
         }
     }
 
-    /// The outcome, once it is there.
+    /// The outcome, once it is there (a worker that died without one is a failure).
     pub fn poll(&self) -> Option<Outcome> {
-        self.receiver.try_recv().ok()
+        match self.receiver.try_recv() {
+            Ok(outcome) => Some(outcome),
+            Err(std::sync::mpsc::TryRecvError::Empty) => None,
+            Err(std::sync::mpsc::TryRecvError::Disconnected) => Some(Outcome::Failed(
+                "the worker stopped without a result (see the log)".into(),
+            )),
+        }
     }
 }
 
@@ -202,21 +210,23 @@ pub fn load_dataset(root: PathBuf) -> impl FnOnce(&JobProgress) -> Outcome + Sen
             Err(e) => return Outcome::Failed(e.to_string()),
         };
         progress.begin("reading QC values", dataset.entries.len() as u64);
+        // An episode is flagged when any of its quality records fails (any frame below the
+        // limits, or the final `success` 0): the browser points the reviewer at it.
         let mut flags = Vec::new();
         for entry in &dataset.entries {
             if progress.cancelled() {
                 break;
             }
             let path = root.join(&entry.file);
-            let mut last = Vec::new();
+            let mut values_seen = Vec::new();
             if let Ok(reader) = p2pt_engine::episode::reader::EpisodeReader::open(&path) {
                 for record in reader.records_on(p2pt_engine::episode::topics::QUALITY).flatten() {
                     if let Record::Quality { values, .. } = record {
-                        last.extend(values);
+                        values_seen.extend(values);
                     }
                 }
             }
-            flags.push((entry.file.clone(), qc_flag(&last)));
+            flags.push((entry.file.clone(), qc_flag(&values_seen)));
             progress.advance(1);
         }
         Outcome::Dataset(Box::new(dataset), flags)
@@ -255,12 +265,26 @@ pub fn evaluate_policy(spec: PolicySpec, config: EvalConfig) -> impl FnOnce(&Job
     }
 }
 
-/// Writes an episode or folder as a Rerun recording.
-pub fn save_rrd(input: PathBuf, output: PathBuf) -> impl FnOnce(&JobProgress) -> Outcome + Send + 'static {
+/// Where the app writes the Rerun recording of an episode or folder: next to the episode
+/// (`<stem>.rrd`), inside the folder (`<folder name>.rrd`).
+pub fn rrd_path_for(input: &std::path::Path) -> PathBuf {
+    if input.is_dir() {
+        let name = input
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "dataset".into());
+        input.join(format!("{name}.rrd"))
+    } else {
+        input.with_extension("rrd")
+    }
+}
+
+/// Writes an episode or folder as a Rerun recording (then, with `open`, asks for the viewer).
+pub fn save_rrd(input: PathBuf, output: PathBuf, open: bool) -> impl FnOnce(&JobProgress) -> Outcome + Send + 'static {
     move |progress| {
         progress.begin("writing .rrd", 1);
         match crate::rerun_log::log_path(&input, Some(&output), None) {
-            Ok(_) => Outcome::Rrd(output),
+            Ok(_) => Outcome::Rrd(output, open),
             Err(e) => Outcome::Failed(format!("{e:#}")),
         }
     }
@@ -282,14 +306,34 @@ pub struct LiveRollout {
     pub builder: SceneBuilder,
     /// The success test's latest state.
     pub status: Option<TaskStatus>,
-    /// Set when finished: the result line.
+    /// Set when finished: the result line (taken by the UI to show it once).
     pub finished: Option<String>,
+    /// The rollout has ended (finished, failed or stopped): the recording stays to scrub.
+    pub ended: bool,
     receiver: Receiver<LiveStep>,
     done: Receiver<String>,
     cancel: Arc<AtomicBool>,
 }
 
 impl LiveRollout {
+    /// A job starting `policy` on `task` with `seed` (loading assets and the policy happens on
+    /// the worker, not the UI thread).
+    pub fn job(
+        task: TaskKind,
+        seed: u64,
+        spec: PolicySpec,
+        speed: f64,
+        ctx: egui::Context,
+    ) -> impl FnOnce(&JobProgress) -> Outcome + Send + 'static {
+        move |progress| {
+            progress.begin("starting the rollout", 1);
+            match Self::start(&ctx, task, seed, spec, speed) {
+                Ok(live) => Outcome::Live(Box::new(live)),
+                Err(e) => Outcome::Failed(e),
+            }
+        }
+    }
+
     /// Starts `policy` on `task` with `seed`.
     pub fn start(ctx: &egui::Context, task: TaskKind, seed: u64, spec: PolicySpec, speed: f64) -> Result<Self, String> {
         let assets = assets()?;
@@ -362,6 +406,7 @@ impl LiveRollout {
             builder,
             status: None,
             finished: None,
+            ended: false,
             receiver,
             done,
             cancel,
@@ -378,9 +423,20 @@ impl LiveRollout {
             self.status = Some(step.status);
             any = true;
         }
-        if let Ok(line) = self.done.try_recv() {
-            self.finished = Some(line);
-            any = true;
+        if !self.ended {
+            match self.done.try_recv() {
+                Ok(line) => {
+                    self.finished = Some(line);
+                    self.ended = true;
+                    any = true;
+                }
+                Err(std::sync::mpsc::TryRecvError::Disconnected) => {
+                    self.finished = Some("the rollout thread stopped".into());
+                    self.ended = true;
+                    any = true;
+                }
+                Err(std::sync::mpsc::TryRecvError::Empty) => {}
+            }
         }
         any
     }

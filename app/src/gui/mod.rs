@@ -28,9 +28,10 @@ use jobs::{Job, LiveRollout, Outcome, QcFlag};
 /// Arguments of `p2pt app`.
 #[derive(Debug, Args)]
 pub struct AppArgs {
-    /// An episode (`.mcap`) or a folder of episodes to open.
+    /// An episode (`.mcap`) or a folder of episodes to open; repeat it to open a folder and
+    /// one of its episodes.
     #[arg(long)]
-    pub open: Option<PathBuf>,
+    pub open: Vec<PathBuf>,
     /// Start playing the opened episode.
     #[arg(long)]
     pub play: bool,
@@ -44,6 +45,10 @@ pub struct AppArgs {
     /// Window size, WIDTHxHEIGHT.
     #[arg(long, default_value = "1600x900")]
     pub size: String,
+    /// Start collecting this many expert hammer demonstrations (into the runner's folder) on
+    /// a worker thread at start-up: with `--frames`, the frame times are measured while a job runs.
+    #[arg(long)]
+    pub collect: Option<usize>,
 }
 
 /// Settings kept between runs (eframe storage).
@@ -218,9 +223,7 @@ pub struct Workstation {
 /// Runs the app (blocks until the window closes).
 pub fn run(args: AppArgs) -> Result<(), Failure> {
     let size = parse_window_size(&args.size).map_err(crate::cli::bad_input)?;
-    if let Some(path) = &args.open
-        && !path.exists()
-    {
+    if let Some(path) = args.open.iter().find(|p| !p.exists()) {
         return Err(crate::cli::bad_input(anyhow!(
             "{}: no such file or folder",
             path.display()
@@ -246,6 +249,14 @@ pub fn run(args: AppArgs) -> Result<(), Failure> {
         println!("{text}");
     }
     result.map_err(|e| crate::cli::other(anyhow!("the window could not run: {e}")))
+}
+
+/// Whether two paths name the same folder (after resolving links and `..`).
+pub fn same_folder(a: &Path, b: &Path) -> bool {
+    match (a.canonicalize(), b.canonicalize()) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => a == b,
+    }
 }
 
 fn parse_window_size(text: &str) -> anyhow::Result<[f32; 2]> {
@@ -300,8 +311,12 @@ impl Workstation {
             browser_filter: panels::BrowserFilter::default(),
             figures,
         };
-        if let Some(path) = args.open {
-            app.open(&cc.egui_ctx, &path);
+        for path in &args.open {
+            app.open(&cc.egui_ctx, path);
+        }
+        if let Some(n) = args.collect {
+            app.settings.collect_episodes = n.max(1);
+            app.start_collect(&cc.egui_ctx, p2pt_engine::sim::TaskKind::Hammer);
         }
         app
     }
@@ -330,10 +345,21 @@ impl Workstation {
         self.settings.recent.insert(0, path.to_owned());
         self.settings.recent.truncate(12);
         if path.is_dir() {
+            // An evaluation run (`p2pt eval -o DIR`): its table, and its saved trials as the dataset.
+            let mut folder = path.to_owned();
+            if path.join("eval.json").is_file() {
+                match std::fs::read_to_string(path.join("eval.md")) {
+                    Ok(table) => self.last_report = Some(table),
+                    Err(e) => self.say(format!("{}: {e}", path.join("eval.md").display()), true),
+                }
+                if path.join("episodes").is_dir() {
+                    folder = path.join("episodes");
+                }
+            }
             self.jobs.push(Job::spawn(
                 ctx,
-                format!("open {}", path.display()),
-                jobs::load_dataset(path.to_owned()),
+                format!("open {}", folder.display()),
+                jobs::load_dataset(folder),
             ));
         } else {
             self.jobs.push(Job::spawn(
@@ -406,33 +432,47 @@ impl Workstation {
                     );
                     self.last_report = Some(report.table());
                 }
-                Outcome::Rrd(path) => self.say(format!("wrote {}", path.display()), false),
+                Outcome::Rrd(path, open) => {
+                    self.say(format!("wrote {}", path.display()), false);
+                    if open {
+                        self.open_in_rerun(&path);
+                    }
+                }
+                Outcome::Live(live) => {
+                    self.live = Some(*live);
+                    self.textures = panels::Textures::default();
+                    self.playing = false;
+                    self.time = 0.0;
+                }
                 Outcome::Failed(message) => self.say(format!("{}: {message}", job.name), true),
             }
         }
         if let Some(live) = &mut self.live
+            && !live.ended
             && live.poll()
         {
             self.time = live.playback.duration;
-            if let Some(line) = live.finished.clone() {
-                live.finished = None;
+            if let Some(line) = live.finished.take() {
                 self.say(line, false);
             }
         }
     }
 
+    /// The open dataset's entry for an episode file, when the episode lies in that folder.
+    fn dataset_entry(&self, path: &Path) -> Option<&p2pt_engine::episode::dataset::DatasetEntry> {
+        let d = self.dataset.as_ref()?;
+        let file = path.file_name()?.to_string_lossy().into_owned();
+        let root = path.parent()?;
+        if !same_folder(root, &d.dataset.root) {
+            return None;
+        }
+        d.dataset.entries.iter().find(|e| e.file == file)
+    }
+
     /// The verification note of an episode (sidecar first).
     fn current_note(&self, playback: &Playback) -> String {
-        self.dataset
-            .as_ref()
-            .and_then(|d| {
-                let file = playback.path.file_name()?.to_string_lossy().into_owned();
-                d.dataset
-                    .entries
-                    .iter()
-                    .find(|e| e.file == file)
-                    .map(|e| e.note.clone())
-            })
+        self.dataset_entry(&playback.path)
+            .map(|e| e.note.clone())
             .unwrap_or_else(|| playback.meta.note.clone())
     }
 
@@ -441,19 +481,19 @@ impl Workstation {
         let now = Instant::now();
         let dt = self.last_tick.map(|l| (now - l).as_secs_f64()).unwrap_or(0.0);
         self.last_tick = Some(now);
-        if self.live.is_some() {
+        if self.live.as_ref().is_some_and(|l| !l.ended) {
             return;
         }
-        let Some(episode) = &self.episode else {
+        let Some(duration) = self.shown().map(|(p, _)| p.duration) else {
             return;
         };
         if self.playing {
             self.time += dt.min(0.1) * self.settings.speed;
-            if self.time > episode.playback.duration {
+            if self.time > duration {
                 if self.settings.looping {
                     self.time = 0.0;
                 } else {
-                    self.time = episode.playback.duration;
+                    self.time = duration;
                     self.playing = false;
                 }
             }
@@ -474,9 +514,10 @@ impl Workstation {
             return;
         };
         ctx.request_repaint();
-        // Wait for the opened episode before counting down (loading is not a frame).
-        let loading = !self.jobs.is_empty();
-        if loading && self.stats.frames < limit * 20 {
+        // Wait for what `--open` asked for before counting down (loading is not a frame);
+        // other jobs (`--collect`) keep running while the frames are measured.
+        let loading = self.jobs.iter().any(|j| j.name.starts_with("open "));
+        if loading && self.stats.frames < limit * 50 {
             self.stats.all.clear();
             return;
         }
@@ -532,13 +573,13 @@ impl eframe::App for Workstation {
         self.poll_jobs();
         self.tick(&ctx);
         self.handle_input(&ctx);
-        self.menu_bar(ui);
-        self.status_bar(ui);
-        self.timeline_and_plots(ui);
-        self.side_panels(ui);
-        self.central(ui);
+        self.menu_bar_ui(ui);
+        self.status_bar_ui(ui);
+        self.timeline_and_plots_ui(ui);
+        self.side_panels_ui(ui);
+        self.central_ui(ui);
         if self.settings.debug_overlay {
-            self.debug_overlay(&ctx);
+            self.debug_overlay_ui(&ctx);
         }
         self.stats.end(started, self.args_frames.is_some());
         self.frame_limits(&ctx);

@@ -33,6 +33,8 @@ pub struct Textures {
 pub struct BrowserFilter {
     /// Task ("" = all).
     pub task: String,
+    /// Tool category ("" = all).
+    pub tool: String,
     /// Source (None = all).
     pub source: Option<Source>,
     /// Status (None = all).
@@ -127,7 +129,7 @@ impl Workstation {
         }
     }
 
-    pub(super) fn menu_bar(&mut self, ui: &mut egui::Ui) {
+    pub(super) fn menu_bar_ui(&mut self, ui: &mut egui::Ui) {
         egui::Panel::top("menu").show(ui, |ui| {
             ui.horizontal(|ui| {
                 ui.menu_button("File", |ui| {
@@ -190,7 +192,7 @@ impl Workstation {
         });
     }
 
-    pub(super) fn status_bar(&mut self, ui: &mut egui::Ui) {
+    pub(super) fn status_bar_ui(&mut self, ui: &mut egui::Ui) {
         egui::Panel::bottom("status").show(ui, |ui| {
             ui.horizontal(|ui| {
                 if let Some((text, error)) = self.messages.back() {
@@ -204,11 +206,11 @@ impl Workstation {
     }
 
     /// Timeline (always) and the plots above it.
-    pub(super) fn timeline_and_plots(&mut self, ui: &mut egui::Ui) {
+    pub(super) fn timeline_and_plots_ui(&mut self, ui: &mut egui::Ui) {
         let (duration, fps) = self.shown().map(|(p, _)| (p.duration, p.fps())).unwrap_or((0.0, 30.0));
         egui::Panel::bottom("timeline").show(ui, |ui| {
             ui.horizontal(|ui| {
-                let live = self.live.is_some();
+                let live = self.live.as_ref().is_some_and(|l| !l.ended);
                 if ui
                     .button(if self.playing { "Pause" } else { "Play" })
                     .on_hover_text("Space")
@@ -323,9 +325,14 @@ impl Workstation {
                             };
                             lines.push((name, points, None));
                         }
-                        if let Some(i) = playback.chunks.index_at(time)
-                            && let Some((t0, chunk)) = playback.chunks.0.get(i)
-                        {
+                        // Every predicted chunk (faint) and the one in force at the playhead.
+                        let current = playback.chunks.index_at(time);
+                        for (i, (t0, chunk)) in playback.chunks.0.iter().enumerate() {
+                            let (name, colour) = if Some(i) == current {
+                                ("current chunk", Color32::from_rgb(190, 140, 255))
+                            } else {
+                                ("predicted chunks", Color32::from_rgba_unmultiplied(170, 120, 255, 70))
+                            };
                             for j in 0..n {
                                 let points = chunk
                                     .actions
@@ -333,7 +340,7 @@ impl Workstation {
                                     .enumerate()
                                     .filter_map(|(k, a)| a.get(j).map(|v| [t0 + k as f64 * chunk.dt, *v]))
                                     .collect();
-                                lines.push((format!("chunk {j}"), points, Some(Color32::from_rgb(170, 120, 255))));
+                                lines.push((name.to_owned(), points, Some(colour)));
                             }
                         }
                     }
@@ -358,13 +365,13 @@ impl Workstation {
             });
     }
 
-    pub(super) fn side_panels(&mut self, ui: &mut egui::Ui) {
+    pub(super) fn side_panels_ui(&mut self, ui: &mut egui::Ui) {
         if self.dataset.is_some() {
             egui::Panel::left("browser")
                 .resizable(true)
                 .default_size(430.0)
                 .show(ui, |ui| {
-                    self.browser(ui);
+                    self.browser_ui(ui);
                 });
         }
         egui::Panel::right("inspector")
@@ -372,18 +379,18 @@ impl Workstation {
             .default_size(300.0)
             .show(ui, |ui| {
                 egui::ScrollArea::vertical().show(ui, |ui| {
-                    self.episode_info(ui);
+                    self.episode_info_ui(ui);
                     ui.separator();
-                    self.verification_panel(ui);
+                    self.verification_ui(ui);
                     ui.separator();
-                    self.runner(ui);
+                    self.runner_ui(ui);
                     ui.separator();
-                    self.jobs_panel(ui);
+                    self.jobs_ui(ui);
                 });
             });
     }
 
-    fn episode_info(&mut self, ui: &mut egui::Ui) {
+    fn episode_info_ui(&mut self, ui: &mut egui::Ui) {
         ui.heading("Episode");
         let Some((p, _)) = self.shown() else {
             ui.label("none open");
@@ -446,10 +453,7 @@ impl Workstation {
 
     fn current_status(&self) -> Option<Verification> {
         let (root, file) = self.episode_file()?;
-        if let Some(d) = &self.dataset
-            && d.dataset.root == root
-            && let Some(e) = d.dataset.entries.iter().find(|e| e.file == file)
-        {
+        if let Some(e) = self.dataset_entry(&root.join(&file)) {
             return Some(e.verification);
         }
         let sidecar = p2pt_engine::episode::dataset::read_sidecar(&root).ok()?;
@@ -469,6 +473,7 @@ impl Workstation {
         match set_verification(&root, &file, status, &self.note_text) {
             Ok(()) => {
                 if let Some(d) = &mut self.dataset
+                    && super::same_folder(&root, &d.dataset.root)
                     && let Some(e) = d.dataset.entries.iter_mut().find(|e| e.file == file)
                 {
                     e.verification = status;
@@ -506,7 +511,7 @@ impl Workstation {
         }
     }
 
-    fn verification_panel(&mut self, ui: &mut egui::Ui) {
+    fn verification_ui(&mut self, ui: &mut egui::Ui) {
         ui.heading("Verification");
         match self.current_status() {
             Some(status) => {
@@ -574,7 +579,7 @@ impl Workstation {
         }
     }
 
-    fn runner(&mut self, ui: &mut egui::Ui) {
+    fn runner_ui(&mut self, ui: &mut egui::Ui) {
         ui.heading("Simulator");
         let tasks = TaskKind::ALL;
         let task = tasks[self.runner_task.min(tasks.len() - 1)];
@@ -598,28 +603,36 @@ impl Workstation {
         ui.horizontal(|ui| {
             ui.label("seed");
             ui.add(egui::DragValue::new(&mut self.live_seed));
-            let live_running = self
-                .live
-                .as_ref()
-                .is_some_and(|l| l.finished.is_none() && l.status.as_ref().is_none_or(|_| true));
-            if self.live.is_some() && live_running {
-                if ui.button("Stop live").clicked() {
-                    if let Some(live) = &self.live {
+            match self.live.as_ref().map(|l| l.ended) {
+                Some(false) => {
+                    if ui.button("Stop").clicked()
+                        && let Some(live) = &self.live
+                    {
+                        // The rollout ends at its next step; what it recorded stays to scrub.
                         live.stop();
                     }
-                    self.live = None;
                 }
-            } else if ui.button("Watch live").clicked() {
+                Some(true) => {
+                    if ui.button("Close live").clicked() {
+                        self.live = None;
+                        self.textures = Textures::default();
+                        self.time = 0.0;
+                    }
+                }
+                None => {}
+            }
+            if self.live.as_ref().is_none_or(|l| l.ended) && ui.button("Watch live").clicked() {
                 match &spec {
                     Ok(spec) => {
-                        match LiveRollout::start(ui.ctx(), task, self.live_seed, spec.clone(), self.settings.speed) {
-                            Ok(live) => {
-                                self.live = Some(live);
-                                self.textures = Textures::default();
-                                self.playing = false;
-                            }
-                            Err(e) => self.say(format!("live rollout: {e}"), true),
-                        }
+                        let name = format!("live {} seed {}", task.name(), self.live_seed);
+                        let work = LiveRollout::job(
+                            task,
+                            self.live_seed,
+                            spec.clone(),
+                            self.settings.speed,
+                            ui.ctx().clone(),
+                        );
+                        self.jobs.push(Job::spawn(ui.ctx(), name, work));
                     }
                     Err(e) => self.say(e.clone(), true),
                 }
@@ -632,28 +645,8 @@ impl Workstation {
             ui.text_edit_singleline(&mut self.settings.collect_dir);
         });
         if ui.button("Collect expert demos").clicked() {
-            let thresholds = Thresholds::shipped();
-            match thresholds {
-                Ok(thresholds) => {
-                    let config = CollectConfig {
-                        task,
-                        episodes: self.settings.collect_episodes,
-                        seed: 0,
-                        sim: SimConfig {
-                            cameras: default_cameras(320, 240),
-                            ..SimConfig::default()
-                        },
-                        thresholds,
-                        record: RecordOptions::default(),
-                        keep_failures: false,
-                    };
-                    let dir = PathBuf::from(&self.settings.collect_dir).join(task.name());
-                    let name = format!("collect {} × {}", self.settings.collect_episodes, task.name());
-                    self.jobs
-                        .push(Job::spawn(ui.ctx(), name, jobs::collect_demos(config, dir)));
-                }
-                Err(e) => self.say(e.to_string(), true),
-            }
+            let ctx = ui.ctx().clone();
+            self.start_collect(&ctx, task);
         }
         ui.horizontal(|ui| {
             ui.label("trials");
@@ -688,7 +681,32 @@ impl Workstation {
         }
     }
 
-    fn jobs_panel(&mut self, ui: &mut egui::Ui) {
+    /// Starts collecting `settings.collect_episodes` expert demonstrations of `task` (seeds from
+    /// the runner's seed) into `<collect_dir>/<task>` on a worker thread.
+    pub(super) fn start_collect(&mut self, ctx: &egui::Context, task: TaskKind) {
+        match Thresholds::shipped() {
+            Ok(thresholds) => {
+                let config = CollectConfig {
+                    task,
+                    episodes: self.settings.collect_episodes,
+                    seed: self.live_seed,
+                    sim: SimConfig {
+                        cameras: default_cameras(320, 240),
+                        ..SimConfig::default()
+                    },
+                    thresholds,
+                    record: RecordOptions::default(),
+                    keep_failures: false,
+                };
+                let dir = PathBuf::from(&self.settings.collect_dir).join(task.name());
+                let name = format!("collect {} × {}", self.settings.collect_episodes, task.name());
+                self.jobs.push(Job::spawn(ctx, name, jobs::collect_demos(config, dir)));
+            }
+            Err(e) => self.say(e.to_string(), true),
+        }
+    }
+
+    fn jobs_ui(&mut self, ui: &mut egui::Ui) {
         ui.heading("Jobs");
         if self.jobs.is_empty() {
             ui.label("none running");
@@ -723,31 +741,30 @@ impl Workstation {
                 return;
             }
         };
-        let output = crate::rerun_log::default_output(&input);
-        if open {
-            let Some(rerun) = find_on_path("rerun") else {
-                self.say(
-                    "Rerun's viewer is not installed: `pip install rerun-sdk==0.36.3` (or `cargo install rerun-cli --version 0.36.3`), then try again",
-                    true,
-                );
-                return;
-            };
-            if !output.exists()
-                && let Err(e) = crate::rerun_log::log_path(&input, Some(&output), None)
-            {
-                self.say(format!("{e:#}"), true);
-                return;
+        if open && find_on_path("rerun").is_none() {
+            self.say(RERUN_MISSING, true);
+            return;
+        }
+        let output = jobs::rrd_path_for(&input);
+        self.jobs.push(Job::spawn(
+            ctx,
+            format!("save {}", output.display()),
+            jobs::save_rrd(input, output, open),
+        ));
+    }
+
+    /// Starts Rerun's viewer on `rrd` (the child is reaped on a thread of its own).
+    pub(super) fn open_in_rerun(&mut self, rrd: &std::path::Path) {
+        let Some(rerun) = find_on_path("rerun") else {
+            self.say(RERUN_MISSING, true);
+            return;
+        };
+        match std::process::Command::new(rerun).arg(rrd).spawn() {
+            Ok(mut child) => {
+                std::thread::spawn(move || child.wait());
+                self.say(format!("opened {} in Rerun", rrd.display()), false);
             }
-            match std::process::Command::new(rerun).arg(&output).spawn() {
-                Ok(_) => self.say(format!("opened {} in Rerun", output.display()), false),
-                Err(e) => self.say(format!("starting rerun: {e}"), true),
-            }
-        } else {
-            self.jobs.push(Job::spawn(
-                ctx,
-                format!("save {}", output.display()),
-                jobs::save_rrd(input, output),
-            ));
+            Err(e) => self.say(format!("starting rerun: {e}"), true),
         }
     }
 
@@ -764,6 +781,7 @@ impl Workstation {
             .enumerate()
             .filter(|(_, e)| {
                 (f.task.is_empty() || e.info.meta.task == f.task)
+                    && (f.tool.is_empty() || e.info.meta.tool.to_string() == f.tool)
                     && f.source.is_none_or(|s| e.info.meta.source == s)
                     && f.status.is_none_or(|s| e.verification == s)
                     && (f.text.is_empty() || e.file.contains(&f.text))
@@ -789,15 +807,29 @@ impl Workstation {
         rows
     }
 
-    fn browser(&mut self, ui: &mut egui::Ui) {
+    fn browser_ui(&mut self, ui: &mut egui::Ui) {
         let Some(d) = &self.dataset else {
             return;
         };
         ui.heading(format!("Dataset · {}", d.dataset.root.display()));
         let tasks: std::collections::BTreeSet<String> =
             d.dataset.entries.iter().map(|e| e.info.meta.task.clone()).collect();
+        let tools: std::collections::BTreeSet<String> =
+            d.dataset.entries.iter().map(|e| e.info.meta.tool.to_string()).collect();
         let f = &mut self.browser_filter;
         ui.horizontal(|ui| {
+            egui::ComboBox::from_id_salt("filter tool")
+                .selected_text(if f.tool.is_empty() {
+                    "all categories"
+                } else {
+                    f.tool.as_str()
+                })
+                .show_ui(ui, |ui| {
+                    ui.selectable_value(&mut f.tool, String::new(), "all categories");
+                    for t in &tools {
+                        ui.selectable_value(&mut f.tool, t.clone(), t);
+                    }
+                });
             egui::ComboBox::from_id_salt("filter task")
                 .selected_text(if f.task.is_empty() {
                     "all tasks"
@@ -911,7 +943,7 @@ impl Workstation {
     }
 
     /// The central area: the 3D view on the left, the camera panels stacked on the right.
-    pub(super) fn central(&mut self, ui: &mut egui::Ui) {
+    pub(super) fn central_ui(&mut self, ui: &mut egui::Ui) {
         egui::CentralPanel::default().show(ui, |ui| {
             let rect = ui.available_rect_before_wrap();
             let cameras: Vec<String> = self
@@ -924,7 +956,7 @@ impl Workstation {
                 (rect.width() * 0.6).round()
             };
             let view_rect = Rect::from_min_size(rect.min, Vec2::new(split - 4.0, rect.height()));
-            self.view3d(ui, view_rect);
+            self.view3d_ui(ui, view_rect);
             if cameras.is_empty() {
                 return;
             }
@@ -935,13 +967,13 @@ impl Workstation {
                     Pos2::new(column.min.x, column.min.y + k as f32 * h),
                     Vec2::new(column.width(), h - 4.0),
                 );
-                self.camera_panel(ui, camera, cell);
+                self.camera_ui(ui, camera, cell);
             }
         });
     }
 
     /// One camera: its picture at the playhead with the overlays.
-    fn camera_panel(&mut self, ui: &mut egui::Ui, camera: &str, cell: Rect) {
+    fn camera_ui(&mut self, ui: &mut egui::Ui, camera: &str, cell: Rect) {
         let time = self.time;
         let settings = self.settings.clone();
         let painter = ui.painter_at(cell);
@@ -1071,7 +1103,17 @@ impl Workstation {
                 let colour = srgb(colours::PATH, 0.35);
                 let placed = tool.mesh_at(&world_from_tool);
                 let projected: Vec<Option<Pos2>> = placed.vertices.iter().map(to_screen).collect();
-                for t in &placed.triangles {
+                let eye = Point3::from(world_from_camera.translation());
+                for (f, t) in placed.triangles.iter().enumerate() {
+                    // Front faces only (the mesh is closed and wound outwards), so the silhouette
+                    // is one layer thick and evenly tinted.
+                    let facing = placed
+                        .triangle(f)
+                        .map(|[a, b, c]| (b - a).cross(&(c - a)).dot(&(a - eye)) < 0.0)
+                        .unwrap_or(false);
+                    if !facing {
+                        continue;
+                    }
                     let corners = t.map(|i| projected.get(i as usize).copied().flatten());
                     if let [Some(a), Some(b), Some(c)] = corners {
                         let base = mesh.vertices.len() as u32;
@@ -1110,8 +1152,24 @@ impl Workstation {
                 let alpha = 1.0 - 0.85 * i as f32 / (n - 1.0);
                 painter.line_segment([pair[0], pair[1]], Stroke::new(2.5, srgb(colours::PREDICTED, alpha)));
             }
-            for p in points.iter().step_by(4) {
-                painter.circle_filled(*p, 2.5, srgb(colours::PREDICTED, 0.9));
+            // Every fourth predicted pose with its axes (3 cm), fading like the line.
+            let axes = [
+                (nalgebra::Vector3::x(), [230, 60, 60]),
+                (nalgebra::Vector3::y(), [60, 210, 80]),
+                (nalgebra::Vector3::z(), [70, 110, 250]),
+            ];
+            for (i, pose) in horizon.iter().enumerate().step_by(4) {
+                let alpha = 1.0 - 0.85 * i as f32 / (horizon.len().max(2) - 1) as f32;
+                let origin = Point3::from(pose.translation());
+                let Some(o) = to_screen(&origin) else {
+                    continue;
+                };
+                for (axis, rgb) in axes {
+                    if let Some(tip) = to_screen(&(origin + pose.rotation() * axis * 0.03)) {
+                        painter.line_segment([o, tip], Stroke::new(1.5, srgb(rgb, alpha)));
+                    }
+                }
+                painter.circle_filled(o, 2.5, srgb(colours::PREDICTED, alpha));
             }
         }
         // QC values and the camera name.
@@ -1128,7 +1186,7 @@ impl Workstation {
         );
     }
 
-    pub(super) fn debug_overlay(&self, ctx: &egui::Context) {
+    pub(super) fn debug_overlay_ui(&self, ctx: &egui::Context) {
         let (ui50, ui99) = percentiles(self.stats.ui_ms.iter().copied());
         let (fr50, fr99) = percentiles(self.stats.interval_ms.iter().copied());
         egui::Area::new(egui::Id::unique("p2pt frame times"))
@@ -1144,11 +1202,8 @@ impl Workstation {
     }
 }
 
-/// The first executable `name` on PATH.
-pub fn find_on_path(name: &str) -> Option<PathBuf> {
-    std::env::var_os("PATH")
-        .iter()
-        .flat_map(std::env::split_paths)
-        .map(|dir| dir.join(name))
-        .find(|p| p.is_file())
-}
+/// How to get Rerun's viewer when it is missing.
+const RERUN_MISSING: &str = "Rerun's viewer is not installed: `pip install rerun-sdk==0.36.3` (or `cargo install \
+     rerun-cli --version 0.36.3`), then try again; File ▸ Save as .rrd works without it";
+
+use crate::cli::find_on_path;

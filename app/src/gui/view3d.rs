@@ -33,16 +33,17 @@ pub fn describe_pose(pose: &Pose) -> String {
 
 impl Workstation {
     /// Draws the 3D panel into `rect`.
-    pub(super) fn view3d(&mut self, ui: &mut egui::Ui, rect: egui::Rect) {
+    pub(super) fn view3d_ui(&mut self, ui: &mut egui::Ui, rect: egui::Rect) {
         let response = ui.allocate_rect(rect, egui::Sense::click_and_drag());
         if response.dragged_by(egui::PointerButton::Primary) {
             let d = response.drag_delta();
             self.orbit.orbit(-d.x as f64 * 0.01, d.y as f64 * 0.01);
         }
         if response.dragged_by(egui::PointerButton::Secondary) || response.dragged_by(egui::PointerButton::Middle) {
+            // `pan` takes fractions of the view's height: the grabbed point follows the pointer.
             let d = response.drag_delta();
-            let scale = self.orbit.distance * 0.0015;
-            self.orbit.pan(-d.x as f64 * scale, d.y as f64 * scale);
+            let height = rect.height().max(1.0) as f64;
+            self.orbit.pan(-d.x as f64 / height, d.y as f64 / height);
         }
         if response.hovered() {
             let scroll = ui.input(|i| i.smooth_scroll_delta.y);
