@@ -6,8 +6,12 @@
 //! the Rerun logger); later issues add their panels (pipeline, training, inference, teleop) the
 //! same way: a [`jobs::Job`] for the work, a panel for its controls and results.
 
+mod browser;
+mod camera;
 mod jobs;
 mod panels;
+mod runner;
+mod verification;
 mod view3d;
 
 use std::collections::VecDeque;
@@ -215,7 +219,7 @@ pub struct Workstation {
     live_seed: u64,
     textures: panels::Textures,
     has_wgpu: bool,
-    browser_filter: panels::BrowserFilter,
+    browser_filter: browser::BrowserFilter,
     /// Where `--frames` leaves its figures for [`run`] to print after the window closes.
     figures: Arc<std::sync::Mutex<Option<String>>>,
 }
@@ -308,7 +312,7 @@ impl Workstation {
             live_seed: 0,
             textures: panels::Textures::default(),
             has_wgpu,
-            browser_filter: panels::BrowserFilter::default(),
+            browser_filter: browser::BrowserFilter::default(),
             figures,
         };
         for path in &args.open {

@@ -1,0 +1,162 @@
+//! The simulator runner (collect, evaluate, watch a rollout live) and the jobs list.
+
+use std::path::PathBuf;
+
+use p2pt_engine::sim::TaskKind;
+use p2pt_engine::sim::collect::{CollectConfig, RecordOptions};
+use p2pt_engine::sim::eval::{EvalConfig, RolloutOptions};
+use p2pt_engine::sim::policy::PolicySpec;
+use p2pt_engine::sim::world::default_cameras;
+use p2pt_engine::sim::{SimConfig, Thresholds};
+
+use super::Workstation;
+use super::jobs::{self, Job, LiveRollout};
+use super::panels::Textures;
+
+impl Workstation {
+    pub(super) fn runner_ui(&mut self, ui: &mut egui::Ui) {
+        ui.heading("Simulator");
+        let tasks = TaskKind::ALL;
+        let task = tasks[self.runner_task.min(tasks.len() - 1)];
+        ui.horizontal(|ui| {
+            ui.label("task");
+            egui::ComboBox::from_id_salt("runner task")
+                .selected_text(task.name())
+                .show_ui(ui, |ui| {
+                    for (i, t) in tasks.iter().enumerate() {
+                        ui.selectable_value(&mut self.runner_task, i, t.name());
+                    }
+                });
+            ui.label("policy");
+            ui.text_edit_singleline(&mut self.settings.policy);
+        });
+        let spec: Result<PolicySpec, String> = self
+            .settings
+            .policy
+            .parse()
+            .map_err(|e: p2pt_engine::sim::SimError| e.to_string());
+        ui.horizontal(|ui| {
+            ui.label("seed");
+            ui.add(egui::DragValue::new(&mut self.live_seed));
+            let ended = self.live.as_ref().map(|l| l.ended);
+            if ended == Some(false)
+                && ui.button("Stop").clicked()
+                && let Some(live) = &self.live
+            {
+                // The rollout ends at its next step; what it recorded stays to scrub.
+                live.stop();
+            }
+            if ended == Some(true) && ui.button("Close live").clicked() {
+                self.live = None;
+                self.textures = Textures::default();
+                self.time = 0.0;
+            }
+            if self.live.as_ref().is_none_or(|l| l.ended) && ui.button("Watch live").clicked() {
+                match &spec {
+                    Ok(spec) => {
+                        let name = format!("live {} seed {}", task.name(), self.live_seed);
+                        let work = LiveRollout::job(
+                            task,
+                            self.live_seed,
+                            spec.clone(),
+                            self.settings.speed,
+                            ui.ctx().clone(),
+                        );
+                        self.jobs.push(Job::spawn(ui.ctx(), name, work));
+                    }
+                    Err(e) => self.say(e.clone(), true),
+                }
+            }
+        });
+        ui.horizontal(|ui| {
+            ui.label("demos");
+            ui.add(egui::DragValue::new(&mut self.settings.collect_episodes).range(1..=1000));
+            ui.label("into");
+            ui.text_edit_singleline(&mut self.settings.collect_dir);
+        });
+        if ui.button("Collect expert demos").clicked() {
+            let ctx = ui.ctx().clone();
+            self.start_collect(&ctx, task);
+        }
+        ui.horizontal(|ui| {
+            ui.label("trials");
+            ui.add(egui::DragValue::new(&mut self.settings.eval_trials).range(1..=500));
+            if ui.button("Evaluate on all tasks").clicked() {
+                match (&spec, Thresholds::shipped()) {
+                    (Ok(spec), Ok(thresholds)) => {
+                        let config = EvalConfig {
+                            tasks: TaskKind::ALL.to_vec(),
+                            trials: self.settings.eval_trials,
+                            seed: 1,
+                            sim: SimConfig {
+                                cameras: Vec::new(),
+                                ..SimConfig::default()
+                            },
+                            thresholds,
+                            rollout: RolloutOptions::default(),
+                            save_trials: 0,
+                            save_dir: None,
+                        };
+                        let name = format!("evaluate {} × {}", self.settings.policy, self.settings.eval_trials);
+                        self.jobs
+                            .push(Job::spawn(ui.ctx(), name, jobs::evaluate_policy(spec.clone(), config)));
+                    }
+                    (Err(e), _) => self.say(e.clone(), true),
+                    (_, Err(e)) => self.say(e.to_string(), true),
+                }
+            }
+        });
+        if let Some(report) = &self.last_report {
+            ui.label(egui::RichText::new(report).monospace().size(10.0));
+        }
+    }
+
+    /// Starts collecting `settings.collect_episodes` expert demonstrations of `task` (seeds from
+    /// the runner's seed) into `<collect_dir>/<task>` on a worker thread.
+    pub(super) fn start_collect(&mut self, ctx: &egui::Context, task: TaskKind) {
+        match Thresholds::shipped() {
+            Ok(thresholds) => {
+                let config = CollectConfig {
+                    task,
+                    episodes: self.settings.collect_episodes,
+                    seed: self.live_seed,
+                    sim: SimConfig {
+                        cameras: default_cameras(320, 240),
+                        ..SimConfig::default()
+                    },
+                    thresholds,
+                    record: RecordOptions::default(),
+                    keep_failures: false,
+                };
+                let dir = PathBuf::from(&self.settings.collect_dir).join(task.name());
+                let name = format!("collect {} × {}", self.settings.collect_episodes, task.name());
+                self.jobs.push(Job::spawn(ctx, name, jobs::collect_demos(config, dir)));
+            }
+            Err(e) => self.say(e.to_string(), true),
+        }
+    }
+
+    pub(super) fn jobs_ui(&mut self, ui: &mut egui::Ui) {
+        ui.heading("Jobs");
+        if self.jobs.is_empty() {
+            ui.label("none running");
+        }
+        for job in &self.jobs {
+            let (stage, fraction) = job.progress.fraction();
+            ui.label(format!(
+                "{} — {stage} ({:.0} s)",
+                job.name,
+                job.started.elapsed().as_secs_f64()
+            ));
+            ui.horizontal(|ui| {
+                match fraction {
+                    Some(f) => ui.add(egui::ProgressBar::new(f).show_percentage().desired_width(180.0)),
+                    None => ui.spinner(),
+                };
+                if ui.button("Cancel").clicked() {
+                    job.progress.cancel();
+                }
+            });
+        }
+    }
+}
