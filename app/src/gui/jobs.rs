@@ -28,6 +28,20 @@ pub fn assets() -> Result<Arc<SimAssets>, String> {
         .clone()
 }
 
+/// The thread pool jobs run their parallel work in: all cores but one.
+fn job_pool() -> Option<&'static rayon::ThreadPool> {
+    static POOL: OnceLock<Option<rayon::ThreadPool>> = OnceLock::new();
+    POOL.get_or_init(|| {
+        let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2);
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(cores.saturating_sub(1).max(1))
+            .thread_name(|i| format!("p2pt-job-{i}"))
+            .build()
+            .ok()
+    })
+    .as_ref()
+}
+
 /// Progress of a job, shared between its thread and the UI.
 pub struct JobProgress {
     stage: Mutex<String>,
@@ -123,7 +137,12 @@ impl Job {
         let shared = progress.clone();
         let ctx = ctx.clone();
         std::thread::spawn(move || {
-            let outcome = work(&shared);
+            // Parallel engine work (rayon) runs in a pool that leaves one core to the UI and
+            // its renderer (software rasterizers need it).
+            let outcome = match job_pool() {
+                Some(pool) => pool.install(|| work(&shared)),
+                None => work(&shared),
+            };
             let _ = sender.send(outcome);
             ctx.request_repaint();
         });
