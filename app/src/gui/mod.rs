@@ -233,11 +233,16 @@ pub fn run(args: AppArgs) -> Result<(), Failure> {
             path.display()
         )));
     }
+    let ephemeral = args.frames.is_some() || args.screenshot.is_some();
     let options = eframe::NativeOptions {
         viewport: egui::ViewportBuilder::default()
             .with_inner_size(size)
             .with_title("P2P-T workstation"),
         renderer: eframe::Renderer::Wgpu,
+        // `--frames` runs (CI, figures, screenshots) get the asked size and default settings,
+        // whatever an earlier interactive session saved: their own, empty storage folder.
+        persist_window: !ephemeral,
+        persistence_path: ephemeral.then(|| std::env::temp_dir().join(format!("p2pt-app-{}", std::process::id()))),
         ..Default::default()
     };
     let figures = Arc::new(std::sync::Mutex::new(None::<String>));
@@ -251,6 +256,9 @@ pub fn run(args: AppArgs) -> Result<(), Failure> {
         && let Some(text) = text.as_ref()
     {
         println!("{text}");
+    }
+    if ephemeral {
+        let _ = std::fs::remove_dir_all(std::env::temp_dir().join(format!("p2pt-app-{}", std::process::id())));
     }
     result.map_err(|e| crate::cli::other(anyhow!("the window could not run: {e}")))
 }
@@ -277,8 +285,10 @@ fn parse_window_size(text: &str) -> anyhow::Result<[f32; 2]> {
 
 impl Workstation {
     fn new(cc: &eframe::CreationContext<'_>, args: AppArgs, figures: Arc<std::sync::Mutex<Option<String>>>) -> Self {
+        let ephemeral = args.frames.is_some() || args.screenshot.is_some();
         let settings: Settings = cc
             .storage
+            .filter(|_| !ephemeral)
             .and_then(|s| eframe::get_value(s, eframe::APP_KEY))
             .unwrap_or_default();
         let has_wgpu = if let Some(rs) = cc.wgpu_render_state.as_ref() {
@@ -593,6 +603,8 @@ impl eframe::App for Workstation {
     }
 
     fn save(&mut self, storage: &mut dyn eframe::Storage) {
-        eframe::set_value(storage, eframe::APP_KEY, &self.settings);
+        if self.args_frames.is_none() {
+            eframe::set_value(storage, eframe::APP_KEY, &self.settings);
+        }
     }
 }
