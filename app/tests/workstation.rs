@@ -234,11 +234,38 @@ fn the_app_under_xvfb_shows_the_robot_and_the_video_panel() {
         robot_blue(&image, x0..x1, top..bottom) > 200,
         "no robot in the camera pictures"
     );
+    // A Rerun recording of the episode opens too: its 3D content fills the view.
+    let rrd = dir.path().join("ep.rrd");
+    let out = p2pt().arg("log-rerun").arg(&ep).arg("-o").arg(&rrd).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let from_rrd = dir.path().join("rrd.png");
+    app_screenshot(Some(&rrd), &from_rrd);
+    let from_rrd = image::open(&from_rrd).unwrap().to_rgba8();
+    let robot = robot_blue(&from_rrd, 8..central - 8, top..bottom);
+    assert!(
+        robot > 500,
+        "the 3D view of the .rrd shows no robot ({robot} blue pixels)"
+    );
     // Without an episode the same regions are empty: the checks can fail.
     let empty = dir.path().join("empty.png");
     app_screenshot(None, &empty);
-    let image = image::open(&empty).unwrap().to_rgba8();
-    assert!(robot_blue(&image, 8..split - 8, top..bottom) < 50);
+    let empty = image::open(&empty).unwrap().to_rgba8();
+    assert!(robot_blue(&empty, 8..split - 8, top..bottom) < 50);
+    // And the recording's view is not the empty one: a large part of the 3D area changed.
+    let mut changed = 0usize;
+    for v in top..bottom {
+        for u in 8..central - 8 {
+            let (p, q) = (from_rrd.get_pixel(u, v), empty.get_pixel(u, v));
+            if (0..3).any(|c| (p[c] as i32 - q[c] as i32).abs() > 40) {
+                changed += 1;
+            }
+        }
+    }
+    let area = ((central - 16) * (bottom - top)) as usize;
+    assert!(
+        changed * 20 > area,
+        "the .rrd view changed only {changed} of {area} pixels"
+    );
 }
 
 #[test]

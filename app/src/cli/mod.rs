@@ -14,7 +14,7 @@ mod tools;
 
 use clap::{Parser, Subcommand};
 
-pub use output::{Failure, bad_input, find_on_path, other};
+pub use output::{Failure, bad_input, find_on_path, other, parse_size};
 
 /// P2P-T workstation: learn robot tool use from the tool's 6D pose trajectory.
 #[derive(Debug, Parser)]

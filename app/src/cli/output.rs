@@ -79,3 +79,24 @@ pub fn find_on_path(name: &str) -> Option<std::path::PathBuf> {
         .map(|dir| dir.join(name))
         .find(|p| p.is_file())
 }
+
+/// Parses `WIDTHxHEIGHT` (pixels), each side within `range`; the message names the text.
+pub fn parse_size(text: &str, range: std::ops::RangeInclusive<u32>) -> Result<[u32; 2], String> {
+    let (w, h) = text
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("size '{text}' is not WIDTHxHEIGHT (e.g. 1280x720)"))?;
+    let parse = |s: &str| {
+        s.trim()
+            .parse::<u32>()
+            .ok()
+            .filter(|v| range.contains(v))
+            .ok_or_else(|| {
+                format!(
+                    "size '{text}': '{s}' is not a number of pixels in {}..={}",
+                    range.start(),
+                    range.end()
+                )
+            })
+    };
+    Ok([parse(w)?, parse(h)?])
+}

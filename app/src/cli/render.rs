@@ -60,18 +60,9 @@ pub struct RenderArgs {
     pub output: Option<PathBuf>,
 }
 
+/// Output sizes of `p2pt render` (and `p2pt bench render`).
 pub fn parse_size(text: &str) -> Result<[u32; 2], String> {
-    let (w, h) = text
-        .split_once(['x', 'X'])
-        .ok_or_else(|| format!("size '{text}' is not WIDTHxHEIGHT (e.g. 1280x720)"))?;
-    let parse = |s: &str| {
-        s.trim()
-            .parse::<u32>()
-            .ok()
-            .filter(|v| (1..=8192).contains(v))
-            .ok_or_else(|| format!("size '{text}': '{s}' is not a number of pixels in 1..=8192"))
-    };
-    Ok([parse(w)?, parse(h)?])
+    super::output::parse_size(text, 1..=8192)
 }
 
 fn point(text: &Option<String>, what: &str) -> Result<Option<Point3<f64>>, Failure> {

@@ -124,13 +124,7 @@ fn sim_error(e: SimError) -> Failure {
 
 /// Parses `WIDTHxHEIGHT`.
 pub fn parse_size(text: &str) -> Result<(u32, u32), Failure> {
-    let bad = || bad_input(anyhow!("--size '{text}': expected WIDTHxHEIGHT, e.g. 640x480"));
-    let (w, h) = text.split_once(['x', 'X']).ok_or_else(bad)?;
-    let w: u32 = w.trim().parse().map_err(|_| bad())?;
-    let h: u32 = h.trim().parse().map_err(|_| bad())?;
-    if w == 0 || h == 0 || w > 4096 || h > 4096 {
-        return Err(bad());
-    }
+    let [w, h] = super::output::parse_size(text, 1..=4096).map_err(|e| bad_input(anyhow!("--size: {e}")))?;
     Ok((w, h))
 }
 

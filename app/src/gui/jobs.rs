@@ -110,6 +110,8 @@ pub enum Outcome {
     Rrd(PathBuf, bool),
     /// A live rollout, started.
     Live(Box<LiveRollout>),
+    /// A Rerun recording, read for the 3D view.
+    Recording(Box<OpenedRecording>),
     /// It failed (the message names the file or value).
     Failed(String),
 }
@@ -182,6 +184,55 @@ pub fn load_episode(path: PathBuf) -> impl FnOnce(&JobProgress) -> Outcome + Sen
         let builder = SceneBuilder::new(assets, &playback);
         progress.advance(1);
         Outcome::Episode(Box::new((playback, builder)))
+    }
+}
+
+/// A Rerun recording open in the app: its 3D content on one of its timelines.
+pub struct OpenedRecording {
+    /// The file.
+    pub file: p2pt_viewer::rrd::RrdFile,
+    /// The timeline the playhead runs on (`time` when there is one, else the first).
+    pub timeline: p2pt_viewer::rrd::TimelineInfo,
+}
+
+impl OpenedRecording {
+    /// Timeline units per second of playback (sequence timelines play at 30 steps a second).
+    pub fn units_per_second(&self) -> f64 {
+        match self.timeline.kind {
+            p2pt_viewer::rrd::TimelineKind::Sequence => 30.0,
+            _ => 1.0,
+        }
+    }
+
+    /// Playback length (s).
+    pub fn duration(&self) -> f64 {
+        ((self.timeline.max - self.timeline.min) / self.units_per_second()).max(0.0)
+    }
+
+    /// The timeline value at playback time `t` (s).
+    pub fn value_at(&self, t: f64) -> f64 {
+        self.timeline.min + t * self.units_per_second()
+    }
+}
+
+/// Reads a Rerun recording.
+pub fn load_recording(path: PathBuf) -> impl FnOnce(&JobProgress) -> Outcome + Send + 'static {
+    move |progress| {
+        progress.begin("reading", 1);
+        let file = match p2pt_viewer::rrd::RrdFile::open(&path) {
+            Ok(f) => f,
+            Err(e) => return Outcome::Failed(e.to_string()),
+        };
+        let timelines = file.timelines();
+        let Some(timeline) = timelines
+            .iter()
+            .find(|t| t.name == crate::rerun_log::TIME_TIMELINE)
+            .or(timelines.first())
+            .cloned()
+        else {
+            return Outcome::Failed(format!("{}: the recording has no timeline", path.display()));
+        };
+        Outcome::Recording(Box::new(OpenedRecording { file, timeline }))
     }
 }
 

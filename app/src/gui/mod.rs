@@ -27,7 +27,7 @@ use p2pt_viewer::camera::OrbitCamera;
 use crate::cli::Failure;
 use crate::playback::Playback;
 use crate::scene3d::{Layers, SceneBuilder};
-use jobs::{Job, LiveRollout, Outcome, QcFlag};
+use jobs::{Job, LiveRollout, OpenedRecording, Outcome, QcFlag};
 
 /// Arguments of `p2pt app`.
 #[derive(Debug, Args)]
@@ -199,6 +199,7 @@ pub struct Workstation {
     episode: Option<Opened>,
     dataset: Option<OpenedDataset>,
     live: Option<LiveRollout>,
+    recording: Option<OpenedRecording>,
     jobs: Vec<Job>,
     orbit: OrbitCamera,
     time: f64,
@@ -272,15 +273,8 @@ pub fn same_folder(a: &Path, b: &Path) -> bool {
 }
 
 fn parse_window_size(text: &str) -> anyhow::Result<[f32; 2]> {
-    let (w, h) = text
-        .split_once(['x', 'X'])
-        .ok_or_else(|| anyhow!("--size '{text}' is not WIDTHxHEIGHT"))?;
-    let w: f32 = w.trim().parse().map_err(|_| anyhow!("--size '{text}': bad width"))?;
-    let h: f32 = h.trim().parse().map_err(|_| anyhow!("--size '{text}': bad height"))?;
-    if !(200.0..=8192.0).contains(&w) || !(200.0..=8192.0).contains(&h) {
-        return Err(anyhow!("--size '{text}': each side must be 200–8192"));
-    }
-    Ok([w, h])
+    let [w, h] = crate::cli::parse_size(text, 200..=8192).map_err(|e| anyhow!("--size: {e}"))?;
+    Ok([w as f32, h as f32])
 }
 
 impl Workstation {
@@ -304,6 +298,7 @@ impl Workstation {
             episode: None,
             dataset: None,
             live: None,
+            recording: None,
             jobs: Vec::new(),
             orbit: OrbitCamera::default(),
             time: 0.0,
@@ -375,6 +370,12 @@ impl Workstation {
                 format!("open {}", folder.display()),
                 jobs::load_dataset(folder),
             ));
+        } else if path.extension().is_some_and(|e| e.eq_ignore_ascii_case("rrd")) {
+            self.jobs.push(Job::spawn(
+                ctx,
+                format!("open {}", path.display()),
+                jobs::load_recording(path.to_owned()),
+            ));
         } else {
             self.jobs.push(Job::spawn(
                 ctx,
@@ -403,7 +404,24 @@ impl Workstation {
                     self.time = 0.0;
                     self.textures = panels::Textures::default();
                     self.live = None;
+                    self.recording = None;
                     self.episode = Some(Opened { playback, builder });
+                }
+                Outcome::Recording(recording) => {
+                    self.say(
+                        format!(
+                            "opened {} (3D content on timeline '{}', {:.1} s)",
+                            recording.file.path().display(),
+                            recording.timeline.name,
+                            recording.duration()
+                        ),
+                        false,
+                    );
+                    self.time = 0.0;
+                    self.live = None;
+                    self.episode = None;
+                    self.textures = panels::Textures::default();
+                    self.recording = Some(*recording);
                 }
                 Outcome::Dataset(dataset, flags) => {
                     self.say(
@@ -498,7 +516,7 @@ impl Workstation {
         if self.live.as_ref().is_some_and(|l| !l.ended) {
             return;
         }
-        let Some(duration) = self.shown().map(|(p, _)| p.duration) else {
+        let Some((duration, _)) = self.span() else {
             return;
         };
         if self.playing {
@@ -513,6 +531,16 @@ impl Workstation {
             }
             ctx.request_repaint();
         }
+    }
+
+    /// Length (s) and frame rate of what is on screen: live rollout, episode or recording.
+    fn span(&mut self) -> Option<(f64, f64)> {
+        if self.live.is_none()
+            && let Some(r) = &self.recording
+        {
+            return Some((r.duration(), 30.0));
+        }
+        self.shown().map(|(p, _)| (p.duration, p.fps()))
     }
 
     /// The playback on screen: the live rollout when one runs, else the opened episode.

@@ -56,8 +56,8 @@ impl Workstation {
         if ctx.egui_wants_keyboard_input() {
             return;
         }
-        let frame_dt = self.shown().map(|(p, _)| 1.0 / p.fps()).unwrap_or(1.0 / 30.0);
-        let duration = self.shown().map(|(p, _)| p.duration).unwrap_or(0.0);
+        let (duration, fps) = self.span().unwrap_or((0.0, 30.0));
+        let frame_dt = 1.0 / fps;
         use egui::Key;
         let pressed = |key| ctx.input(|i| i.key_pressed(key));
         if pressed(Key::Space) {
@@ -181,7 +181,7 @@ impl Workstation {
 
     /// Timeline (always) and the plots above it.
     pub(super) fn timeline_and_plots_ui(&mut self, ui: &mut egui::Ui) {
-        let (duration, fps) = self.shown().map(|(p, _)| (p.duration, p.fps())).unwrap_or((0.0, 30.0));
+        let (duration, fps) = self.span().unwrap_or((0.0, 30.0));
         egui::Panel::bottom("timeline").show(ui, |ui| {
             ui.horizontal(|ui| {
                 let live = self.live.as_ref().is_some_and(|l| !l.ended);

@@ -64,6 +64,47 @@ impl Workstation {
         let layers = self.settings.layers;
         let has_wgpu = self.has_wgpu;
         let orbit = self.orbit;
+        if self.live.is_none()
+            && let Some(recording) = &self.recording
+        {
+            // A Rerun recording: its 3D content at the playhead, drawn by the same renderer.
+            let options = p2pt_viewer::rrd::SceneOptions {
+                viewport_height: size_px[1],
+                ..Default::default()
+            };
+            let value = recording.value_at(time);
+            match recording
+                .file
+                .scene_at_with(&recording.timeline.name, value, &view, &options)
+            {
+                Ok(scene) if has_wgpu => {
+                    ui.painter().add(SceneCallback::shape(Arc::new(scene), view, rect, ppp));
+                }
+                Ok(_) => {}
+                Err(e) => {
+                    ui.painter().text(
+                        rect.center(),
+                        egui::Align2::CENTER_CENTER,
+                        e.to_string(),
+                        egui::FontId::proportional(14.0),
+                        egui::Color32::LIGHT_RED,
+                    );
+                }
+            }
+            ui.painter().text(
+                rect.left_top() + egui::vec2(8.0, 6.0),
+                egui::Align2::LEFT_TOP,
+                format!(
+                    "{} · {} = {:.2}",
+                    recording.file.path().display(),
+                    recording.timeline.name,
+                    value
+                ),
+                egui::FontId::proportional(13.0),
+                egui::Color32::from_gray(220),
+            );
+            return;
+        }
         let Some((playback, builder)) = self.shown() else {
             ui.painter().rect_filled(rect, 0.0, egui::Color32::from_gray(28));
             ui.painter().text(
