@@ -58,6 +58,7 @@ use std::time::Duration;
 
 use anyhow::{Context, anyhow};
 use nalgebra::Vector3;
+use p2pt_engine::mesh::CREASE_ANGLE_DEG;
 use serde::Serialize;
 
 use p2pt_engine::episode::{EpisodeError, EpisodeReader, ImageFormat, Intrinsics, Record};
@@ -75,8 +76,6 @@ pub const TIME_TIMELINE: &str = "time";
 /// Where `--connect` goes when given without an address (the viewer's default gRPC port).
 pub const DEFAULT_CONNECT_ADDR: &str = "127.0.0.1:9876";
 
-/// Corners whose faces meet at more than this angle are shaded apart (a box stays a box).
-const CREASE_ANGLE_DEG: f64 = 40.0;
 /// Points per piece of the tool trajectory (see the module docs).
 const TRAJECTORY_PIECE: usize = 256;
 /// Axis length of the tool and ground-truth frames (m).
@@ -885,53 +884,20 @@ fn robot_meshes(model: &RobotModel) -> anyhow::Result<Vec<(String, rerun::Mesh3D
     Ok(out)
 }
 
-/// A `Mesh3D` with three corners per triangle and crease-aware vertex normals: each corner's
-/// normal is the mean of the normals of the triangles around its vertex that meet its own
-/// within [`CREASE_ANGLE_DEG`], weighted by their angle at the vertex (so how a quad was split
-/// does not tilt it). Curved surfaces look smooth and edges stay sharp. `triangle_rgba` (one per
-/// triangle of `mesh`) becomes vertex colours. Triangles with indices out of range are left out.
+/// A `Mesh3D` with three corners per triangle and crease-aware vertex normals
+/// ([`TriMesh::corner_normals`] at [`CREASE_ANGLE_DEG`]): curved surfaces look smooth and edges
+/// stay sharp. `triangle_rgba` (one per triangle of `mesh`) becomes vertex colours. Triangles
+/// with indices out of range are left out.
 fn shaded_mesh(mesh: &TriMesh, triangle_rgba: Option<&[[u8; 4]]>) -> rerun::Mesh3D {
-    let unit: Vec<Vector3<f64>> = (0..mesh.triangles.len())
-        .map(|i| {
-            mesh.triangle(i)
-                .and_then(|[a, b, c]| (b - a).cross(&(c - a)).try_normalize(0.0))
-                .unwrap_or_else(Vector3::zeros)
-        })
-        .collect();
-    // For each vertex: (triangle, that triangle's angle at the vertex).
-    let mut around: Vec<Vec<(usize, f64)>> = vec![Vec::new(); mesh.vertices.len()];
-    for (f, triangle) in mesh.triangles.iter().enumerate() {
-        let Some(points) = mesh.triangle(f) else {
-            continue;
-        };
-        for k in 0..3 {
-            let (p, next, prev) = (points[k], points[(k + 1) % 3], points[(k + 2) % 3]);
-            let angle = (next - p).angle(&(prev - p));
-            if let Some(list) = around.get_mut(triangle[k] as usize)
-                && angle.is_finite()
-            {
-                list.push((f, angle));
-            }
-        }
-    }
-    let crease_cos = CREASE_ANGLE_DEG.to_radians().cos();
+    let corner_normals = mesh.corner_normals(CREASE_ANGLE_DEG);
     let mut positions = Vec::with_capacity(3 * mesh.triangles.len());
     let mut normals = Vec::with_capacity(3 * mesh.triangles.len());
     let mut colors = Vec::new();
-    for (f, (triangle, own)) in mesh.triangles.iter().zip(&unit).enumerate() {
-        let Some(points) = mesh.triangle(f) else {
+    for (f, corner) in corner_normals.iter().enumerate() {
+        let (Some(points), Some(corner)) = (mesh.triangle(f), corner) else {
             continue;
         };
-        for (&v, point) in triangle.iter().zip(points) {
-            let mut sum = Vector3::zeros();
-            for &(g, angle) in around.get(v as usize).map(Vec::as_slice).unwrap_or_default() {
-                if let Some(u) = unit.get(g)
-                    && u.dot(own) >= crease_cos
-                {
-                    sum += u * angle;
-                }
-            }
-            let n = sum.try_normalize(0.0).unwrap_or(*own);
+        for (point, n) in points.iter().zip(corner) {
             positions.push([point.x as f32, point.y as f32, point.z as f32]);
             normals.push([n.x as f32, n.y as f32, n.z as f32]);
         }

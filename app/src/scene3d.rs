@@ -14,7 +14,7 @@ use p2pt_engine::sim::task::TaskInstance;
 use p2pt_engine::sim::world::material_colour;
 use p2pt_engine::sim::{SimAssets, TaskKind, Thresholds};
 use p2pt_engine::tool::Tool;
-use p2pt_viewer::draw::MeshBatch;
+use p2pt_viewer::draw::{MeshBatch, ShadedMesh};
 use p2pt_viewer::gpu::PointInstance;
 use p2pt_viewer::scene::{ImagePlane, PinholeIntrinsics, Scene, View};
 
@@ -117,6 +117,10 @@ pub struct SceneBuilder {
     decoded: HashMap<(String, usize), Arc<image::RgbaImage>>,
     decoded_bytes: usize,
     tcp: Option<usize>,
+    /// The robot's link meshes, shaded: (link index, mesh in the link frame, colour).
+    links: Vec<(usize, ShadedMesh, [u8; 3])>,
+    /// The tool's parts, shaded: (mesh in the part frame, tool_from_part, colour).
+    tool_parts: Vec<(ShadedMesh, Pose, [u8; 3])>,
 }
 
 /// Most bytes of decoded pictures a builder keeps.
@@ -134,8 +138,24 @@ fn isometry(p: &Pose) -> Isometry3<f64> {
     p.0
 }
 
-fn place(batch: &mut MeshBatch, mesh: &p2pt_engine::mesh::TriMesh, pose: &Pose, rgba: [f32; 4]) {
-    batch.mesh(&mesh.vertices, &mesh.triangles, &isometry(pose), rgba);
+/// A mesh with the shared crease-aware shading normals (the Rerun logger's), built once.
+pub fn shade(mesh: &p2pt_engine::mesh::TriMesh) -> ShadedMesh {
+    let mut out = ShadedMesh::default();
+    for (f, normals) in mesh
+        .corner_normals(p2pt_engine::mesh::CREASE_ANGLE_DEG)
+        .into_iter()
+        .enumerate()
+    {
+        if let (Some(corners), Some(normals)) = (mesh.triangle(f), normals) {
+            out.corners.push(corners);
+            out.normals.push(normals);
+        }
+    }
+    out
+}
+
+fn place(batch: &mut MeshBatch, mesh: &ShadedMesh, pose: &Pose, rgba: [f32; 4]) {
+    batch.shaded(mesh, &isometry(pose), rgba);
 }
 
 impl SceneBuilder {
@@ -152,7 +172,7 @@ impl SceneBuilder {
             if let Ok(table) = p2pt_engine::mesh::primitives::box_mesh([2.4, 2.0, 0.04]) {
                 place(
                     &mut props,
-                    &table,
+                    &shade(&table),
                     &Pose::from_translation(-0.4, 0.0, -0.02),
                     linear(p2pt_engine::sim::props::colours::TABLE, 1.0),
                 );
@@ -169,10 +189,31 @@ impl SceneBuilder {
                     TaskInstance::generate(task, seed, tool, &thresholds).ok()
                 });
             for prop in instance.iter().flat_map(|i| &i.props) {
-                place(&mut props, &prop.mesh, &prop.world_from_prop, linear(prop.colour, 1.0));
+                place(
+                    &mut props,
+                    &shade(&prop.mesh),
+                    &prop.world_from_prop,
+                    linear(prop.colour, 1.0),
+                );
             }
         }
         let tcp = assets.model.links.iter().position(|l| l.name == "tcp");
+        let links = assets
+            .link_meshes()
+            .iter()
+            .map(|(link, mesh, colour)| (*link, shade(mesh), *colour))
+            .collect();
+        let tool_parts = tool
+            .iter()
+            .flat_map(|t| &t.parts)
+            .map(|part| {
+                (
+                    shade(&part.mesh),
+                    part.tool_from_part,
+                    material_colour(&part.material.name),
+                )
+            })
+            .collect();
         Self {
             assets,
             tool,
@@ -180,6 +221,8 @@ impl SceneBuilder {
             decoded: HashMap::new(),
             decoded_bytes: 0,
             tcp,
+            links,
+            tool_parts,
         }
     }
 
@@ -251,7 +294,7 @@ impl SceneBuilder {
             && let Some(q) = &joints
             && let Some(poses) = self.link_poses(playback, q, t)
         {
-            for (link, mesh, colour) in self.assets.link_meshes() {
+            for (link, mesh, colour) in &self.links {
                 if let Some(pose) = poses.get(*link) {
                     place(&mut scene.meshes, mesh, pose, linear(*colour, 1.0));
                 }
@@ -275,16 +318,13 @@ impl SceneBuilder {
         }
         // The tool, its path and its predicted horizon.
         if let Some((world_from_tool, _)) = playback.world_from_tool(t) {
-            if layers.tool
-                && let Some(tool) = &self.tool
-            {
-                for part in &tool.parts {
-                    let pose = world_from_tool * part.tool_from_part;
+            if layers.tool && self.tool.is_some() {
+                for (mesh, tool_from_part, colour) in &self.tool_parts {
                     place(
                         &mut scene.meshes,
-                        &part.mesh,
-                        &pose,
-                        linear(material_colour(&part.material.name), 1.0),
+                        mesh,
+                        &(world_from_tool * *tool_from_part),
+                        linear(*colour, 1.0),
                     );
                 }
                 let origin = Point3::from(world_from_tool.translation());
@@ -385,11 +425,15 @@ impl SceneBuilder {
         }
         if layers.tool
             && let Some((world_from_tool, _)) = playback.world_from_tool(t)
-            && let Some(tool) = &self.tool
+            && self.tool.is_some()
         {
-            for part in &tool.parts {
-                let pose = world_from_tool * part.tool_from_part;
-                place(&mut scene.ghosts, &part.mesh, &pose, linear(colours::PATH, 0.45));
+            for (mesh, tool_from_part, _) in &self.tool_parts {
+                place(
+                    &mut scene.ghosts,
+                    mesh,
+                    &(world_from_tool * *tool_from_part),
+                    linear(colours::PATH, 0.45),
+                );
             }
             let origin = Point3::from(world_from_tool.translation());
             let r = world_from_tool.rotation();
@@ -436,7 +480,7 @@ impl SceneBuilder {
                 continue;
             };
             let alpha = 0.22 - 0.05 * g as f32;
-            for (link, mesh, _) in self.assets.link_meshes() {
+            for (link, mesh, _) in &self.links {
                 if let Some(pose) = poses.get(*link) {
                     place(&mut scene.ghosts, mesh, pose, linear(colours::CHUNK, alpha));
                 }

@@ -138,6 +138,35 @@ impl MeshBatch {
     }
 }
 
+/// A mesh ready for [`MeshBatch::shaded`]: three corners per triangle with their shading
+/// normals, in the mesh's own frame (built once, placed every frame).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ShadedMesh {
+    /// Triangle corners.
+    pub corners: Vec<[Point3<f64>; 3]>,
+    /// Unit shading normal of each corner.
+    pub normals: Vec<[Vector3<f64>; 3]>,
+}
+
+impl MeshBatch {
+    /// Adds a [`ShadedMesh`] placed by `world_from_mesh`, coloured `rgba` (its normals rotated
+    /// with it); returns how many triangles were added.
+    pub fn shaded(&mut self, mesh: &ShadedMesh, world_from_mesh: &nalgebra::Isometry3<f64>, rgba: [f32; 4]) -> usize {
+        let r = world_from_mesh.rotation;
+        for (corners, normals) in mesh.corners.iter().zip(&mesh.normals) {
+            for (p, n) in corners.iter().zip(normals) {
+                let n = r * n;
+                self.vertices.push(MeshVertex {
+                    position: f32x3(&(world_from_mesh * p)),
+                    normal: [n.x as f32, n.y as f32, n.z as f32],
+                    colour: rgba,
+                });
+            }
+        }
+        mesh.corners.len().min(mesh.normals.len())
+    }
+}
+
 impl LineBatch {
     /// A square ground grid on z = `height`, `half_extent` (m) either side of `centre`, lines
     /// every `spacing` (m), `width` wide.
@@ -240,6 +269,26 @@ mod tests {
                 .iter()
                 .all(|v| v.position[2] == 2.0 && v.normal == [0.0, 0.0, 1.0])
         );
+    }
+
+    #[test]
+    fn shaded_meshes_carry_their_normals_rotated_with_the_pose() {
+        let mesh = ShadedMesh {
+            corners: vec![[Point3::origin(), Point3::new(1.0, 0.0, 0.0), Point3::new(0.0, 1.0, 0.0)]],
+            normals: vec![[Vector3::z(), Vector3::new(0.6, 0.0, 0.8), Vector3::z()]],
+        };
+        // A quarter turn about x: +z normals become −y, points move with the translation.
+        let pose = nalgebra::Isometry3::new(Vector3::new(0.0, 0.0, 1.0), Vector3::x() * std::f64::consts::FRAC_PI_2);
+        let mut batch = MeshBatch::new();
+        assert_eq!(batch.shaded(&mesh, &pose, [1.0; 4]), 1);
+        let n = batch.vertices[0].normal;
+        assert!(
+            n[0].abs() < 1e-6 && (n[1] + 1.0).abs() < 1e-6 && n[2].abs() < 1e-6,
+            "{n:?}"
+        );
+        let n = batch.vertices[1].normal;
+        assert!((n[0] - 0.6).abs() < 1e-6 && (n[1] + 0.8).abs() < 1e-6, "{n:?}");
+        assert_eq!(batch.vertices[1].position, [1.0, 0.0, 1.0]);
     }
 
     #[test]

@@ -312,7 +312,61 @@ pub struct TriMesh {
     pub triangles: Vec<[u32; 3]>,
 }
 
+/// Crease angle of the shared shading normals (degrees): faces meeting at more than this stay sharp.
+pub const CREASE_ANGLE_DEG: f64 = 40.0;
+
 impl TriMesh {
+    /// Shading normals for the three corners of every triangle (`None` for a triangle with an
+    /// index out of range): each corner's normal is the mean of the normals of the triangles
+    /// around its vertex that meet its own within `crease_deg`, weighted by their angle at the
+    /// vertex (so how a quad was split does not tilt it). Curved surfaces look smooth, edges
+    /// stay sharp; a zero-area triangle gets its neighbours' normal or zero.
+    pub fn corner_normals(&self, crease_deg: f64) -> Vec<Option<[Vector3<f64>; 3]>> {
+        let unit: Vec<Vector3<f64>> = (0..self.triangles.len())
+            .map(|i| {
+                self.triangle(i)
+                    .and_then(|[a, b, c]| (b - a).cross(&(c - a)).try_normalize(0.0))
+                    .unwrap_or_else(Vector3::zeros)
+            })
+            .collect();
+        // For each vertex: (triangle, that triangle's angle at the vertex).
+        let mut around: Vec<Vec<(usize, f64)>> = vec![Vec::new(); self.vertices.len()];
+        for (f, triangle) in self.triangles.iter().enumerate() {
+            let Some(points) = self.triangle(f) else {
+                continue;
+            };
+            for k in 0..3 {
+                let (p, next, prev) = (points[k], points[(k + 1) % 3], points[(k + 2) % 3]);
+                let angle = (next - p).angle(&(prev - p));
+                if let Some(list) = around.get_mut(triangle[k] as usize)
+                    && angle.is_finite()
+                {
+                    list.push((f, angle));
+                }
+            }
+        }
+        let crease_cos = crease_deg.to_radians().cos();
+        self.triangles
+            .iter()
+            .enumerate()
+            .map(|(f, triangle)| {
+                self.triangle(f)?;
+                let own = unit[f];
+                Some(triangle.map(|v| {
+                    let mut sum = Vector3::zeros();
+                    for &(g, angle) in around.get(v as usize).map(Vec::as_slice).unwrap_or_default() {
+                        if let Some(u) = unit.get(g)
+                            && u.dot(&own) >= crease_cos
+                        {
+                            sum += u * angle;
+                        }
+                    }
+                    sum.try_normalize(0.0).unwrap_or(own)
+                }))
+            })
+            .collect()
+    }
+
     /// A mesh from its buffers, unchecked (see [`TriMesh::validate`]).
     pub fn new(vertices: Vec<Point3<f64>>, triangles: Vec<[u32; 3]>) -> Self {
         Self { vertices, triangles }
