@@ -522,3 +522,93 @@ impl Drop for LiveRollout {
         self.stop();
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn wait_for(job: &Job) -> Outcome {
+        let started = Instant::now();
+        loop {
+            if let Some(outcome) = job.poll() {
+                return outcome;
+            }
+            assert!(
+                started.elapsed() < Duration::from_secs(300),
+                "job '{}' did not finish",
+                job.name
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    #[test]
+    fn a_live_rollout_streams_the_episode_and_the_success_test() {
+        let ctx = egui::Context::default();
+        let job = Job::spawn(
+            &ctx,
+            "live".into(),
+            LiveRollout::job(TaskKind::Hammer, 0, PolicySpec::Expert, 50.0, ctx.clone()),
+        );
+        let Outcome::Live(mut live) = wait_for(&job) else {
+            panic!("no live rollout");
+        };
+        let started = Instant::now();
+        while !live.ended {
+            live.poll();
+            assert!(started.elapsed() < Duration::from_secs(300), "the rollout did not end");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let line = live.finished.take().unwrap();
+        assert!(line.contains("success"), "{line}");
+        assert!(live.status.as_ref().is_some_and(|s| s.success), "{:?}", live.status);
+        // The view has the robot, the tool and the chunks of the whole rollout, in time order.
+        let p = &live.playback;
+        assert!(p.joints.0.len() > 100 && p.tool_ground_truth.0.len() == p.joints.0.len());
+        assert!(!p.chunks.0.is_empty());
+        assert!(p.joints.0.windows(2).all(|w| w[0].0 <= w[1].0));
+        assert!(p.world_from_tool(p.duration).is_some());
+    }
+
+    #[test]
+    fn a_cancelled_collection_stops_early_and_says_so() {
+        let ctx = egui::Context::default();
+        let dir = std::env::temp_dir().join(format!("p2pt-cancel-{}", std::process::id()));
+        let config = CollectConfig {
+            task: TaskKind::Hammer,
+            episodes: 40,
+            seed: 0,
+            sim: SimConfig {
+                cameras: Vec::new(),
+                ..SimConfig::default()
+            },
+            thresholds: Thresholds::shipped().unwrap(),
+            record: p2pt_engine::sim::collect::RecordOptions {
+                images: false,
+                ..Default::default()
+            },
+            keep_failures: false,
+        };
+        let job = Job::spawn(&ctx, "collect".into(), collect_demos(config, dir.clone()));
+        job.progress.cancel();
+        let Outcome::Collected(report, _) = wait_for(&job) else {
+            panic!("no report");
+        };
+        let cancelled = report.failures.iter().filter(|(_, why)| why == "cancelled").count();
+        assert!(cancelled > 30, "{} of 40 cancelled", cancelled);
+        assert_eq!(report.succeeded + report.failures.len(), 40, "every seed accounted for");
+        let _ = std::fs::remove_dir_all(dir);
+    }
+
+    #[test]
+    fn qc_flags_follow_the_values() {
+        assert_eq!(qc_flag(&[]), QcFlag::None);
+        assert_eq!(qc_flag(&[("success".into(), 1.0)]), QcFlag::Pass);
+        assert_eq!(qc_flag(&[("success".into(), 0.0)]), QcFlag::Fail);
+        assert_eq!(
+            qc_flag(&[("mask_iou".into(), 0.9), ("mask_iou".into(), 0.3)]),
+            QcFlag::Fail
+        );
+        assert_eq!(qc_flag(&[("depth_residual".into(), 9.0)]), QcFlag::Pass);
+    }
+}
