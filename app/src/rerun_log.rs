@@ -753,11 +753,7 @@ fn log_record(log: &mut Logger<'_>, state: &mut EpisodeState<'_>, record: Record
 /// state when it has it, otherwise from the latest gripper record (0 before any).
 fn log_robot_pose(log: &mut Logger<'_>, state: &mut EpisodeState<'_>, positions: &[f64]) -> anyhow::Result<()> {
     let model = state.model;
-    let dof = model.dof();
-    let mut q: Vec<f64> = positions.iter().copied().take(dof).collect();
-    if q.len() + 1 == dof {
-        q.push(state.gripper_angle.unwrap_or(0.0));
-    }
+    let q = model.complete_configuration(positions, state.gripper_angle.unwrap_or(0.0));
     let poses = match model.forward_kinematics(&q) {
         Ok(poses) => poses,
         Err(e) => {

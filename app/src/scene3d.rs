@@ -9,6 +9,7 @@ use std::collections::HashMap;
 use std::sync::Arc;
 
 use nalgebra::{Isometry3, Point3, Vector3};
+use p2pt_engine::episode::Intrinsics;
 use p2pt_engine::pose::Pose;
 use p2pt_engine::sim::task::TaskInstance;
 use p2pt_engine::sim::world::material_colour;
@@ -138,6 +139,16 @@ fn isometry(p: &Pose) -> Isometry3<f64> {
     p.0
 }
 
+/// A recorded camera's intrinsics for the viewer, scaled by `[sx, sy]` for an image of another size.
+pub fn pinhole(k: &Intrinsics, [sx, sy]: [f64; 2]) -> PinholeIntrinsics {
+    PinholeIntrinsics {
+        fx: k.fx * sx,
+        fy: k.fy * sy,
+        cx: k.cx * sx,
+        cy: k.cy * sy,
+    }
+}
+
 /// A mesh with the shared crease-aware shading normals (the Rerun logger's), built once.
 pub fn shade(mesh: &p2pt_engine::mesh::TriMesh) -> ShadedMesh {
     let mut out = ShadedMesh::default();
@@ -261,13 +272,10 @@ impl SceneBuilder {
     /// The robot's link poses (world) for a full configuration at `t`'s base placement.
     fn link_poses(&self, playback: &Playback, q: &[f64], t: f64) -> Option<Vec<Pose>> {
         let model = &self.assets.model;
-        let mut q: Vec<f64> = q.iter().copied().take(model.dof()).collect();
-        if q.len() == 6 && model.dof() > 6 {
-            let finger = playback.gripper.at(t).map(|g| g.1).unwrap_or(0.0);
-            let arm: [f64; 6] = q[..6].try_into().ok()?;
-            q = self.assets.full_configuration(&arm, finger);
-        }
-        let poses = model.forward_kinematics(&q).ok()?;
+        let finger = playback.gripper.at(t).map(|g| g.1).unwrap_or(0.0);
+        let poses = model
+            .forward_kinematics(&model.complete_configuration(q, finger))
+            .ok()?;
         let world_from_root = playback.world_from(self.assets.root_link(), t).unwrap_or_default();
         Some(poses.0.iter().map(|p| world_from_root * *p).collect())
     }
@@ -392,12 +400,7 @@ impl SceneBuilder {
         let world_from_optical = isometry(&playback.world_from_camera(camera, t)?);
         let [w, h] = size.unwrap_or([k.width, k.height]);
         let (sx, sy) = (w as f64 / k.width as f64, h as f64 / k.height as f64);
-        let intrinsics = PinholeIntrinsics {
-            fx: k.fx * sx,
-            fy: k.fy * sy,
-            cx: k.cx * sx,
-            cy: k.cy * sy,
-        };
+        let intrinsics = pinhole(&k, [sx, sy]);
         let view = View::pinhole(&world_from_optical, intrinsics, w, h);
         let overlay = Layers {
             robot: false,
@@ -498,12 +501,7 @@ impl SceneBuilder {
             let Some(k) = playback.cameras.get(&name).and_then(|c| c.intrinsics.at(t)).cloned() else {
                 continue;
             };
-            let intrinsics = PinholeIntrinsics {
-                fx: k.fx,
-                fy: k.fy,
-                cx: k.cx,
-                cy: k.cy,
-            };
+            let intrinsics = pinhole(&k, [1.0, 1.0]);
             let world_from_optical = isometry(&world_from_camera);
             let corners = intrinsics.corners_at_one_metre(&world_from_optical, k.width, k.height);
             let eye = Point3::from(world_from_optical.translation.vector);

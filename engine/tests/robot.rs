@@ -394,6 +394,24 @@ fn gripper_linkage_in_the_urdf() {
     }
 }
 
+#[test]
+fn joint_states_of_the_arm_only_get_the_finger() {
+    let m = model();
+    let arm = [0.1, -1.2, 1.3, -0.4, 1.5, 0.6];
+    // The arm alone: the finger goes to the driven joint.
+    let q = m.complete_configuration(&arm, 0.3);
+    assert_eq!(q.len(), m.dof());
+    assert_eq!(&q[..6], &arm);
+    assert_eq!(q[m.dof_index("finger_joint").unwrap()], 0.3);
+    // A full state is kept as it is (and anything beyond the model's DoFs dropped).
+    let full = [0.1, -1.2, 1.3, -0.4, 1.5, 0.6, 0.5, 9.0];
+    assert_eq!(m.complete_configuration(&full, 0.3), full[..7].to_vec());
+    // Too short to be the arm: left short, so forward kinematics refuses it.
+    let short = m.complete_configuration(&arm[..4], 0.3);
+    assert_eq!(short.len(), 4);
+    assert!(m.forward_kinematics(&short).is_err());
+}
+
 fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
     let p = dir.join(name);
     std::fs::write(&p, text).unwrap();

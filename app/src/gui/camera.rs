@@ -3,10 +3,10 @@
 
 use egui::{Color32, Pos2, Rect, Stroke, Vec2};
 use nalgebra::Point3;
-use p2pt_viewer::scene::{PinholeIntrinsics, View};
+use p2pt_viewer::scene::View;
 
 use super::Workstation;
-use crate::scene3d::colours;
+use crate::scene3d::{colours, pinhole};
 
 use super::panels::srgb;
 
@@ -116,17 +116,7 @@ impl Workstation {
         let Some(world_from_camera) = playback.world_from_camera(camera, time) else {
             return;
         };
-        let view = View::pinhole(
-            &world_from_camera.0,
-            PinholeIntrinsics {
-                fx: k.fx,
-                fy: k.fy,
-                cx: k.cx,
-                cy: k.cy,
-            },
-            k.width,
-            k.height,
-        );
+        let view = View::pinhole(&world_from_camera.0, pinhole(&k, [1.0, 1.0]), k.width, k.height);
         let to_screen = |p: &Point3<f64>| -> Option<Pos2> {
             let [u, v] = view.project(p, k.width, k.height)?;
             Some(Pos2::new(

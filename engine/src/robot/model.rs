@@ -281,6 +281,18 @@ impl RobotModel {
             })
     }
 
+    /// Positions for every DoF from a joint state that may carry the arm only: the first `dof()`
+    /// of `positions`, and when exactly one is missing, `finger` for the gripper's driven joint
+    /// ([`super::gripper::DRIVEN_JOINT`], or the last DoF in a model without it).
+    pub fn complete_configuration(&self, positions: &[f64], finger: f64) -> Vec<f64> {
+        let mut q: Vec<f64> = positions.iter().copied().take(self.dof()).collect();
+        if q.len() + 1 == self.dof() {
+            let at = self.dof_index(super::gripper::DRIVEN_JOINT).unwrap_or(q.len());
+            q.insert(at.min(q.len()), finger);
+        }
+        q
+    }
+
     /// Limits of the actuated joints, in [`JointPositions`] order.
     pub fn dof_limits(&self) -> Vec<JointLimits> {
         self.dofs.iter().map(|&j| self.joints[j].limits).collect()
