@@ -118,6 +118,11 @@ pub struct SceneBuilder {
     decoded: HashMap<(String, usize), Arc<image::RgbaImage>>,
     decoded_bytes: usize,
     tcp: Option<usize>,
+    /// The TCP's executed path, filled as playback reaches it (the joint track only grows):
+    /// (joint sample index, world position) for every other sample.
+    tcp_path: Vec<(usize, Point3<f64>)>,
+    /// Joint samples [`Self::tcp_path`] has looked at.
+    tcp_covered: usize,
     /// The robot's link meshes, shaded: (link index, mesh in the link frame, colour).
     links: Vec<(usize, ShadedMesh, [u8; 3])>,
     /// The tool's parts, shaded: (mesh in the part frame, tool_from_part, colour).
@@ -232,6 +237,8 @@ impl SceneBuilder {
             decoded: HashMap::new(),
             decoded_bytes: 0,
             tcp,
+            tcp_path: Vec::new(),
+            tcp_covered: 0,
             links,
             tool_parts,
         }
@@ -280,6 +287,32 @@ impl SceneBuilder {
         Some(poses.0.iter().map(|p| world_from_root * *p).collect())
     }
 
+    /// The TCP's world positions at every other one of the first `samples` joint samples. Forward
+    /// kinematics runs once per sample over the builder's life, not once per frame.
+    fn executed_tcp_path(&mut self, playback: &Playback, samples: usize) -> Vec<Point3<f64>> {
+        let joints = &playback.joints.0;
+        let Some(tcp) = self.tcp else {
+            return Vec::new();
+        };
+        if self.tcp_covered > joints.len() {
+            self.tcp_covered = 0;
+            self.tcp_path.clear();
+        }
+        let samples = samples.min(joints.len());
+        for i in (self.tcp_covered..samples).filter(|i| i % 2 == 0) {
+            let (s, q) = &joints[i];
+            if let Some(p) = self
+                .link_poses(playback, q, *s)
+                .and_then(|poses| poses.get(tcp).copied())
+            {
+                self.tcp_path.push((i, Point3::from(p.translation())));
+            }
+        }
+        self.tcp_covered = self.tcp_covered.max(samples);
+        let n = self.tcp_path.partition_point(|(i, _)| *i < samples);
+        self.tcp_path[..n].iter().map(|(_, p)| *p).collect()
+    }
+
     /// The scene at time `t` seen from `view`.
     pub fn scene(&mut self, playback: &Playback, t: f64, layers: &Layers, view: &View) -> Scene {
         let mut scene = Scene::new();
@@ -308,15 +341,8 @@ impl SceneBuilder {
                 }
             }
             // The TCP's executed path.
-            if let Some(tcp) = self.tcp {
-                let path: Vec<Point3<f64>> = playback
-                    .joints
-                    .until(t)
-                    .iter()
-                    .step_by(2)
-                    .filter_map(|(s, q)| self.link_poses(playback, q, *s)?.get(tcp).copied())
-                    .map(|p| Point3::from(p.translation()))
-                    .collect();
+            if self.tcp.is_some() {
+                let path = self.executed_tcp_path(playback, playback.joints.until(t).len());
                 if let Some(last) = path.last() {
                     scene
                         .lines
@@ -668,5 +694,43 @@ mod tests {
         let props = builder.scene(&p, 0.0, &Layers { props: true, ..none }, &view);
         assert!(props.meshes.triangles() > 12, "{}", props.meshes.triangles());
         assert!(all.triangles() > robot.triangles() + tool.triangles());
+    }
+
+    #[test]
+    fn the_executed_tcp_path_is_cached_and_follows_the_playhead() {
+        let assets = SimAssets::load().unwrap();
+        let mut p = playback();
+        let home = p2pt_engine::sim::expert::HOME;
+        for k in 1..40 {
+            let mut q = home.to_vec();
+            q[0] += 0.01 * k as f64;
+            q.push(0.0);
+            p.add(Record::JointState {
+                t: k as f64 / 30.0,
+                positions: q,
+                velocities: vec![0.0; 7],
+            });
+        }
+        let mut builder = SceneBuilder::new(assets, &p);
+        let tcp = builder.tcp.unwrap();
+        let direct = |builder: &SceneBuilder, t: f64| -> Vec<Point3<f64>> {
+            p.joints
+                .until(t)
+                .iter()
+                .step_by(2)
+                .filter_map(|(s, q)| builder.link_poses(&p, q, *s)?.get(tcp).copied())
+                .map(|pose| Point3::from(pose.translation()))
+                .collect()
+        };
+        // Forward, back (scrubbing) and forward again: always what full FK gives.
+        for t in [0.5, 1.2, 0.2, 0.0, 1.3, 1.3] {
+            let samples = p.joints.until(t).len();
+            let cached = builder.executed_tcp_path(&p, samples);
+            assert_eq!(cached, direct(&builder, t), "t = {t}");
+        }
+        assert_eq!(builder.tcp_path.len(), 20);
+        // The path moves: the base joint turns by 0.01 rad per sample.
+        let path = builder.executed_tcp_path(&p, 40);
+        assert!((path[0] - path[19]).norm() > 0.1);
     }
 }
