@@ -15,7 +15,7 @@ use p2pt_engine::sim::task::TaskInstance;
 use p2pt_engine::sim::world::material_colour;
 use p2pt_engine::sim::{SimAssets, TaskKind, Thresholds};
 use p2pt_engine::tool::Tool;
-use p2pt_viewer::draw::{MeshBatch, ShadedMesh};
+use p2pt_viewer::draw::{MeshBatch, ShadedMesh, corners_at_depth};
 use p2pt_viewer::gpu::PointInstance;
 use p2pt_viewer::scene::{ImagePlane, PinholeIntrinsics, Scene, View};
 
@@ -151,6 +151,17 @@ pub fn pinhole(k: &Intrinsics, [sx, sy]: [f64; 2]) -> PinholeIntrinsics {
         fy: k.fy * sy,
         cx: k.cx * sx,
         cy: k.cy * sy,
+    }
+}
+
+/// A camera picture on the quad `corners` (top left, top right, bottom right, bottom left).
+fn picture_plane(corners: [Point3<f64>; 4], picture: &image::RgbaImage, opacity: f32) -> ImagePlane {
+    ImagePlane {
+        corners,
+        width: picture.width(),
+        height: picture.height(),
+        rgba: picture.as_raw().clone(),
+        opacity,
     }
 }
 
@@ -444,13 +455,9 @@ impl SceneBuilder {
             let depth = 0.9 * p2pt_viewer::scene::CLIP_RANGE.1;
             let eye = Point3::from(world_from_optical.translation.vector);
             let corners = intrinsics.corners_at_one_metre(&world_from_optical, w, h);
-            scene.images.push(ImagePlane {
-                corners: corners.map(|c| eye + (c - eye) * depth),
-                width: picture.width(),
-                height: picture.height(),
-                rgba: picture.as_raw().clone(),
-                opacity: 1.0,
-            });
+            scene
+                .images
+                .push(picture_plane(corners_at_depth(&eye, corners, depth), &picture, 1.0));
         }
         if layers.tool
             && let Some((world_from_tool, _)) = playback.world_from_tool(t)
@@ -541,13 +548,11 @@ impl SceneBuilder {
                     linear(colours::FRUSTUM, 1.0),
                 );
                 if let Some(picture) = self.picture(playback, &name, t) {
-                    scene.images.push(ImagePlane {
-                        corners: corners.map(|c| eye + (c - eye) * IMAGE_PLANE_DEPTH),
-                        width: picture.width(),
-                        height: picture.height(),
-                        rgba: picture.as_raw().clone(),
-                        opacity: 0.9,
-                    });
+                    scene.images.push(picture_plane(
+                        corners_at_depth(&eye, corners, IMAGE_PLANE_DEPTH),
+                        &picture,
+                        0.9,
+                    ));
                 }
             }
             if layers.points

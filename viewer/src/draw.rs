@@ -199,13 +199,20 @@ impl LineBatch {
         view_dir: &Vector3<f64>,
         rgba: [f32; 4],
     ) {
-        let corners = corners_at_one_metre.map(|c| eye + (c - eye) * depth);
+        let corners = corners_at_depth(eye, corners_at_one_metre, depth);
         for c in &corners {
             self.polyline(&[*eye, *c], width, view_dir, rgba, false);
         }
         let ring = [corners[0], corners[1], corners[2], corners[3], corners[0]];
         self.polyline(&ring, width, view_dir, rgba, false);
     }
+}
+
+/// The image corners `depth` metres in front of `eye`, from their points 1 m in front (e.g.
+/// [`crate::scene::PinholeIntrinsics::corners_at_one_metre`]): a frustum's far rectangle, an image
+/// plane's quad.
+pub fn corners_at_depth(eye: &Point3<f64>, corners_at_one_metre: [Point3<f64>; 4], depth: f64) -> [Point3<f64>; 4] {
+    corners_at_one_metre.map(|c| eye + (c - eye) * depth)
 }
 
 #[cfg(test)]

@@ -226,3 +226,42 @@ impl Offscreen {
             .ok_or_else(|| OffscreenError::Readback("the read-back image has the wrong size".into()))
     }
 }
+
+/// How far apart two pictures of the same size are, for golden-image checks with a tolerance:
+/// the mean absolute difference per colour channel (levels, 0–255) and the fraction of pixels with
+/// a colour channel off by more than `tolerance` levels. `None` when the sizes differ.
+pub fn image_difference(a: &image::RgbaImage, b: &image::RgbaImage, tolerance: u8) -> Option<(f64, f64)> {
+    if a.dimensions() != b.dimensions() {
+        return None;
+    }
+    let mut sum = 0u64;
+    let mut off = 0usize;
+    for (p, q) in a.pixels().zip(b.pixels()) {
+        let d = [0, 1, 2].map(|c| p[c].abs_diff(q[c]));
+        sum += d.iter().map(|&x| u64::from(x)).sum::<u64>();
+        if d.iter().any(|&x| x > tolerance) {
+            off += 1;
+        }
+    }
+    let n = (a.width() as f64 * a.height() as f64).max(1.0);
+    Some((sum as f64 / (3.0 * n), off as f64 / n))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn image_difference_counts_levels_and_pixels_off() {
+        let a = image::RgbaImage::from_pixel(4, 2, image::Rgba([100, 100, 100, 255]));
+        let mut b = a.clone();
+        b.put_pixel(0, 0, image::Rgba([130, 100, 100, 0]));
+        b.put_pixel(1, 0, image::Rgba([110, 110, 110, 255]));
+        let (mean, off) = image_difference(&a, &b, 24).unwrap();
+        // (30 + 3 · 10) levels over 8 pixels · 3 channels; alpha is not compared.
+        assert!((mean - 60.0 / 24.0).abs() < 1e-12, "{mean}");
+        assert_eq!(off, 1.0 / 8.0);
+        assert_eq!(image_difference(&a, &a, 0), Some((0.0, 0.0)));
+        assert_eq!(image_difference(&a, &image::RgbaImage::new(2, 4), 24), None);
+    }
+}

@@ -256,12 +256,35 @@ fn vertex_layout<T>(
     }
 }
 
-/// Lit meshes ([`MeshBatch`]): opaque, or translucent without depth writes (ghosts).
+/// A pipeline drawing a triangle list from one growing vertex buffer: the body of the mesh and
+/// line renderers.
 #[derive(Debug)]
-pub struct MeshRenderer {
+struct TrianglePass {
     pipeline: wgpu::RenderPipeline,
     vertices: GrowingBuffer,
 }
+
+impl TrianglePass {
+    fn upload<T: bytemuck::Pod>(&mut self, device: &wgpu::Device, queue: &wgpu::Queue, vertices: &[T]) {
+        self.vertices.upload(device, queue, vertices);
+    }
+
+    fn draw(&self, pass: &mut wgpu::RenderPass<'_>) {
+        if let Some((slice, count)) = self.vertices.slice() {
+            pass.set_pipeline(&self.pipeline);
+            pass.set_vertex_buffer(0, slice);
+            pass.draw(0..count, 0..1);
+        }
+    }
+
+    fn triangles(&self) -> u32 {
+        self.vertices.count / 3
+    }
+}
+
+/// Lit meshes ([`MeshBatch`]): opaque, or translucent without depth writes (ghosts).
+#[derive(Debug)]
+pub struct MeshRenderer(TrianglePass);
 
 impl MeshRenderer {
     fn new(setup: &PipelineSetup<'_>, translucent: bool) -> Self {
@@ -273,43 +296,36 @@ impl MeshRenderer {
         } else {
             ("p2pt meshes", Blending::Opaque, false)
         };
-        Self {
+        Self(TrianglePass {
             pipeline: setup.pipeline(label, crate::gpu::MESH_WGSL, None, layout, blending, cull),
             vertices: GrowingBuffer::new(label),
-        }
+        })
     }
 
     /// Uploads the batch.
     pub fn prepare(&mut self, device: &wgpu::Device, queue: &wgpu::Queue, batch: &MeshBatch) {
-        self.vertices.upload(device, queue, &batch.vertices);
+        self.0.upload(device, queue, &batch.vertices);
     }
 
     /// Draws it (the frame uniforms bound at group 0).
     pub fn draw(&self, pass: &mut wgpu::RenderPass<'_>) {
-        if let Some((slice, count)) = self.vertices.slice() {
-            pass.set_pipeline(&self.pipeline);
-            pass.set_vertex_buffer(0, slice);
-            pass.draw(0..count, 0..1);
-        }
+        self.0.draw(pass);
     }
 
     /// Triangles uploaded.
     pub fn triangles(&self) -> u32 {
-        self.vertices.count / 3
+        self.0.triangles()
     }
 }
 
 /// Ribbons ([`LineBatch`]: trajectories, horizons, axes, grid, frustums), alpha-blended.
 #[derive(Debug)]
-pub struct LineRenderer {
-    pipeline: wgpu::RenderPipeline,
-    vertices: GrowingBuffer,
-}
+pub struct LineRenderer(TrianglePass);
 
 impl LineRenderer {
     fn new(setup: &PipelineSetup<'_>) -> Self {
         let layout = vertex_layout::<LineVertex>(&LineVertex::ATTRIBUTES, wgpu::VertexStepMode::Vertex);
-        Self {
+        Self(TrianglePass {
             pipeline: setup.pipeline(
                 "p2pt lines",
                 crate::gpu::LINES_WGSL,
@@ -319,26 +335,22 @@ impl LineRenderer {
                 false,
             ),
             vertices: GrowingBuffer::new("p2pt line vertices"),
-        }
+        })
     }
 
     /// Uploads the batch.
     pub fn prepare(&mut self, device: &wgpu::Device, queue: &wgpu::Queue, batch: &LineBatch) {
-        self.vertices.upload(device, queue, &batch.vertices);
+        self.0.upload(device, queue, &batch.vertices);
     }
 
     /// Draws it.
     pub fn draw(&self, pass: &mut wgpu::RenderPass<'_>) {
-        if let Some((slice, count)) = self.vertices.slice() {
-            pass.set_pipeline(&self.pipeline);
-            pass.set_vertex_buffer(0, slice);
-            pass.draw(0..count, 0..1);
-        }
+        self.0.draw(pass);
     }
 
     /// Triangles uploaded.
     pub fn triangles(&self) -> u32 {
-        self.vertices.count / 3
+        self.0.triangles()
     }
 }
 
@@ -705,23 +717,29 @@ impl SceneRenderer {
 fn image_bind_group_layout(device: &wgpu::Device) -> wgpu::BindGroupLayout {
     device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
         label: Some("p2pt image plane"),
-        entries: &[
-            wgpu::BindGroupLayoutEntry {
-                binding: 0,
-                visibility: wgpu::ShaderStages::FRAGMENT,
-                ty: wgpu::BindingType::Texture {
-                    sample_type: wgpu::TextureSampleType::Float { filterable: true },
-                    view_dimension: wgpu::TextureViewDimension::D2,
-                    multisampled: false,
-                },
-                count: None,
-            },
-            wgpu::BindGroupLayoutEntry {
-                binding: 1,
-                visibility: wgpu::ShaderStages::FRAGMENT,
-                ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Filtering),
-                count: None,
-            },
-        ],
+        entries: &texture_and_sampler_entries(),
     })
+}
+
+/// Bindings 0 and 1 of a group that samples one picture: the 2D texture and its filtering sampler
+/// (image planes; the egui view's blit adds its uniforms after them).
+pub(crate) fn texture_and_sampler_entries() -> [wgpu::BindGroupLayoutEntry; 2] {
+    [
+        wgpu::BindGroupLayoutEntry {
+            binding: 0,
+            visibility: wgpu::ShaderStages::FRAGMENT,
+            ty: wgpu::BindingType::Texture {
+                sample_type: wgpu::TextureSampleType::Float { filterable: true },
+                view_dimension: wgpu::TextureViewDimension::D2,
+                multisampled: false,
+            },
+            count: None,
+        },
+        wgpu::BindGroupLayoutEntry {
+            binding: 1,
+            visibility: wgpu::ShaderStages::FRAGMENT,
+            ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Filtering),
+            count: None,
+        },
+    ]
 }

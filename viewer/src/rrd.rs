@@ -788,9 +788,11 @@ impl Builder<'_> {
             let depth = camera.image_plane_distance * (1.0 - 0.002 * (*k).min(100) as f64);
             *k += 1;
             let eye = camera.eye();
-            let corners = camera
-                .corners_at_one_metre(f64::from(image.width), f64::from(image.height))
-                .map(|c| eye + (c - eye) * depth);
+            let corners = crate::draw::corners_at_depth(
+                &eye,
+                camera.corners_at_one_metre(f64::from(image.width), f64::from(image.height)),
+                depth,
+            );
             self.scene.images.push(ImagePlane {
                 corners,
                 width: image.width,
@@ -1379,7 +1381,7 @@ impl Builder<'_> {
         let [w, h] = camera.resolution;
         let corners = camera.corners_at_one_metre(w, h);
         let depth = camera.image_plane_distance;
-        let far = corners.map(|c| eye + (c - eye) * depth);
+        let far = crate::draw::corners_at_depth(&eye, corners, depth);
         let centre = Point3::from(far.iter().map(|c| c.coords).sum::<Vector3<f64>>() / 4.0);
         let width = self.width(radius, &Point3::from((eye.coords + centre.coords) / 2.0));
         let dir = self.view.direction_to(&eye);
@@ -1401,26 +1403,9 @@ impl Builder<'_> {
         let media = self
             .mono::<components::MediaType>(path, &E::descriptor_media_type())
             .map(|m| m.0.as_str().to_owned());
-        let opacity = self
-            .mono::<components::Opacity>(path, &E::descriptor_opacity())
-            .map_or(1.0, |o| o.0.0);
-        let draw_order = self
-            .mono::<components::DrawOrder>(path, &E::descriptor_draw_order())
-            .map_or(components::DrawOrder::DEFAULT_IMAGE.0.0, |d| d.0.0);
-        match decode_encoded(&blob.0, media.as_deref()) {
-            Ok((width, height, rgba)) => self.images.push(PendingImage {
-                pinhole: camera.clone(),
-                draw_order,
-                entity: path.clone(),
-                width,
-                height,
-                rgba,
-                opacity,
-            }),
-            Err(message) => self.rec.warn_once(format!("encoded image {path}"), || {
-                format!("{path}: EncodedImage not drawn: {message}")
-            }),
-        }
+        let decoded = decode_encoded(&blob.0, media.as_deref());
+        let look = [E::descriptor_opacity(), E::descriptor_draw_order()];
+        self.queue_image(path, camera, "EncodedImage", &look, decoded);
     }
 
     fn raw_image(&mut self, path: &EntityPath, camera: &EntityPath) {
@@ -1431,24 +1416,38 @@ impl Builder<'_> {
         let Some(format) = self.mono::<components::ImageFormat>(path, &I::descriptor_format()) else {
             return;
         };
-        let opacity = self
-            .mono::<components::Opacity>(path, &I::descriptor_opacity())
-            .map_or(1.0, |o| o.0.0);
+        let decoded = decode_raw(&buffer.0.0, &format.0).map(|rgba| (format.0.width, format.0.height, rgba));
+        let look = [I::descriptor_opacity(), I::descriptor_draw_order()];
+        self.queue_image(path, camera, "Image", &look, decoded);
+    }
+
+    /// Queues `path`'s decoded picture (width, height, RGBA) for the plane of the pinhole
+    /// `camera`, with the archetype's opacity and draw order (`look`: their descriptors); a picture
+    /// that did not decode is warned about once.
+    fn queue_image(
+        &mut self,
+        path: &EntityPath,
+        camera: &EntityPath,
+        archetype: &str,
+        [opacity, draw_order]: &[ComponentDescriptor; 2],
+        decoded: Result<(u32, u32, Vec<u8>), String>,
+    ) {
+        let opacity = self.mono::<components::Opacity>(path, opacity).map_or(1.0, |o| o.0.0);
         let draw_order = self
-            .mono::<components::DrawOrder>(path, &I::descriptor_draw_order())
+            .mono::<components::DrawOrder>(path, draw_order)
             .map_or(components::DrawOrder::DEFAULT_IMAGE.0.0, |d| d.0.0);
-        match decode_raw(&buffer.0.0, &format.0) {
-            Ok(rgba) => self.images.push(PendingImage {
+        match decoded {
+            Ok((width, height, rgba)) => self.images.push(PendingImage {
                 pinhole: camera.clone(),
                 draw_order,
                 entity: path.clone(),
-                width: format.0.width,
-                height: format.0.height,
+                width,
+                height,
                 rgba,
                 opacity,
             }),
-            Err(message) => self.rec.warn_once(format!("image {path}"), || {
-                format!("{path}: Image not drawn: {message}")
+            Err(message) => self.rec.warn_once(format!("{archetype} {path}"), || {
+                format!("{path}: {archetype} not drawn: {message}")
             }),
         }
     }

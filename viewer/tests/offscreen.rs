@@ -159,17 +159,7 @@ fn every_primitive_lands_where_the_view_puts_it() {
 
 /// Mean absolute difference per channel and the fraction of pixels off by more than 24 levels.
 fn difference(a: &image::RgbaImage, b: &image::RgbaImage) -> (f64, f64) {
-    let mut sum = 0u64;
-    let mut off = 0usize;
-    for (p, q) in a.pixels().zip(b.pixels()) {
-        let d: Vec<u32> = (0..3).map(|c| (p[c] as i32 - q[c] as i32).unsigned_abs()).collect();
-        sum += d.iter().map(|&x| x as u64).sum::<u64>();
-        if d.iter().any(|&x| x > 24) {
-            off += 1;
-        }
-    }
-    let n = (a.width() * a.height()) as f64;
-    (sum as f64 / (3.0 * n), off as f64 / n)
+    p2pt_viewer::offscreen::image_difference(a, b, 24).expect("pictures of one size")
 }
 
 #[test]

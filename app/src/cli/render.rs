@@ -96,16 +96,16 @@ pub fn run(args: RenderArgs, quiet: bool) -> Result<(), Failure> {
     if !args.input.exists() {
         return Err(bad_input(anyhow!("{}: no such file", args.input.display())));
     }
-    let is_rrd = args.input.extension().is_some_and(|e| e.eq_ignore_ascii_case("rrd"));
-    if is_rrd {
-        return render_rrd(&args, quiet);
-    }
-    let camera = orbit_camera(point(&args.eye, "--eye")?, point(&args.target, "--target")?);
     if args.all && args.output.is_none() {
         return Err(bad_input(anyhow!(
             "--all writes one PNG per frame: name the folder with -o DIR"
         )));
     }
+    let is_rrd = args.input.extension().is_some_and(|e| e.eq_ignore_ascii_case("rrd"));
+    if is_rrd {
+        return render_rrd(&args, quiet);
+    }
+    let camera = orbit_camera(point(&args.eye, "--eye")?, point(&args.target, "--target")?);
     let playback = Playback::open(&args.input).map_err(bad_input)?;
     let assets = SimAssets::load().map_err(other)?;
     let mut builder = SceneBuilder::new(assets, &playback);
@@ -162,6 +162,19 @@ pub fn run(args: RenderArgs, quiet: bool) -> Result<(), Failure> {
         }
         return Ok(());
     }
+    // Every frame (`--all` or `--video`): frame k of the episode is `frame_<k>.png`.
+    write_sequence(&args, quiet, playback.fps(), frames.len(), |k| render_frame(frames[k]))
+}
+
+/// `count` pictures, `render(k)` for k = 0, 1, …, written as `frame_<k>.png` into `-o DIR` and/or
+/// encoded into `--video` at `fps`, with progress.
+fn write_sequence(
+    args: &RenderArgs,
+    quiet: bool,
+    fps: f64,
+    count: usize,
+    mut render: impl FnMut(usize) -> Result<image::RgbaImage, Failure>,
+) -> Result<(), Failure> {
     let dir = args.output.clone();
     if let Some(dir) = &dir {
         std::fs::create_dir_all(dir)
@@ -169,15 +182,15 @@ pub fn run(args: RenderArgs, quiet: bool) -> Result<(), Failure> {
             .map_err(other)?;
     }
     let mut video = match &args.video {
-        Some(path) => Some(Video::start(path, playback.fps())?),
+        Some(path) => Some(Video::start(path, fps)?),
         None => None,
     };
     let progress = TerminalProgress::new(quiet);
-    progress.begin("rendering", frames.len() as u64);
-    for &frame in &frames {
-        let image = render_frame(frame)?;
+    progress.begin("rendering", count as u64);
+    for k in 0..count {
+        let image = render(k)?;
         if let Some(dir) = &dir {
-            save_png(&image, &dir.join(format!("frame_{frame:05}.png")))?;
+            save_png(&image, &dir.join(format!("frame_{k:05}.png")))?;
         }
         if let Some(video) = &mut video {
             video.push(&image)?;
@@ -190,7 +203,7 @@ pub fn run(args: RenderArgs, quiet: bool) -> Result<(), Failure> {
     }
     if !quiet {
         if let Some(dir) = &dir {
-            println!("{} frames in {}", frames.len(), dir.display());
+            println!("{count} frames in {}", dir.display());
         }
         if let Some(path) = &args.video {
             println!("{}", path.display());
@@ -309,11 +322,6 @@ fn render_rrd(args: &RenderArgs, quiet: bool) -> Result<(), Failure> {
             args.input.display()
         )));
     }
-    if args.all && args.output.is_none() {
-        return Err(bad_input(anyhow!(
-            "--all writes one PNG per frame: name the folder with -o DIR"
-        )));
-    }
     let file = RrdFile::open(&args.input).map_err(bad_input)?;
     let timelines = file.timelines();
     let timeline = timelines.iter().find(|t| t.name == args.timeline).ok_or_else(|| {
@@ -372,34 +380,5 @@ fn render_rrd(args: &RenderArgs, quiet: bool) -> Result<(), Failure> {
         }
         return Ok(());
     }
-    let dir = args.output.clone();
-    if let Some(dir) = &dir {
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("creating {}", dir.display()))
-            .map_err(other)?;
-    }
-    let mut video = match &args.video {
-        Some(path) => Some(Video::start(path, 30.0)?),
-        None => None,
-    };
-    let progress = TerminalProgress::new(quiet);
-    progress.begin("rendering", times.len() as u64);
-    for (k, &time) in times.iter().enumerate() {
-        let image = render_at(time)?;
-        if let Some(dir) = &dir {
-            save_png(&image, &dir.join(format!("frame_{k:05}.png")))?;
-        }
-        if let Some(video) = &mut video {
-            video.push(&image)?;
-        }
-        progress.advance(1);
-    }
-    progress.end();
-    if let Some(video) = video {
-        video.finish()?;
-    }
-    if !quiet && let Some(dir) = &dir {
-        println!("{} frames in {}", times.len(), dir.display());
-    }
-    Ok(())
+    write_sequence(args, quiet, 30.0, times.len(), |k| render_at(times[k]))
 }
