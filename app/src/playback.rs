@@ -356,12 +356,17 @@ impl Playback {
             .collect()
     }
 
-    /// World positions of the tool from the start to `t` (or the whole episode with `f64::INFINITY`).
-    pub fn tool_path(&self, t: f64) -> Vec<nalgebra::Point3<f64>> {
-        self.tool_poses(t)
+    /// World positions of the tool over the whole episode, and how many of them are at or before
+    /// `t` (the path so far is that prefix): the poses are composed once for both.
+    pub fn tool_path(&self, t: f64) -> (Vec<nalgebra::Point3<f64>>, usize) {
+        let poses = Track(self.tool_poses(f64::INFINITY));
+        let so_far = poses.until(t).len();
+        let path = poses
+            .0
             .into_iter()
             .map(|(_, p)| nalgebra::Point3::from(p.translation()))
-            .collect()
+            .collect();
+        (path, so_far)
     }
 
     /// The predicted horizon at `t`, in the world.
@@ -445,7 +450,11 @@ mod tests {
         assert!((pose.translation() - nalgebra::Vector3::new(1.0, 0.5, 0.0)).norm() < 1e-12);
         let (pose, _) = p.world_from_tool(1.0).unwrap();
         assert!((pose.translation().x - 2.0).abs() < 1e-12);
-        assert_eq!(p.tool_path(f64::INFINITY).len(), 2);
+        let (path, so_far) = p.tool_path(f64::INFINITY);
+        assert_eq!(path.len(), 2);
+        assert_eq!(so_far, 2);
+        // Half way: the same whole path, one point of it so far.
+        assert_eq!(p.tool_path(0.5), (path, 1));
         assert!((p.world_from_camera("main", 1.0).unwrap().translation().x - 2.0).abs() < 1e-12);
         // A frame nothing reaches: no pose rather than a wrong one.
         p.add(Record::ToolPose {

@@ -378,17 +378,17 @@ impl SceneBuilder {
                 scene.lines.axes(&origin, axes, 0.08, &towards(&origin));
             }
             if layers.trajectory {
-                let whole = playback.tool_path(f64::INFINITY);
+                let (whole, so_far) = playback.tool_path(t);
                 if let Some(p) = whole.first() {
                     scene
                         .lines
                         .polyline(&whole, 0.003, &towards(p), linear(colours::PATH, 0.25), false);
                 }
-                let so_far = playback.tool_path(t);
+                let so_far = &whole[..so_far];
                 if let Some(p) = so_far.last() {
                     scene
                         .lines
-                        .polyline(&so_far, 0.006, &towards(p), linear(colours::PATH, 1.0), false);
+                        .polyline(so_far, 0.006, &towards(p), linear(colours::PATH, 1.0), false);
                 }
             }
         }

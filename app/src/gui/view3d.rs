@@ -128,22 +128,22 @@ impl Workstation {
                 egui::Color32::LIGHT_RED,
             );
         }
-        // Picking.
-        let mut candidates: Vec<(String, f64, Pose)> = playback
-            .tool_poses(f64::INFINITY)
-            .into_iter()
-            .map(|(t, p)| ("tool".to_owned(), t, p))
-            .collect();
-        if let Some(horizon) = playback.predicted_at(time) {
-            candidates.extend(
-                horizon
-                    .into_iter()
-                    .enumerate()
-                    .map(|(k, p)| (format!("predicted +{k}"), time, p)),
-            );
-        }
+        // Picking, while the pointer is over the view.
         let mut jump = None;
         if let Some(pointer) = response.hover_pos() {
+            let mut candidates: Vec<(String, f64, Pose)> = playback
+                .tool_poses(f64::INFINITY)
+                .into_iter()
+                .map(|(t, p)| ("tool".to_owned(), t, p))
+                .collect();
+            if let Some(horizon) = playback.predicted_at(time) {
+                candidates.extend(
+                    horizon
+                        .into_iter()
+                        .enumerate()
+                        .map(|(k, p)| (format!("predicted +{k}"), time, p)),
+                );
+            }
             let local = pointer - rect.min;
             let ray = orbit.ray(
                 local.x as f64,
