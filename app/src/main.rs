@@ -38,7 +38,7 @@ fn main() -> ExitCode {
     match cli::run(args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(failure) => {
-            eprintln!("error: {:#}", failure.error());
+            eprintln!("error: {}", failure.message());
             ExitCode::from(failure.exit_code())
         }
     }

@@ -46,6 +46,9 @@ fn every_subcommand_has_help() {
         &["sim", "collect"],
         &["sim", "human"],
         &["eval"],
+        &["pipeline"],
+        &["pipeline", "run"],
+        &["pipeline", "bench"],
         &["doctor"],
         &["info"],
         &["recover"],
@@ -460,4 +463,86 @@ fn demo_collects_evaluates_and_writes_recordings() {
         .filter(|e| e.as_ref().unwrap().path().extension().is_some_and(|x| x == "rrd"))
         .count();
     assert_eq!(rrds, 6);
+}
+
+/// The most ordinary rerun: `p2pt eval` twice with the same arguments in one folder. Each run gets
+/// its own run folder under `recordings/eval/`, and both succeed.
+#[test]
+fn eval_runs_twice_with_the_same_arguments() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = || {
+        let out = p2pt()
+            .current_dir(dir.path())
+            .args(["eval", "--task", "knife", "--trials", "1", "--seed", "5", "--json"])
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let out: Value = serde_json::from_slice(&out.stdout).unwrap();
+        let folder = dir.path().join(out["folder"].as_str().unwrap());
+        assert!(folder.join("eval.json").is_file(), "{}", folder.display());
+        assert_eq!(out["trials"].as_array().unwrap().len(), 1, "{out}");
+        folder
+    };
+    let (first, second) = (run(), run());
+    assert_ne!(first, second);
+    for folder in [&first, &second] {
+        assert!(folder.starts_with(dir.path().join("recordings/eval")), "{}", folder.display());
+        let saved = std::fs::read_dir(folder.join("episodes")).unwrap().count();
+        assert_eq!(saved, 2, "an episode and its .rrd in {}", folder.display());
+    }
+}
+
+/// A named output folder that holds an earlier run's files: refused before any work, naming the
+/// files and the flag that allows it, the earlier files untouched; `--overwrite` replaces them.
+#[test]
+fn existing_outputs_are_refused_before_the_work_or_replaced_on_request() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |name: &str| dir.path().join(name).to_str().unwrap().to_owned();
+    let eval = |extra: &[&str]| {
+        let mut args = vec!["eval", "--task", "knife", "--trials", "1", "-o"];
+        let out = d("eval");
+        args.push(&out);
+        args.extend_from_slice(extra);
+        p2pt().args(&args).output().unwrap()
+    };
+    assert!(eval(&[]).status.success());
+    let report = dir.path().join("eval/eval.json");
+    let before = std::fs::read(&report).unwrap();
+    let started = std::time::Instant::now();
+    let again = eval(&[]);
+    let stderr = String::from_utf8_lossy(&again.stderr);
+    assert_eq!(again.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("eval.json") && stderr.contains("--overwrite"), "{stderr}");
+    assert!(!stderr.contains("(os error"), "no raw I/O error after the work: {stderr}");
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    assert!(started.elapsed().as_secs() < 30, "refused only after {:?}", started.elapsed());
+    assert_eq!(std::fs::read(&report).unwrap(), before, "a refused run must not touch the report");
+    let replaced = eval(&["--overwrite"]);
+    assert!(replaced.status.success(), "{}", String::from_utf8_lossy(&replaced.stderr));
+
+    let collect = |extra: &[&str]| {
+        let out = d("robot");
+        let mut args = vec!["sim", "collect", "--task", "knife", "--episodes", "1", "--no-images", "-o", &out];
+        args.extend_from_slice(extra);
+        p2pt().args(&args).output().unwrap()
+    };
+    assert!(collect(&[]).status.success());
+    bad_input(
+        &["sim", "collect", "--task", "knife", "--episodes", "1", "--no-images", "-o", &d("robot")],
+        "knife_000000.mcap",
+    );
+    assert!(collect(&["--overwrite"]).status.success());
+
+    let human = |extra: &[&str]| {
+        let out = d("human");
+        let mut args = vec!["sim", "human", "--clips", "1", "--size", "32x24", "-o", &out];
+        args.extend_from_slice(extra);
+        p2pt().args(&args).output().unwrap()
+    };
+    assert!(human(&[]).status.success());
+    bad_input(
+        &["sim", "human", "--clips", "1", "--size", "32x24", "-o", &d("human")],
+        "--overwrite",
+    );
+    assert!(human(&["--overwrite"]).status.success());
 }

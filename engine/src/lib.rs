@@ -16,6 +16,8 @@
 //! - [`episode`]: episodes as MCAP files (Foxglove schemas): streaming writer, reader,
 //!   crash recovery, datasets.
 //! - [`demo`]: the scripted pick-and-move that `p2pt demo` runs.
+//! - [`perception`]: pixels to poses — segment, mesh, track and QC a demonstration clip.
+//! - [`outputs`]: run folders and overwrite checks, so every command can be run again.
 
 pub mod assets;
 pub mod collision;
@@ -24,6 +26,8 @@ pub mod device;
 pub mod episode;
 pub mod mesh;
 pub mod metrics;
+pub mod outputs;
+pub mod perception;
 pub mod pose;
 pub mod progress;
 pub mod render;

@@ -179,12 +179,8 @@ pub struct PipelineArgs {
 /// Runs the end-to-end demo.
 pub fn run_pipeline(args: PipelineArgs, quiet: bool) -> Result<(), Failure> {
     use p2pt_engine::sim::TaskKind;
-    let stamp = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs())
-        .unwrap_or(0);
-    // A fresh folder per run: recordings are never overwritten.
-    let out = args.out.join(format!("run_{stamp}"));
+    // A fresh folder per run: recordings are never overwritten, and a rerun never collides.
+    let out = p2pt_engine::outputs::new_run_folder(&args.out).map_err(super::output::output_failure)?;
     let mut robot_files = Vec::new();
     for task in TaskKind::ALL {
         let collect = super::sim::CollectArgs {
@@ -196,6 +192,7 @@ pub fn run_pipeline(args: PipelineArgs, quiet: bool) -> Result<(), Failure> {
             no_images: false,
             keep_failures: false,
             thresholds: None,
+            overwrite: false,
             json: true,
         };
         robot_files.extend(super::sim::collect_report(&collect, quiet || args.json)?.files);
@@ -205,33 +202,58 @@ pub fn run_pipeline(args: PipelineArgs, quiet: bool) -> Result<(), Failure> {
         out: out.join("human"),
         seed: args.seed,
         size: "320x240".into(),
+        overwrite: false,
         json: true,
     };
     let human_files = super::sim::human_report(&human, quiet || args.json)?.files;
+    // Pixels to poses on the human clips: what later stages train on (never the ground truth,
+    // which only scores the tracking here).
+    let tracking = super::pipeline::RunArgs {
+        inputs: vec![out.join("human")],
+        tool: None,
+        prompt: None,
+        mesh: None,
+        mesh_unit: p2pt_engine::mesh::LengthUnit::Metre,
+        mask_from: None,
+        camera: None,
+        out: Some(out.join("tracked")),
+        config: None,
+        json: true,
+    };
+    let (tracked, _) = super::pipeline::pipeline_report(&tracking, quiet || args.json)?;
+    let tracked_clips: Vec<_> = tracked.clips().collect();
+    let (categories, all) = p2pt_engine::perception::pipeline::category_table(&tracked_clips).map_err(other)?;
     let eval = super::sim::EvalArgs {
         policy: "expert".into(),
         task: "all".into(),
         trials: args.trials,
         seed: args.seed,
-        out: out.join("eval"),
+        out: Some(out.join("eval")),
+        overwrite: false,
         save: 1,
         thresholds: None,
         max_seconds: 40.0,
         json: true,
     };
-    let report = super::sim::eval_report(&eval, quiet || args.json)?;
+    let (report, _) = super::sim::eval_report(&eval, quiet || args.json)?;
     if args.json {
         #[derive(Serialize)]
         struct Out<'a> {
             folder: &'a std::path::Path,
             robot_demos: &'a [PathBuf],
             human_clips: &'a [PathBuf],
+            tracking: &'a p2pt_engine::perception::pipeline::PipelineReport,
+            tracking_categories: &'a [p2pt_engine::perception::pipeline::CategoryRow],
+            tracking_total: &'a p2pt_engine::perception::pipeline::CategoryRow,
             eval: &'a p2pt_engine::sim::eval::EvalReport,
         }
         return print_json(&Out {
             folder: &out,
             robot_demos: &robot_files,
             human_clips: &human_files,
+            tracking: &tracked,
+            tracking_categories: &categories,
+            tracking_total: &all,
             eval: &report,
         });
     }
@@ -246,7 +268,18 @@ pub fn run_pipeline(args: PipelineArgs, quiet: bool) -> Result<(), Failure> {
         human_files.len(),
         out.join("human").display()
     );
-    println!("  expert evaluation ({} trials per task):\n", args.trials);
+    println!(
+        "  pixels to poses on the human clips ({} tracked, {} failed) in {}: ADD-S AUC {} (0-10 cm, against the simulator's ground truth)",
+        tracked.processed.len() + tracked.skipped.len(),
+        tracked.failed.len(),
+        out.join("tracked").display(),
+        all.add_s_auc.map(|x| format!("{x:.3}")).unwrap_or_else(|| "-".into())
+    );
+    print!("{}", p2pt_engine::perception::pipeline::category_table_text(&categories, &all));
+    for failure in &tracked.failed {
+        println!("  tracking failed: {}", failure.error);
+    }
+    println!("\n  expert evaluation ({} trials per task):\n", args.trials);
     print!("{}", report.table());
     println!("\n  report {}", out.join("eval").join("eval.json").display());
     for t in &report.trials {

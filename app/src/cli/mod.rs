@@ -6,6 +6,7 @@ mod doctor;
 mod episode;
 mod log_rerun;
 mod output;
+mod pipeline;
 mod progress;
 mod render;
 mod robot;
@@ -57,6 +58,10 @@ pub enum Command {
     /// Simulator: collect expert robot demonstrations, generate synthetic human clips.
     #[command(subcommand)]
     Sim(sim::SimCommand),
+    /// Pixels to poses: track the tool through demonstration clips (masks, poses, quality, an
+    /// automatic accept / review / reject), and its accuracy on clips with ground truth.
+    #[command(subcommand)]
+    Pipeline(pipeline::PipelineCommand),
     /// Evaluate a policy in the simulator on the six tasks (like the paper's Table I).
     Eval(sim::EvalArgs),
     /// Render an episode or a Rerun recording to PNG (or video) without a window or GPU.
@@ -101,6 +106,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         Command::Verify(args) => episode::verify(args),
         Command::LogRerun(args) => log_rerun::run(args),
         Command::Sim(cmd) => sim::run(cmd, cli.quiet),
+        Command::Pipeline(cmd) => pipeline::run(cmd, cli.quiet),
         Command::Eval(args) => sim::run_eval(args, cli.quiet),
         Command::Render(args) => render::run(args, cli.quiet),
         Command::App(args) => crate::gui::run(args),

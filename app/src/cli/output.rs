@@ -19,6 +19,12 @@ impl Failure {
         }
     }
 
+    /// The message to print: the error and its causes, each cause once. Errors that put their
+    /// source into their own text (`"{path}: {source}"`) are not followed by it a second time.
+    pub fn message(&self) -> String {
+        error_message(self.error())
+    }
+
     /// The process exit code.
     pub fn exit_code(&self) -> u8 {
         match self {
@@ -26,6 +32,20 @@ impl Failure {
             Failure::Other(_) => 1,
         }
     }
+}
+
+/// An error and its causes as one line, leaving out each cause whose text the line already ends
+/// with (so `"x.mcap: File exists (os error 17)"` is not printed with its cause again).
+pub fn error_message(error: &anyhow::Error) -> String {
+    let mut line = error.to_string();
+    for cause in error.chain().skip(1) {
+        let text = cause.to_string();
+        if !line.ends_with(&text) {
+            line.push_str(": ");
+            line.push_str(&text);
+        }
+    }
+    line
 }
 
 /// Shorthand for a bad-input failure.
@@ -43,6 +63,17 @@ pub fn print_json(value: &impl Serialize) -> Result<(), Failure> {
     let text = serde_json::to_string_pretty(value).map_err(other)?;
     println!("{text}");
     Ok(())
+}
+
+/// The failure of an output check: files that would be overwritten are the user's argument
+/// (exit code 2) and the message says how to allow it; other I/O errors exit with 1.
+pub fn output_failure(error: p2pt_engine::outputs::OutputError) -> Failure {
+    match error {
+        e @ p2pt_engine::outputs::OutputError::WouldOverwrite { .. } => bad_input(anyhow::anyhow!(
+            "{e}; pass --overwrite to replace them, or write to another folder with -o"
+        )),
+        e => other(e),
+    }
 }
 
 /// Formats numbers with a fixed precision, space separated.

@@ -15,7 +15,9 @@ use p2pt_engine::sim::world::default_cameras;
 use p2pt_engine::sim::{SimAssets, SimConfig, SimError, TaskKind, Thresholds};
 use p2pt_engine::tool::ToolLibrary;
 
-use super::output::{Failure, bad_input, other, print_json};
+use p2pt_engine::outputs::{self, Overwrite};
+
+use super::output::{Failure, bad_input, other, output_failure, print_json};
 use super::progress::TerminalProgress;
 
 /// `p2pt sim …`.
@@ -54,6 +56,10 @@ pub struct CollectArgs {
     /// Success thresholds (default: assets/configs/tasks.toml).
     #[arg(long)]
     pub thresholds: Option<PathBuf>,
+    /// Replace episodes of these seeds that exist in the output folder already (without it the
+    /// command refuses before it starts and lists them).
+    #[arg(long)]
+    pub overwrite: bool,
     /// Print JSON.
     #[arg(long)]
     pub json: bool,
@@ -74,6 +80,10 @@ pub struct HumanArgs {
     /// Image resolution WIDTHxHEIGHT.
     #[arg(long, default_value = "320x240")]
     pub size: String,
+    /// Replace clips of this corpus that exist in the output folder already (without it the
+    /// command refuses before it starts and lists them).
+    #[arg(long)]
+    pub overwrite: bool,
     /// Print JSON.
     #[arg(long)]
     pub json: bool,
@@ -94,9 +104,14 @@ pub struct EvalArgs {
     /// Evaluation seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Output folder: the report (eval.json, eval.md) and the saved trials.
-    #[arg(short, long, default_value = "recordings/eval")]
-    pub out: PathBuf,
+    /// Output folder: the report (eval.json, eval.md) and the saved trials (default: a new
+    /// folder recordings/eval/run_<UTC date-time> per run).
+    #[arg(short, long)]
+    pub out: Option<PathBuf>,
+    /// Replace the report and saved trials that exist in the output folder already (without it
+    /// the command refuses before it starts and lists them).
+    #[arg(long)]
+    pub overwrite: bool,
     /// Trials per task saved as episodes (.mcap and .rrd).
     #[arg(long, default_value_t = 1)]
     pub save: usize,
@@ -203,6 +218,7 @@ pub fn collect_report(args: &CollectArgs, quiet: bool) -> Result<CollectReport, 
         },
         keep_failures: args.keep_failures,
     };
+    outputs::claim(&config.planned_files(&args.out), Overwrite::allowed(args.overwrite)).map_err(output_failure)?;
     let progress = TerminalProgress::new(quiet || args.json);
     collect(&assets()?, &config, &args.out, &progress).map_err(sim_error)
 }
@@ -235,8 +251,11 @@ pub fn human_report(args: &HumanArgs, quiet: bool) -> Result<human::CorpusReport
         ..HumanClipConfig::default()
     };
     let library = ToolLibrary::try_builtin().map_err(other)?;
+    let mix = human::CorpusMix::paper().map_err(other)?;
+    let planned = human::planned_files(&mix, args.clips, args.seed, &args.out);
+    outputs::claim(&planned, Overwrite::allowed(args.overwrite)).map_err(output_failure)?;
     let progress = TerminalProgress::new(quiet || args.json);
-    human::generate_corpus(&library, args.clips, args.seed, &config, &args.out, &progress).map_err(|e| match e {
+    human::generate_corpus_with(&library, &mix, args.clips, args.seed, &config, &args.out, &progress).map_err(|e| match e {
         human::HumanError::Config { .. } | human::HumanError::Exists { .. } => bad_input(e),
         e => other(e),
     })
@@ -244,12 +263,21 @@ pub fn human_report(args: &HumanArgs, quiet: bool) -> Result<human::CorpusReport
 
 /// Runs `eval`.
 pub fn run_eval(args: EvalArgs, quiet: bool) -> Result<(), Failure> {
-    let report = eval_report(&args, quiet)?;
+    let (report, out) = eval_report(&args, quiet)?;
     if args.json {
-        return print_json(&report);
+        #[derive(serde::Serialize)]
+        struct Out<'a> {
+            folder: &'a Path,
+            #[serde(flatten)]
+            report: &'a EvalReport,
+        }
+        return print_json(&Out {
+            folder: &out,
+            report: &report,
+        });
     }
     print!("{}", report.table());
-    println!("report: {}", args.out.join("eval.json").display());
+    println!("report: {}", out.join("eval.json").display());
     for t in report.trials.iter().filter(|t| t.episode.is_some()) {
         if let Some(path) = &t.episode {
             println!(
@@ -264,8 +292,13 @@ pub fn run_eval(args: EvalArgs, quiet: bool) -> Result<(), Failure> {
     Ok(())
 }
 
-/// Runs an evaluation as `eval` does and writes its report and saved trials.
-pub fn eval_report(args: &EvalArgs, quiet: bool) -> Result<EvalReport, Failure> {
+/// The folder `eval` writes into when `-o` is not given: a new run folder per run.
+pub const DEFAULT_EVAL_FOLDER: &str = "recordings/eval";
+
+/// Runs an evaluation as `eval` does and writes its report and saved trials; returns the report
+/// and the folder it is in. Everything that could stop the run at its end (an existing file
+/// without `--overwrite`, a folder that cannot be made) is checked before it starts.
+pub fn eval_report(args: &EvalArgs, quiet: bool) -> Result<(EvalReport, PathBuf), Failure> {
     let spec: PolicySpec = args.policy.parse().map_err(sim_error)?;
     let tasks = parse_tasks(&args.task).map_err(sim_error)?;
     if args.trials == 0 {
@@ -284,6 +317,14 @@ pub fn eval_report(args: &EvalArgs, quiet: bool) -> Result<EvalReport, Failure> 
     };
     // The policy's own files (a folder of demonstrations) are the user's input.
     let factory = spec.factory(&assets, sim.control_hz).map_err(bad_input)?;
+    let out = match &args.out {
+        Some(dir) => {
+            std::fs::create_dir_all(dir)
+                .map_err(|source| output_failure(outputs::OutputError::Io { path: dir.clone(), source }))?;
+            dir.clone()
+        }
+        None => outputs::new_run_folder(Path::new(DEFAULT_EVAL_FOLDER)).map_err(output_failure)?,
+    };
     let config = EvalConfig {
         tasks,
         trials: args.trials,
@@ -295,16 +336,21 @@ pub fn eval_report(args: &EvalArgs, quiet: bool) -> Result<EvalReport, Failure> 
             ..RolloutOptions::default()
         },
         save_trials: args.save,
-        save_dir: Some(args.out.join("episodes")),
+        save_dir: Some(out.join("episodes")),
     };
+    let episodes = config.planned_files();
+    let mut planned = vec![out.join("eval.json"), out.join("eval.md")];
+    planned.extend(episodes.iter().map(|p| p.with_extension("rrd")));
+    planned.extend(episodes);
+    outputs::claim(&planned, Overwrite::allowed(args.overwrite)).map_err(output_failure)?;
     let progress = TerminalProgress::new(quiet || args.json);
     let report = evaluate(&assets, &factory, &config, &progress).map_err(sim_error)?;
-    report.write_json(&args.out.join("eval.json")).map_err(other)?;
-    std::fs::write(args.out.join("eval.md"), report.table()).map_err(other)?;
+    report.write_json(&out.join("eval.json")).map_err(other)?;
+    outputs::write_atomic(&out.join("eval.md"), report.table().as_bytes()).map_err(other)?;
     for t in &report.trials {
         if let Some(path) = &t.episode {
             crate::rerun_log::log_path(path, Some(&path.with_extension("rrd")), None).map_err(other)?;
         }
     }
-    Ok(report)
+    Ok((report, out))
 }

@@ -10,6 +10,8 @@ use std::time::{Duration, Instant};
 
 use p2pt_engine::episode::dataset::Dataset;
 use p2pt_engine::episode::{EpisodeMeta, Record, Source};
+use p2pt_engine::perception::mesh::MeshSource;
+use p2pt_engine::perception::pipeline::{self, PipelineConfig, PipelineReport, RunOptions};
 use p2pt_engine::progress::Progress;
 use p2pt_engine::sim::collect::{CollectConfig, CollectReport, collect, step_records};
 use p2pt_engine::sim::eval::{EvalConfig, EvalReport, RolloutOptions, evaluate, rollout_observed};
@@ -112,6 +114,8 @@ pub enum Outcome {
     Live(Box<LiveRollout>),
     /// A Rerun recording, read for the 3D view.
     Recording(Box<OpenedRecording>),
+    /// Clips tracked by the pixels-to-poses pipeline into the folder.
+    Tracked(Box<PipelineReport>, PathBuf),
     /// It failed (the message names the file or value).
     Failed(String),
 }
@@ -312,6 +316,30 @@ pub fn collect_demos(config: CollectConfig, dir: PathBuf) -> impl FnOnce(&JobPro
         };
         match collect(&assets, &config, &dir, progress) {
             Ok(report) => Outcome::Collected(report, dir),
+            Err(e) => Outcome::Failed(e.to_string()),
+        }
+    }
+}
+
+/// Tracks every clip of `input` into `out` (`p2pt pipeline run`'s engine call), with the
+/// shipped settings and each clip's own tool template.
+pub fn track_clips(input: PathBuf, out: PathBuf) -> impl FnOnce(&JobProgress) -> Outcome + Send + 'static {
+    move |progress| {
+        let config = match PipelineConfig::shipped() {
+            Ok(c) => c,
+            Err(e) => return Outcome::Failed(e.to_string()),
+        };
+        let library = match p2pt_engine::tool::ToolLibrary::try_builtin() {
+            Ok(l) => l,
+            Err(e) => return Outcome::Failed(e.to_string()),
+        };
+        let options = RunOptions {
+            mesh: MeshSource::Template(None),
+            camera: None,
+            mask_from: None,
+        };
+        match pipeline::run(&[input], &options, &config, &library, &out, progress) {
+            Ok(report) => Outcome::Tracked(Box::new(report), out),
             Err(e) => Outcome::Failed(e.to_string()),
         }
     }

@@ -8,6 +8,8 @@
 
 mod browser;
 mod camera;
+#[cfg(test)]
+mod glyphs;
 mod jobs;
 mod panels;
 mod runner;
@@ -293,6 +295,19 @@ impl Workstation {
         } else {
             false
         };
+        Self::with_settings(&cc.egui_ctx, settings, has_wgpu, args, figures)
+    }
+
+    /// The app on `ctx` with `settings`, without eframe's storage or render state (`has_wgpu`
+    /// false: the 3D view says it has no renderer). Tests drive it frame by frame with
+    /// [`Workstation::frame_ui`].
+    fn with_settings(
+        ctx: &egui::Context,
+        settings: Settings,
+        has_wgpu: bool,
+        args: AppArgs,
+        figures: Arc<std::sync::Mutex<Option<String>>>,
+    ) -> Self {
         let mut app = Self {
             settings,
             episode: None,
@@ -321,11 +336,11 @@ impl Workstation {
             figures,
         };
         for path in &args.open {
-            app.open(&cc.egui_ctx, path);
+            app.open(ctx, path);
         }
         if let Some(n) = args.collect {
             app.settings.collect_episodes = n.max(1);
-            app.start_collect(&cc.egui_ctx, p2pt_engine::sim::TaskKind::Hammer);
+            app.start_collect(ctx, p2pt_engine::sim::TaskKind::Hammer);
         }
         app
     }
@@ -386,7 +401,7 @@ impl Workstation {
     }
 
     /// Takes finished jobs' outcomes.
-    fn poll_jobs(&mut self) {
+    fn poll_jobs(&mut self, ctx: &egui::Context) {
         let mut finished = Vec::new();
         for (i, job) in self.jobs.iter().enumerate() {
             if let Some(outcome) = job.poll() {
@@ -444,7 +459,7 @@ impl Workstation {
                 Outcome::Collected(report, dir) => {
                     self.say(
                         format!(
-                            "{}: {} of {} demos succeeded in {:.0} s → {}",
+                            "{}: {} of {} demos succeeded in {:.0} s, into {}",
                             report.task,
                             report.succeeded,
                             report.attempted,
@@ -469,6 +484,28 @@ impl Workstation {
                     if open {
                         self.open_in_rerun(&path);
                     }
+                }
+                Outcome::Tracked(report, out) => {
+                    self.say(
+                        format!(
+                            "tracked {} clips ({} from an earlier run, {} failed) in {:.0} s, into {}",
+                            report.processed.len() + report.skipped.len(),
+                            report.skipped.len(),
+                            report.failed.len(),
+                            report.wall_s,
+                            out.display()
+                        ),
+                        report.failed.is_empty(),
+                    );
+                    for failure in &report.failed {
+                        self.say(failure.error.clone(), true);
+                    }
+                    let clips: Vec<_> = report.clips().collect();
+                    if let Ok((rows, total)) = p2pt_engine::perception::pipeline::category_table(&clips) {
+                        self.last_report = Some(p2pt_engine::perception::pipeline::category_table_text(&rows, &total));
+                    }
+                    // The tracked clips, with their automatic decisions, to review.
+                    self.open(ctx, &out);
                 }
                 Outcome::Live(live) => {
                     self.live = Some(*live);
@@ -609,10 +646,23 @@ impl Workstation {
 
 impl eframe::App for Workstation {
     fn ui(&mut self, ui: &mut egui::Ui, _frame: &mut eframe::Frame) {
+        self.frame_ui(ui);
+    }
+
+    fn save(&mut self, storage: &mut dyn eframe::Storage) {
+        if self.args_frames.is_none() {
+            eframe::set_value(storage, eframe::APP_KEY, &self.settings);
+        }
+    }
+}
+
+impl Workstation {
+    /// One frame of the whole window.
+    fn frame_ui(&mut self, ui: &mut egui::Ui) {
         let started = Instant::now();
         self.stats.begin();
         let ctx = ui.ctx().clone();
-        self.poll_jobs();
+        self.poll_jobs(&ctx);
         self.tick(&ctx);
         self.handle_input(&ctx);
         self.menu_bar_ui(ui);
@@ -627,12 +677,6 @@ impl eframe::App for Workstation {
         self.frame_limits(&ctx);
         if !self.jobs.is_empty() || self.live.is_some() {
             ctx.request_repaint_after(std::time::Duration::from_millis(100));
-        }
-    }
-
-    fn save(&mut self, storage: &mut dyn eframe::Storage) {
-        if self.args_frames.is_none() {
-            eframe::set_value(storage, eframe::APP_KEY, &self.settings);
         }
     }
 }

@@ -156,7 +156,7 @@ impl Workstation {
                 });
                 ui.menu_button("Help", |ui| {
                     ui.label(
-                        "Space play/pause · ←/→ frame step · Home/End · [ ] speed · L loop\n\
+                        "Space play/pause · Left/Right frame step · Home/End · [ ] speed · L loop\n\
                          A accept · R reject · N needs review · U next unreviewed · F12 frame times\n\
                          3D: left drag orbit · right/middle drag pan · wheel zoom · double click reset\n\
                          Drop an .mcap or a folder on the window to open it.",
@@ -195,10 +195,10 @@ impl Workstation {
                 if ui.button("|<").on_hover_text("Home").clicked() {
                     self.time = 0.0;
                 }
-                if ui.button("<").on_hover_text("previous frame (←)").clicked() {
+                if ui.button("<").on_hover_text("previous frame (Left arrow)").clicked() {
                     self.time = (self.time - 1.0 / fps).max(0.0);
                 }
-                if ui.button(">").on_hover_text("next frame (→)").clicked() {
+                if ui.button(">").on_hover_text("next frame (Right arrow)").clicked() {
                     self.time = (self.time + 1.0 / fps).min(duration);
                 }
                 ui.spacing_mut().slider_width = (ui.available_width() - 330.0).max(100.0);
@@ -500,6 +500,6 @@ impl Workstation {
 
 /// How to get Rerun's viewer when it is missing.
 const RERUN_MISSING: &str = "Rerun's viewer is not installed: `pip install rerun-sdk==0.36.3` (or `cargo install \
-     rerun-cli --version 0.36.3`), then try again; File ▸ Save as .rrd works without it";
+     rerun-cli --version 0.36.3`), then try again; File > Save as .rrd works without it";
 
 use crate::cli::find_on_path;

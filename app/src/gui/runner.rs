@@ -106,6 +106,26 @@ impl Workstation {
                 }
             }
         });
+        ui.separator();
+        ui.heading("Pixels to poses");
+        match self.dataset.as_ref().map(|d| d.dataset.root.clone()) {
+            Some(root) => {
+                let name = root.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+                let out = root.with_file_name(format!("{name}_tracked"));
+                ui.label(format!("track the clips of {name} into {}", out.display()));
+                if ui
+                    .button("Track clips")
+                    .on_hover_text("segment, track and check every clip; a rerun skips the finished ones")
+                    .clicked()
+                {
+                    let job = Job::spawn(ui.ctx(), format!("track {name}"), jobs::track_clips(root, out));
+                    self.jobs.push(job);
+                }
+            }
+            None => {
+                ui.label("open a folder of clips to track them");
+            }
+        }
         if let Some(report) = &self.last_report {
             ui.label(egui::RichText::new(report).monospace().size(10.0));
         }
@@ -129,6 +149,17 @@ impl Workstation {
                     keep_failures: false,
                 };
                 let dir = PathBuf::from(&self.settings.collect_dir).join(task.name());
+                // Checked before the job starts: a collection never fails at its end on files
+                // that were there before it began, and never replaces what an operator recorded.
+                let existing = p2pt_engine::outputs::existing(&config.planned_files(&dir));
+                if !existing.is_empty() {
+                    let error = p2pt_engine::outputs::OutputError::WouldOverwrite { existing };
+                    self.say(
+                        format!("{error}: nothing was started; pick another seed or folder"),
+                        true,
+                    );
+                    return;
+                }
                 let name = format!("collect {} × {}", self.settings.collect_episodes, task.name());
                 self.jobs.push(Job::spawn(ctx, name, jobs::collect_demos(config, dir)));
             }

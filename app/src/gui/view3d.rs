@@ -110,7 +110,7 @@ impl Workstation {
             ui.painter().text(
                 rect.center(),
                 egui::Align2::CENTER_CENTER,
-                "Open an episode or a folder (File ▸ Open, drop a file here, or `p2pt app --open PATH`)",
+                "Open an episode or a folder (File > Open, drop a file here, or `p2pt app --open PATH`)",
                 egui::FontId::proportional(15.0),
                 egui::Color32::from_gray(180),
             );

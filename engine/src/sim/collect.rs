@@ -177,6 +177,18 @@ pub struct CollectConfig {
     pub keep_failures: bool,
 }
 
+impl CollectConfig {
+    /// The episode file of `seed` in `dir`: `<task>_<seed:06>.mcap`.
+    pub fn episode_path(&self, dir: &Path, seed: u64) -> PathBuf {
+        dir.join(format!("{}_{seed:06}.mcap", self.task))
+    }
+
+    /// Every file a run into `dir` may write (one per seed), for [`crate::outputs::claim`].
+    pub fn planned_files(&self, dir: &Path) -> Vec<PathBuf> {
+        (0..self.episodes).map(|k| self.episode_path(dir, self.seed + k as u64)).collect()
+    }
+}
+
 /// What a collection run did.
 #[derive(Debug, Clone, Serialize)]
 pub struct CollectReport {
@@ -273,7 +285,7 @@ pub fn collect(
             let run = || -> Result<(Option<PathBuf>, TrialResult), SimError> {
                 let instance = TaskInstance::generate(config.task, seed, tool, &config.thresholds)?;
                 let mut world = World::new(assets.clone(), config.sim.clone(), instance, super::expert::HOME)?;
-                let path = dir.join(format!("{}_{seed:06}.mcap", config.task));
+                let path = config.episode_path(dir, seed);
                 let mut recorder = EpisodeRecorder::create(&path, &world, Source::Robot, config.record.clone())?;
                 let mut policy = ExpertPolicy::new(assets.clone(), config.sim.control_hz);
                 let options = RolloutOptions {

@@ -220,6 +220,29 @@ pub struct EvalConfig {
     pub save_dir: Option<PathBuf>,
 }
 
+impl EvalConfig {
+    /// The episode seed of trial `k` of a task: `seed · 1000 + k`.
+    pub fn trial_seed(&self, k: usize) -> u64 {
+        self.seed * 1000 + k as u64
+    }
+
+    /// Where trial `k` of `task` is saved, when it is: `<save_dir>/eval_<task>_<seed:06>.mcap`.
+    pub fn saved_episode(&self, task: TaskKind, k: usize) -> Option<PathBuf> {
+        match &self.save_dir {
+            Some(dir) if k < self.save_trials => Some(dir.join(format!("eval_{task}_{:06}.mcap", self.trial_seed(k)))),
+            _ => None,
+        }
+    }
+
+    /// Every episode the evaluation saves, for [`crate::outputs::claim`].
+    pub fn planned_files(&self) -> Vec<PathBuf> {
+        self.tasks
+            .iter()
+            .flat_map(|&task| (0..self.trials).filter_map(move |k| self.saved_episode(task, k)))
+            .collect()
+    }
+}
+
 /// Per-task figures.
 #[derive(Debug, Clone, Serialize)]
 pub struct TaskSummary {
@@ -345,15 +368,12 @@ fn run_trial(
     task: TaskKind,
     k: usize,
 ) -> Result<TrialResult, SimError> {
-    let seed = config.seed * 1000 + k as u64;
+    let seed = config.trial_seed(k);
     let tool = assets.tool(task.tool())?;
     let instance = TaskInstance::generate(task, seed, tool, &config.thresholds)?;
     let mut world = World::new(assets.clone(), config.sim.clone(), instance, super::expert::HOME)?;
     let mut policy = factory.make();
-    let save = match &config.save_dir {
-        Some(dir) if k < config.save_trials => Some(dir.join(format!("eval_{}_{seed:06}.mcap", task))),
-        _ => None,
-    };
+    let save = config.saved_episode(task, k);
     let mut recorder = match &save {
         Some(path) => Some(EpisodeRecorder::create(
             path,
@@ -487,15 +507,12 @@ impl EvalReport {
         )
     }
 
-    /// Writes the report as pretty JSON.
+    /// Writes the report as pretty JSON (atomically: the old report or the new one, never half).
     pub fn write_json(&self, path: &Path) -> Result<(), SimError> {
         let text = serde_json::to_string_pretty(self).map_err(|e| SimError::Policy {
             policy: self.policy.clone(),
             message: e.to_string(),
         })?;
-        std::fs::write(path, text).map_err(|source| SimError::Io {
-            path: path.to_owned(),
-            source,
-        })
+        crate::outputs::write_atomic(path, text.as_bytes()).map_err(SimError::Output)
     }
 }

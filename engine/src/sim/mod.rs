@@ -92,6 +92,9 @@ pub enum SimError {
         /// The underlying error.
         source: std::io::Error,
     },
+    /// An output file or folder (run folders, overwrite checks, reports).
+    #[error(transparent)]
+    Output(#[from] crate::outputs::OutputError),
     /// Robot model error.
     #[error(transparent)]
     Robot(#[from] crate::robot::RobotError),

@@ -79,6 +79,13 @@ pub struct ClipId {
     pub seed: u64,
 }
 
+impl ClipId {
+    /// The file [`write_clip`] writes: `human_<category>_<seed:08>.mcap`.
+    pub fn file_name(&self) -> String {
+        format!("human_{}_{:08}.mcap", self.category, self.seed)
+    }
+}
+
 impl fmt::Display for ClipId {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(f, "{} clip with seed {}", self.category, self.seed)
@@ -426,6 +433,15 @@ pub fn corpus_plan(mix: &CorpusMix, clips: usize, corpus_seed: u64) -> Vec<(Tool
         .collect()
 }
 
+/// Every file a corpus of [`corpus_plan`] written into `dir` consists of, for
+/// [`crate::outputs::claim`].
+pub fn planned_files(mix: &CorpusMix, clips: usize, corpus_seed: u64, dir: &Path) -> Vec<PathBuf> {
+    corpus_plan(mix, clips, corpus_seed)
+        .into_iter()
+        .map(|(category, seed)| dir.join(ClipId { category, seed }.file_name()))
+        .collect()
+}
+
 /// The language instruction of a category's clips.
 pub fn instruction(category: ToolCategory) -> &'static str {
     match category {
@@ -551,7 +567,7 @@ impl HumanClip {
 
     /// The file [`write_clip`] writes: `human_<category>_<seed:08>.mcap`.
     pub fn file_name(&self) -> String {
-        format!("human_{}_{:08}.mcap", self.id.category, self.id.seed)
+        self.id.file_name()
     }
 
     /// Shows or hides the hand and forearm (to measure how much of the tool it hides).

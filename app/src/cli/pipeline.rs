@@ -1,0 +1,344 @@
+//! `p2pt pipeline run|bench`: pixels to poses over episodes (segment, mesh, track, QC), and its
+//! accuracy on clips with ground truth.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::anyhow;
+use clap::{Args, Subcommand};
+use serde::Serialize;
+
+use p2pt_engine::mesh::LengthUnit;
+use p2pt_engine::outputs;
+use p2pt_engine::perception::mesh::MeshSource;
+use p2pt_engine::perception::pipeline::{self, CategoryRow, PipelineConfig, PipelineReport, RunOptions};
+use p2pt_engine::perception::PerceptionError;
+use p2pt_engine::tool::{ToolCategory, ToolLibrary};
+
+use super::output::{Failure, bad_input, other, output_failure, print_json};
+use super::progress::TerminalProgress;
+
+/// `p2pt pipeline …`.
+#[derive(Debug, Subcommand)]
+pub enum PipelineCommand {
+    /// Track the tool through every frame of episodes: masks, /tool/pose, /quality, BOP
+    /// scene_gt JSON, and an automatic accept / review / reject in verification.json.
+    Run(RunArgs),
+    /// Accuracy on clips with ground truth (ADD-S / ADD AUC 0–10 cm, errors, discard rate per
+    /// category) and the speed of each stage.
+    Bench(BenchArgs),
+}
+
+/// Arguments of `pipeline run`.
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// Episodes (.mcap) or folders of episodes.
+    #[arg(required = true)]
+    pub inputs: Vec<PathBuf>,
+    /// Tool category of the mesh template (default: each clip's own category).
+    #[arg(long)]
+    pub tool: Option<ToolCategory>,
+    /// The tool in words ("the hammer"): mapped to a tool category like --tool.
+    #[arg(long, conflicts_with = "tool")]
+    pub prompt: Option<String>,
+    /// A mesh file (OBJ, STL, PLY, GLB/glTF) to track instead of the category template.
+    #[arg(long)]
+    pub mesh: Option<PathBuf>,
+    /// Unit of the --mesh file's coordinates: m, cm, mm or in (BOP models are mm).
+    #[arg(long, default_value = "m", value_parser = parse_unit)]
+    pub mesh_unit: LengthUnit,
+    /// Masks made elsewhere instead of the built-in segmenter: <dir>/<frame:06>.png, nonzero = tool.
+    #[arg(long)]
+    pub mask_from: Option<PathBuf>,
+    /// Camera to track in (default: the first with images).
+    #[arg(long)]
+    pub camera: Option<String>,
+    /// Output folder (default: a new folder recordings/pipeline/run_<UTC date-time>); a rerun
+    /// into the same folder skips the clips it finished.
+    #[arg(short, long)]
+    pub out: Option<PathBuf>,
+    /// Settings (default: assets/configs/pipeline.toml).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Arguments of `pipeline bench`.
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    /// A folder of clips with ground truth (e.g. from `p2pt sim human`).
+    #[arg(long)]
+    pub clips: PathBuf,
+    /// Where the tracked clips go (default: a new folder recordings/pipeline/bench_<UTC date-time>).
+    #[arg(short, long)]
+    pub out: Option<PathBuf>,
+    /// Settings (default: assets/configs/pipeline.toml).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn parse_unit(text: &str) -> Result<LengthUnit, String> {
+    LengthUnit::ALL
+        .into_iter()
+        .find(|u| u.symbol() == text)
+        .ok_or_else(|| format!("'{text}' is not a unit: m, cm, mm or in"))
+}
+
+/// The folder default outputs go into.
+pub const DEFAULT_FOLDER: &str = "recordings/pipeline";
+
+/// Runs a `pipeline` subcommand.
+pub fn run(command: PipelineCommand, quiet: bool) -> Result<(), Failure> {
+    match command {
+        PipelineCommand::Run(args) => run_pipeline(args, quiet),
+        PipelineCommand::Bench(args) => run_bench(args, quiet),
+    }
+}
+
+fn perception_error(e: PerceptionError) -> Failure {
+    if e.is_bad_input() { bad_input(e) } else { other(e) }
+}
+
+/// The category a prompt names ("the claw hammer" → hammer).
+pub fn category_of_prompt(prompt: &str) -> Result<ToolCategory, Failure> {
+    let lower = prompt.to_lowercase();
+    let words: Vec<&str> = lower.split(|c: char| !c.is_alphanumeric()).filter(|w| !w.is_empty()).collect();
+    for word in &words {
+        let singular = word.strip_suffix('s').unwrap_or(word);
+        for candidate in [*word, singular] {
+            if let Ok(category) = candidate.parse::<ToolCategory>() {
+                return Ok(category);
+            }
+        }
+    }
+    let names: Vec<&str> = ToolCategory::ALL.iter().map(|c| c.name()).collect();
+    Err(bad_input(anyhow!(
+        "--prompt '{prompt}' names no tool category; the categories are {}",
+        names.join(", ")
+    )))
+}
+
+fn load_config(path: Option<&Path>) -> Result<PipelineConfig, Failure> {
+    match path {
+        Some(p) => PipelineConfig::from_file(p).map_err(bad_input),
+        None => PipelineConfig::shipped().map_err(other),
+    }
+}
+
+fn out_folder(out: Option<&PathBuf>, prefix: &str) -> Result<PathBuf, Failure> {
+    match out {
+        Some(dir) => Ok(dir.clone()),
+        None => {
+            let parent = Path::new(DEFAULT_FOLDER);
+            let run = outputs::new_run_folder(parent).map_err(output_failure)?;
+            if prefix == "run" {
+                return Ok(run);
+            }
+            // `bench_<time>` beside the `run_<time>` folders.
+            let name = run.file_name().map(|n| n.to_string_lossy().replacen("run_", &format!("{prefix}_"), 1));
+            match name {
+                Some(name) if !parent.join(&name).exists() => {
+                    std::fs::rename(&run, parent.join(&name))
+                        .map_err(|source| output_failure(outputs::OutputError::Io { path: run.clone(), source }))?;
+                    Ok(parent.join(name))
+                }
+                _ => Ok(run),
+            }
+        }
+    }
+}
+
+/// Runs the pipeline as `pipeline run` does and returns its report and output folder.
+pub fn pipeline_report(args: &RunArgs, quiet: bool) -> Result<(PipelineReport, PathBuf), Failure> {
+    let config = load_config(args.config.as_deref())?;
+    let category = match (&args.tool, &args.prompt) {
+        (Some(c), _) => Some(*c),
+        (None, Some(p)) => Some(category_of_prompt(p)?),
+        (None, None) => None,
+    };
+    let mesh = match &args.mesh {
+        Some(path) => MeshSource::File {
+            path: path.clone(),
+            unit: args.mesh_unit,
+            symmetry: Default::default(),
+        },
+        None => MeshSource::Template(category),
+    };
+    let options = RunOptions {
+        mesh,
+        camera: args.camera.clone(),
+        mask_from: args.mask_from.clone(),
+    };
+    // Everything the user named is checked before any work: inputs, mesh, masks.
+    let files = pipeline::expand_inputs(&args.inputs).map_err(perception_error)?;
+    let library = ToolLibrary::try_builtin().map_err(other)?;
+    if let MeshSource::File { .. } = &options.mesh {
+        options.mesh.load(&library, ToolCategory::Hammer).map_err(perception_error)?;
+    }
+    if let Some(dir) = &options.mask_from
+        && !dir.is_dir()
+    {
+        return Err(bad_input(anyhow!("--mask-from {}: not a folder", dir.display())));
+    }
+    let out = out_folder(args.out.as_ref(), "run")?;
+    let progress = TerminalProgress::new(quiet || args.json);
+    let report = pipeline::run(&files, &options, &config, &library, &out, &progress).map_err(perception_error)?;
+    Ok((report, out))
+}
+
+fn run_pipeline(args: RunArgs, quiet: bool) -> Result<(), Failure> {
+    let (report, out) = pipeline_report(&args, quiet)?;
+    let clips: Vec<_> = report.clips().collect();
+    let (rows, total) = pipeline::category_table(&clips).map_err(other)?;
+    if args.json {
+        #[derive(Serialize)]
+        struct Out<'a> {
+            folder: &'a Path,
+            #[serde(flatten)]
+            report: &'a PipelineReport,
+            categories: &'a [CategoryRow],
+            total: &'a CategoryRow,
+        }
+        print_json(&Out {
+            folder: &out,
+            report: &report,
+            categories: &rows,
+            total: &total,
+        })?;
+    } else {
+        print!("{}", pipeline::clip_table(&report));
+        print!("{}", pipeline::category_table_text(&rows, &total));
+        println!("outputs in {}", out.display());
+    }
+    failures(&report)
+}
+
+/// Fails (after the summary is printed) when a clip failed: exit code 2 when an input was at
+/// fault, listing each failed clip with its error.
+fn failures(report: &PipelineReport) -> Result<(), Failure> {
+    if report.failed.is_empty() {
+        return Ok(());
+    }
+    let lines: Vec<String> = report.failed.iter().map(|f| f.error.clone()).collect();
+    let message = anyhow!(
+        "{} of {} clips failed (the others finished): {}",
+        report.failed.len(),
+        report.failed.len() + report.processed.len() + report.skipped.len(),
+        lines.join("; ")
+    );
+    if report.failed.iter().any(|f| f.bad_input) {
+        Err(bad_input(message))
+    } else {
+        Err(other(message))
+    }
+}
+
+/// What `pipeline bench` reports.
+#[derive(Debug, Serialize)]
+pub struct BenchReport {
+    /// Clips scored.
+    pub clips: usize,
+    /// Frames scored.
+    pub frames: usize,
+    /// ADD-S AUC 0–10 cm over all frames.
+    pub add_s_auc: Option<f64>,
+    /// ADD AUC 0–10 cm over all frames.
+    pub add_auc: Option<f64>,
+    /// Automatic discard rate over all clips.
+    pub discard_rate: f64,
+    /// Per category.
+    pub categories: Vec<CategoryRow>,
+    /// Frames per second of each stage, per core (each clip runs on one core).
+    pub fps: StageFps,
+    /// Input mode: depth present.
+    pub mode: &'static str,
+    /// Wall time of the whole run (s) and the threads it used.
+    pub wall_s: f64,
+    /// Worker threads.
+    pub threads: usize,
+    /// Where the tracked clips are.
+    pub folder: PathBuf,
+    /// Clips that failed.
+    pub failed: Vec<String>,
+}
+
+/// Frames per second of each stage.
+#[derive(Debug, Serialize)]
+pub struct StageFps {
+    /// Reading and decoding.
+    pub read: f64,
+    /// The built-in segmenter.
+    pub segment: f64,
+    /// Registration and tracking.
+    pub track: f64,
+    /// Writing the outputs.
+    pub write: f64,
+}
+
+fn run_bench(args: BenchArgs, quiet: bool) -> Result<(), Failure> {
+    let out = out_folder(args.out.as_ref(), "bench")?;
+    let run = RunArgs {
+        inputs: vec![args.clips.clone()],
+        tool: None,
+        prompt: None,
+        mesh: None,
+        mesh_unit: LengthUnit::Metre,
+        mask_from: None,
+        camera: None,
+        out: Some(out.clone()),
+        config: args.config.clone(),
+        json: args.json,
+    };
+    let (report, out) = pipeline_report(&run, quiet)?;
+    let clips: Vec<_> = report.clips().filter(|c| c.errors.is_some()).collect();
+    if clips.is_empty() {
+        return Err(bad_input(anyhow!(
+            "{}: no clip with ground truth (/tool/pose_ground_truth) to score",
+            args.clips.display()
+        )));
+    }
+    let (rows, total) = pipeline::category_table(&clips).map_err(other)?;
+    let sum = |f: fn(&pipeline::StageTimes) -> f64| clips.iter().map(|c| f(&c.times)).sum::<f64>();
+    let frames: usize = clips.iter().map(|c| c.times.frames).sum();
+    let rate = |s: f64| if s > 0.0 { frames as f64 / s } else { 0.0 };
+    let bench = BenchReport {
+        clips: clips.len(),
+        frames,
+        add_s_auc: total.add_s_auc,
+        add_auc: total.add_auc,
+        discard_rate: total.discard_rate,
+        categories: rows.clone(),
+        fps: StageFps {
+            read: rate(sum(|t| t.read_s)),
+            segment: rate(sum(|t| t.segment_s)),
+            track: rate(sum(|t| t.track_s)),
+            write: rate(sum(|t| t.write_s)),
+        },
+        mode: "rgb-d",
+        wall_s: report.wall_s,
+        threads: rayon::current_num_threads(),
+        folder: out,
+        failed: report.failed.iter().map(|f| f.error.clone()).collect(),
+    };
+    if args.json {
+        return print_json(&bench);
+    }
+    print!("{}", pipeline::category_table_text(&rows, &total));
+    println!(
+        "\n{} clips, {} frames (RGB-D): ADD-S AUC {}, ADD AUC {}",
+        bench.clips,
+        bench.frames,
+        bench.add_s_auc.map(|x| format!("{x:.3}")).unwrap_or_else(|| "-".into()),
+        bench.add_auc.map(|x| format!("{x:.3}")).unwrap_or_else(|| "-".into()),
+    );
+    println!(
+        "per core: read {:.0} fps, segment {:.0} fps, track {:.0} fps, write {:.0} fps; wall {:.1} s on {} threads",
+        bench.fps.read, bench.fps.segment, bench.fps.track, bench.fps.write, bench.wall_s, bench.threads
+    );
+    println!("tracked clips in {}", bench.folder.display());
+    failures(&report)
+}

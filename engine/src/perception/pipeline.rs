@@ -1,0 +1,753 @@
+//! The pipeline over episodes: segment, mesh, track and QC each clip, write the tracked episode,
+//! a BOP `scene_gt`-style JSON and a summary per clip, and decide accept / review / reject.
+//!
+//! Per input clip `<stem>.mcap`, the output folder gets:
+//! - `<stem>.mcap`: every record of the input (the source media, and the ground truth when the
+//!   simulator wrote one) plus, per frame, `/camera/<name>/mask` (the tool's visible silhouette
+//!   at the tracked pose), `/tool/pose` and `/quality` ([`FrameQuality`]);
+//! - `<stem>.scene_gt.json`: BOP's layout, `{"<frame>": [{"obj_id", "cam_R_m2c" (row-major),
+//!   "cam_t_m2c" (mm)}]}`, so the BOP toolkit can score it;
+//! - `<stem>.tool.obj`: the mesh that was tracked, in metres;
+//! - `<stem>.pipeline.json`: the clip's [`ClipOutcome`], written last: a rerun skips clips that
+//!   have it, and redoes the others (an interrupted clip leaves no summary).
+//!
+//! The decision goes into the output folder's `verification.json` (the dataset's verification
+//! record) for the clips processed in this run; a clip a person has reviewed since keeps that
+//! review.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::episode::{EpisodeReader, EpisodeWriter, Record, Verification, WriterOptions};
+use crate::metrics::{self, PoseErrors};
+use crate::pose::Pose;
+use crate::progress::Progress;
+use crate::tool::{ToolCategory, ToolLibrary};
+
+use super::PerceptionError;
+use super::clip::Clip;
+use super::mesh::{MeshSource, ToolModel};
+use super::qc::{ClipQuality, FrameQuality, QcThresholds, fill_jitter};
+use super::segment::{DepthSegmenter, DepthSegmenterConfig, Mask, MaskFolder, Segmenter};
+use super::track::{FrameEstimate, Tracker, TrackerConfig};
+
+/// Settings of the whole pipeline (`assets/configs/pipeline.toml`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PipelineConfig {
+    /// The built-in segmenter.
+    pub segment: DepthSegmenterConfig,
+    /// The tracker.
+    pub track: TrackerConfig,
+    /// The automatic decision.
+    pub qc: QcThresholds,
+}
+
+impl PipelineConfig {
+    /// Reads a TOML file; unknown keys and values out of range are errors naming them.
+    pub fn from_file(path: &Path) -> Result<Self, PerceptionError> {
+        let text = std::fs::read_to_string(path).map_err(|source| PerceptionError::Io {
+            path: path.to_owned(),
+            source,
+        })?;
+        let config: Self = toml::from_str(&text).map_err(|e| PerceptionError::BadInput {
+            path: path.to_owned(),
+            message: e.to_string(),
+        })?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// The shipped config (`assets/configs/pipeline.toml`), or the built-in defaults when the
+    /// assets are not installed.
+    pub fn shipped() -> Result<Self, PerceptionError> {
+        let path = crate::assets::asset_path("configs/pipeline.toml");
+        if path.is_file() { Self::from_file(&path) } else { Ok(Self::default()) }
+    }
+
+    /// Checks every section.
+    pub fn validate(&self) -> Result<(), PerceptionError> {
+        self.segment.validate()?;
+        self.track.validate()?;
+        self.qc.validate()
+    }
+}
+
+/// What to run on which inputs.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// Where the tool mesh comes from.
+    pub mesh: MeshSource,
+    /// The camera to track in (the first with images when `None`).
+    pub camera: Option<String>,
+    /// Masks made elsewhere (`<dir>/<frame:06>.png`) instead of the built-in segmenter.
+    pub mask_from: Option<PathBuf>,
+}
+
+/// Seconds each stage took on a clip.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct StageTimes {
+    /// Frames.
+    pub frames: usize,
+    /// Reading and decoding the clip (s).
+    pub read_s: f64,
+    /// Segmenting (s).
+    pub segment_s: f64,
+    /// Registering and tracking (s).
+    pub track_s: f64,
+    /// Writing the outputs (s).
+    pub write_s: f64,
+}
+
+/// The result of one clip.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ClipOutcome {
+    /// The input episode.
+    pub input: PathBuf,
+    /// The tracked episode.
+    pub output: PathBuf,
+    /// The tool category (from the episode's metadata).
+    pub category: ToolCategory,
+    /// Where the tracked mesh came from.
+    pub mesh: String,
+    /// Quality without ground truth.
+    pub quality: ClipQuality,
+    /// The automatic decision and why.
+    pub decision: Verification,
+    /// The decision's reason.
+    pub note: String,
+    /// Errors against the simulator's ground truth, when the clip has it.
+    pub errors: Option<ClipErrors>,
+    /// Stage timings.
+    pub times: StageTimes,
+}
+
+/// A clip's errors against its ground truth.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ClipErrors {
+    /// Per-frame errors and AUCs (0–10 cm).
+    pub errors: PoseErrors,
+    /// Mean ADD-S (m).
+    pub mean_add_s_m: f64,
+    /// Median symmetry-aware rotation error (deg).
+    pub median_rotation_error_sym_deg: f64,
+    /// Median translation error (m).
+    pub median_translation_error_m: f64,
+}
+
+/// A clip that failed, and why.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ClipFailure {
+    /// The input.
+    pub input: PathBuf,
+    /// The error, naming the file and what is wrong.
+    pub error: String,
+    /// Whether the input is at fault (rather than the machine).
+    pub bad_input: bool,
+}
+
+/// What a run did.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct PipelineReport {
+    /// Clips processed in this run.
+    pub processed: Vec<ClipOutcome>,
+    /// Clips whose outputs were there from an earlier run (their summaries, read back).
+    pub skipped: Vec<ClipOutcome>,
+    /// Clips that failed; the others finished.
+    pub failed: Vec<ClipFailure>,
+    /// Wall time (s).
+    pub wall_s: f64,
+}
+
+impl PipelineReport {
+    /// Every finished clip, processed now or before.
+    pub fn clips(&self) -> impl Iterator<Item = &ClipOutcome> {
+        self.processed.iter().chain(&self.skipped)
+    }
+}
+
+/// The poses and quality of a tracked clip.
+#[derive(Debug, Clone)]
+pub struct TrackedClip {
+    /// `camera_from_tool` per frame.
+    pub camera_from_tool: Vec<Pose>,
+    /// Quality per frame.
+    pub quality: Vec<FrameQuality>,
+    /// The tool's visible silhouette per frame.
+    pub masks: Vec<Mask>,
+    /// Stage timings.
+    pub times: StageTimes,
+}
+
+/// Segments and tracks every frame of `clip`.
+pub fn track_clip(
+    clip: &Clip,
+    tool: &ToolModel,
+    segmenter: &mut dyn Segmenter,
+    config: &PipelineConfig,
+    cancelled: &dyn Fn() -> bool,
+) -> Result<TrackedClip, PerceptionError> {
+    let mut tracker = Tracker::new(tool, &clip.intrinsics, config.track.clone())?;
+    let (w, h) = (clip.width(), clip.height());
+    let mut out = TrackedClip {
+        camera_from_tool: Vec::with_capacity(clip.frames.len()),
+        quality: Vec::with_capacity(clip.frames.len()),
+        masks: Vec::with_capacity(clip.frames.len()),
+        times: StageTimes {
+            frames: clip.frames.len(),
+            ..StageTimes::default()
+        },
+    };
+    segmenter.prepare(&clip.frames, &clip.intrinsics)?;
+    // The neighbourhood of the silhouette in which the mask IoU is measured.
+    let window = (w.max(h) / 40).max(2);
+    for (index, frame) in clip.frames.iter().enumerate() {
+        if cancelled() {
+            return Err(PerceptionError::Cancelled);
+        }
+        let started = Instant::now();
+        let (candidates, _score) = segmenter.segment(index, frame, &clip.intrinsics)?;
+        out.times.segment_s += started.elapsed().as_secs_f64();
+        let started = Instant::now();
+        let estimate: FrameEstimate = tracker.step(frame, &candidates)?;
+        out.times.track_s += started.elapsed().as_secs_f64();
+        let near = estimate.silhouette.dilated(window);
+        let observed = Mask {
+            width: w,
+            height: h,
+            data: candidates.data.iter().zip(&near.data).map(|(&c, &n)| c && n).collect(),
+        };
+        let c = &estimate.comparison;
+        out.quality.push(FrameQuality {
+            confidence: estimate.confidence,
+            mask_iou: estimate.visible.iou(&observed),
+            depth_residual_mm: c.depth_residual_m * 1e3,
+            inlier_fraction: c.inlier_fraction(),
+            occluded_fraction: if c.rendered == 0 { 0.0 } else { c.occluded as f64 / c.rendered as f64 },
+            lost: f64::from(u8::from(estimate.lost)),
+            registered: f64::from(u8::from(estimate.registered)),
+            jitter_m_s2: 0.0,
+            jitter_rad_s2: 0.0,
+        });
+        out.camera_from_tool.push(estimate.camera_from_tool);
+        out.masks.push(estimate.visible);
+    }
+    let dt = if clip.meta.fps > 0.0 { 1.0 / clip.meta.fps } else { 1.0 / 30.0 };
+    fill_jitter(&out.camera_from_tool, dt, &mut out.quality);
+    Ok(out)
+}
+
+/// Scores a tracked clip against its ground truth (`None` without one). Errors are measured in
+/// the camera frame over 1000 surface points of the mesh; the AUCs run from 0 to 10 cm.
+pub fn score(clip: &Clip, tracked: &TrackedClip, tool: &ToolModel) -> Result<Option<ClipErrors>, PerceptionError> {
+    if clip.ground_truth.is_empty() {
+        return Ok(None);
+    }
+    let mut preds = Vec::new();
+    let mut gts = Vec::new();
+    for ((frame, gt), pred) in clip.frames.iter().zip(&clip.ground_truth).zip(&tracked.camera_from_tool) {
+        let Some(gt) = gt else { continue };
+        let gt_in_camera = match (&frame.world_from_camera, clip.ground_truth_frame.as_str()) {
+            (Some(world_from_camera), "world") => world_from_camera.inverse() * *gt,
+            _ => *gt,
+        };
+        preds.push(*pred);
+        gts.push(gt_in_camera);
+    }
+    if preds.is_empty() {
+        return Ok(None);
+    }
+    let points = tool.mesh.sample_surface(1000, 11);
+    let symmetries = tool
+        .symmetry
+        .transformations(1f64.to_radians())
+        .map_err(|e| PerceptionError::Mesh {
+            origin: tool.origin.clone(),
+            message: format!("symmetry: {e}"),
+        })?;
+    let errors = metrics::evaluate_sequence(&preds, &gts, &points, &symmetries, 0.1)?;
+    let median = |v: &[f64]| {
+        let mut v = v.to_vec();
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+    };
+    Ok(Some(ClipErrors {
+        mean_add_s_m: errors.add_s_m.iter().sum::<f64>() / errors.add_s_m.len() as f64,
+        median_rotation_error_sym_deg: median(&errors.rotation_error_sym_deg),
+        median_translation_error_m: median(&errors.translation_error_m),
+        errors,
+    }))
+}
+
+/// The episodes named by `inputs`: files as they are, folders by their `*.mcap` (sorted).
+pub fn expand_inputs(inputs: &[PathBuf]) -> Result<Vec<PathBuf>, PerceptionError> {
+    let mut out = Vec::new();
+    for input in inputs {
+        if input.is_dir() {
+            let mut files: Vec<PathBuf> = std::fs::read_dir(input)
+                .map_err(|source| PerceptionError::Io {
+                    path: input.clone(),
+                    source,
+                })?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.extension().is_some_and(|x| x == "mcap") && p.is_file())
+                .collect();
+            files.sort();
+            if files.is_empty() {
+                return Err(PerceptionError::BadInput {
+                    path: input.clone(),
+                    message: "no episodes (*.mcap) in this folder".into(),
+                });
+            }
+            out.extend(files);
+        } else if input.is_file() {
+            out.push(input.clone());
+        } else {
+            return Err(PerceptionError::BadInput {
+                path: input.clone(),
+                message: "no such file or folder".into(),
+            });
+        }
+    }
+    Ok(out)
+}
+
+fn stem(path: &Path) -> String {
+    path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "clip".into())
+}
+
+/// The summary file of the clip `input` in `out_dir`.
+pub fn summary_path(out_dir: &Path, input: &Path) -> PathBuf {
+    out_dir.join(format!("{}.pipeline.json", stem(input)))
+}
+
+/// Runs the pipeline on every episode of `inputs` into `out_dir`, in parallel over clips (one
+/// unit of `progress` per clip). A clip that fails is reported and the others finish; clips
+/// finished by an earlier run are skipped.
+pub fn run(
+    inputs: &[PathBuf],
+    options: &RunOptions,
+    config: &PipelineConfig,
+    library: &ToolLibrary,
+    out_dir: &Path,
+    progress: &dyn Progress,
+) -> Result<PipelineReport, PerceptionError> {
+    config.validate()?;
+    let started = Instant::now();
+    let files = expand_inputs(inputs)?;
+    std::fs::create_dir_all(out_dir).map_err(|source| PerceptionError::Io {
+        path: out_dir.to_owned(),
+        source,
+    })?;
+    let mut names = BTreeMap::new();
+    for f in &files {
+        if let Some(earlier) = names.insert(stem(f), f.clone()) {
+            return Err(PerceptionError::BadInput {
+                path: f.clone(),
+                message: format!("has the same name as {}: their outputs would collide", earlier.display()),
+            });
+        }
+    }
+    progress.begin("pixels to poses", files.len() as u64);
+    let stop = AtomicBool::new(false);
+    let results: Vec<(PathBuf, Result<(ClipOutcome, bool), PerceptionError>)> = files
+        .par_iter()
+        .map(|input| {
+            let cancelled = || progress.cancelled() || stop.load(Ordering::Relaxed);
+            let result = if cancelled() {
+                Err(PerceptionError::Cancelled)
+            } else {
+                process_or_skip(input, options, config, library, out_dir, &cancelled)
+            };
+            if matches!(result, Err(PerceptionError::Cancelled)) {
+                stop.store(true, Ordering::Relaxed);
+            }
+            progress.advance(1);
+            (input.clone(), result)
+        })
+        .collect();
+    progress.end();
+    let mut report = PipelineReport::default();
+    for (input, result) in results {
+        match result {
+            Ok((outcome, true)) => report.skipped.push(outcome),
+            Ok((outcome, false)) => report.processed.push(outcome),
+            Err(e) => report.failed.push(ClipFailure {
+                input,
+                bad_input: e.is_bad_input(),
+                error: e.to_string(),
+            }),
+        }
+    }
+    // The decisions, one after the other (the record is one file per folder).
+    let reviewed = crate::episode::dataset::read_sidecar(out_dir)?;
+    for outcome in &report.processed {
+        let Some(name) = outcome.output.file_name().map(|n| n.to_string_lossy().into_owned()) else {
+            continue;
+        };
+        if reviewed.get(&name).is_some_and(|entry| !entry.note.starts_with("auto:")) {
+            continue;
+        }
+        crate::episode::dataset::set_verification(out_dir, &name, outcome.decision, &outcome.note)?;
+    }
+    report.wall_s = started.elapsed().as_secs_f64();
+    Ok(report)
+}
+
+/// The clip's outcome: read back when an earlier run finished it (`true`), else processed.
+fn process_or_skip(
+    input: &Path,
+    options: &RunOptions,
+    config: &PipelineConfig,
+    library: &ToolLibrary,
+    out_dir: &Path,
+    cancelled: &dyn Fn() -> bool,
+) -> Result<(ClipOutcome, bool), PerceptionError> {
+    let summary = summary_path(out_dir, input);
+    let output = out_dir.join(format!("{}.mcap", stem(input)));
+    if summary.is_file() && output.is_file() {
+        let text = std::fs::read_to_string(&summary).map_err(|source| PerceptionError::Io {
+            path: summary.clone(),
+            source,
+        })?;
+        if let Ok(outcome) = serde_json::from_str::<ClipOutcome>(&text) {
+            return Ok((outcome, true));
+        }
+        tracing::warn!(path = %summary.display(), "unreadable summary: the clip is processed again");
+    }
+    // An interrupted earlier run may have left a partial episode: it is redone.
+    for stale in [&output, &summary] {
+        if stale.exists() {
+            std::fs::remove_file(stale).map_err(|source| PerceptionError::Io {
+                path: stale.to_path_buf(),
+                source,
+            })?;
+        }
+    }
+    let result = process(input, options, config, library, out_dir, cancelled);
+    if result.is_err() && output.exists() {
+        let _ = std::fs::remove_file(&output);
+    }
+    Ok((result?, false))
+}
+
+fn process(
+    input: &Path,
+    options: &RunOptions,
+    config: &PipelineConfig,
+    library: &ToolLibrary,
+    out_dir: &Path,
+    cancelled: &dyn Fn() -> bool,
+) -> Result<ClipOutcome, PerceptionError> {
+    let started = Instant::now();
+    let clip = Clip::read(input, options.camera.as_deref())?;
+    let read_s = started.elapsed().as_secs_f64();
+    let tool = options.mesh.load(library, clip.meta.tool)?;
+    let mut segmenter: Box<dyn Segmenter> = match &options.mask_from {
+        Some(dir) => Box::new(MaskFolder::new(dir, MaskFolder::numbered(clip.frames.len()))?),
+        None => {
+            if !clip.has_depth() {
+                return Err(PerceptionError::BadInput {
+                    path: input.to_owned(),
+                    message: format!(
+                        "camera '{}' has no depth on every frame: the built-in segmenter and tracker need depth",
+                        clip.camera
+                    ),
+                });
+            }
+            Box::new(DepthSegmenter::new(config.segment.clone())?)
+        }
+    };
+    let mut tracked = track_clip(&clip, &tool, segmenter.as_mut(), config, cancelled)?;
+    tracked.times.read_s = read_s;
+    let errors = score(&clip, &tracked, &tool)?;
+    let started = Instant::now();
+    let output = out_dir.join(format!("{}.mcap", stem(input)));
+    write_episode(&clip, &tracked, &output)?;
+    write_scene_gt(&out_dir.join(format!("{}.scene_gt.json", stem(input))), &tracked.camera_from_tool)?;
+    crate::mesh::write_obj(&tool.mesh, out_dir.join(format!("{}.tool.obj", stem(input))))?;
+    tracked.times.write_s = started.elapsed().as_secs_f64();
+    let quality = ClipQuality::of(&tracked.quality);
+    let (decision, note) = config.qc.decide(&quality);
+    let outcome = ClipOutcome {
+        input: input.to_owned(),
+        output,
+        category: clip.meta.tool,
+        mesh: tool.origin.clone(),
+        quality,
+        decision,
+        note,
+        errors,
+        times: tracked.times,
+    };
+    let text = serde_json::to_string_pretty(&outcome).map_err(|e| PerceptionError::BadInput {
+        path: input.to_owned(),
+        message: e.to_string(),
+    })?;
+    crate::outputs::write_atomic(&summary_path(out_dir, input), text.as_bytes())?;
+    Ok(outcome)
+}
+
+/// Writes the input's records plus the tracked mask, pose and quality of each frame, in time
+/// order, to `output` (which must not exist).
+pub fn write_episode(clip: &Clip, tracked: &TrackedClip, output: &Path) -> Result<(), PerceptionError> {
+    let reader = EpisodeReader::open(&clip.path)?;
+    let mut meta = reader.meta().clone();
+    meta.verification = Verification::NeedsReview;
+    let writer = EpisodeWriter::create(output, &meta, WriterOptions::deterministic())?;
+    let image_topic = format!("/camera/{}/image", clip.camera);
+    let mut next = 0usize;
+    for record in reader.records() {
+        let record = record?;
+        let is_frame = record.topic() == image_topic;
+        let t = record.time();
+        // Records the pipeline writes itself are not copied (a clip tracked twice).
+        let ours = matches!(&record, Record::ToolPose { ground_truth: false, .. } | Record::Quality { .. })
+            || matches!(&record, Record::Mask { camera, .. } if *camera == clip.camera);
+        if !ours {
+            writer.write(record)?;
+        }
+        if is_frame && let Some(frame) = clip.frames.get(next) {
+            if (frame.t - t).abs() < 1e-9 {
+                write_frame(clip, tracked, next, &writer)?;
+                next += 1;
+            }
+        }
+    }
+    writer.finish()?;
+    Ok(())
+}
+
+fn write_frame(clip: &Clip, tracked: &TrackedClip, index: usize, writer: &EpisodeWriter) -> Result<(), PerceptionError> {
+    let (Some(frame), Some(pose), Some(quality), Some(mask)) = (
+        clip.frames.get(index),
+        tracked.camera_from_tool.get(index),
+        tracked.quality.get(index),
+        tracked.masks.get(index),
+    ) else {
+        return Ok(());
+    };
+    let t = frame.t;
+    let png = mask.to_png().map_err(|e| PerceptionError::BadInput {
+        path: clip.path.clone(),
+        message: format!("mask PNG: {e}"),
+    })?;
+    writer.write(Record::Mask {
+        t,
+        camera: clip.camera.clone(),
+        png,
+    })?;
+    let (frame_id, frame_from_tool) = match &frame.world_from_camera {
+        Some(world_from_camera) => ("world".to_owned(), world_from_camera * pose),
+        None => (format!("{}_optical", clip.camera), *pose),
+    };
+    writer.write(Record::ToolPose {
+        t,
+        frame: frame_id,
+        frame_from_tool,
+        ground_truth: false,
+    })?;
+    writer.write(Record::Quality {
+        t,
+        values: quality.values(),
+    })?;
+    Ok(())
+}
+
+/// One BOP `scene_gt` entry.
+#[derive(Debug, Serialize)]
+struct SceneGt {
+    obj_id: u32,
+    #[serde(rename = "cam_R_m2c")]
+    cam_r_m2c: [f64; 9],
+    cam_t_m2c: [f64; 3],
+}
+
+/// Writes `camera_from_tool` per frame in BOP's `scene_gt.json` layout (object id 1).
+pub fn write_scene_gt(path: &Path, camera_from_tool: &[Pose]) -> Result<(), PerceptionError> {
+    let mut entries = BTreeMap::new();
+    for (i, pose) in camera_from_tool.iter().enumerate() {
+        let r = pose.rotation_matrix();
+        let t = pose.translation() * 1e3;
+        let entry = SceneGt {
+            obj_id: 1,
+            cam_r_m2c: [
+                r[(0, 0)],
+                r[(0, 1)],
+                r[(0, 2)],
+                r[(1, 0)],
+                r[(1, 1)],
+                r[(1, 2)],
+                r[(2, 0)],
+                r[(2, 1)],
+                r[(2, 2)],
+            ],
+            cam_t_m2c: [t.x, t.y, t.z],
+        };
+        entries.insert(i, vec![entry]);
+    }
+    // BOP keys are frame ids as strings, in numeric order.
+    let map: serde_json::Map<String, serde_json::Value> = entries
+        .into_iter()
+        .map(|(i, e)| (i.to_string(), serde_json::to_value(e).unwrap_or_default()))
+        .collect();
+    let text = serde_json::to_string(&map).map_err(|e| PerceptionError::BadInput {
+        path: path.to_owned(),
+        message: e.to_string(),
+    })?;
+    crate::outputs::write_atomic(path, text.as_bytes())?;
+    Ok(())
+}
+
+/// Per category: clips, decisions and (with ground truth) the ADD-S / ADD AUC over all frames.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CategoryRow {
+    /// Category.
+    pub category: ToolCategory,
+    /// Clips.
+    pub clips: usize,
+    /// Accepted automatically.
+    pub accepted: usize,
+    /// Left for review.
+    pub review: usize,
+    /// Rejected automatically.
+    pub rejected: usize,
+    /// Rejected over clips.
+    pub discard_rate: f64,
+    /// The paper's discard rate for this category, where it gives one.
+    pub paper_discard_rate: Option<f64>,
+    /// ADD-S AUC 0–10 cm over the category's frames (with ground truth).
+    pub add_s_auc: Option<f64>,
+    /// ADD AUC 0–10 cm.
+    pub add_auc: Option<f64>,
+    /// Median symmetry-aware rotation error (deg).
+    pub median_rotation_error_deg: Option<f64>,
+    /// Median translation error (cm).
+    pub median_translation_error_cm: Option<f64>,
+}
+
+/// The paper's discard rate of a category: 27% overall, cups 19%, screwdrivers 37.9%.
+pub fn paper_discard_rate(category: Option<ToolCategory>) -> Option<f64> {
+    match category {
+        None => Some(0.27),
+        Some(ToolCategory::Cup) => Some(0.19),
+        Some(ToolCategory::Screwdriver) => Some(0.379),
+        Some(_) => None,
+    }
+}
+
+/// The rows of the discard / accuracy table, one per category present, and the total.
+pub fn category_table(clips: &[&ClipOutcome]) -> Result<(Vec<CategoryRow>, CategoryRow), PerceptionError> {
+    let mut by: BTreeMap<usize, Vec<&ClipOutcome>> = BTreeMap::new();
+    for c in clips {
+        let index = ToolCategory::ALL.iter().position(|k| *k == c.category).unwrap_or(0);
+        by.entry(index).or_default().push(c);
+    }
+    let mut rows = Vec::new();
+    for (index, group) in &by {
+        let category = ToolCategory::ALL.get(*index).copied().unwrap_or(ToolCategory::Hammer);
+        rows.push(row(category, group, paper_discard_rate(Some(category)))?);
+    }
+    let total = row(ToolCategory::Hammer, clips, paper_discard_rate(None))?;
+    Ok((rows, total))
+}
+
+fn row(category: ToolCategory, clips: &[&ClipOutcome], paper: Option<f64>) -> Result<CategoryRow, PerceptionError> {
+    let count = |s: Verification| clips.iter().filter(|c| c.decision == s).count();
+    let mut add_s = Vec::new();
+    let mut add = Vec::new();
+    let mut rot = Vec::new();
+    let mut trans = Vec::new();
+    for c in clips {
+        if let Some(e) = &c.errors {
+            add_s.extend(&e.errors.add_s_m);
+            add.extend(&e.errors.add_m);
+            rot.extend(&e.errors.rotation_error_sym_deg);
+            trans.extend(&e.errors.translation_error_m);
+        }
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() / 2).copied()
+    };
+    let rejected = count(Verification::Rejected);
+    Ok(CategoryRow {
+        category,
+        clips: clips.len(),
+        accepted: count(Verification::Accepted),
+        review: count(Verification::NeedsReview),
+        rejected,
+        discard_rate: if clips.is_empty() { 0.0 } else { rejected as f64 / clips.len() as f64 },
+        paper_discard_rate: paper,
+        add_s_auc: if add_s.is_empty() { None } else { Some(metrics::auc(&add_s, 0.1)?) },
+        add_auc: if add.is_empty() { None } else { Some(metrics::auc(&add, 0.1)?) },
+        median_rotation_error_deg: median(&mut rot),
+        median_translation_error_cm: median(&mut trans).map(|m| m * 100.0),
+    })
+}
+
+/// One line per clip.
+pub fn clip_table(report: &PipelineReport) -> String {
+    let mut s = String::from("clip                                   category     frames  decision      conf  lost%  ADD-S AUC  track fps\n");
+    for (c, skipped) in report.processed.iter().map(|c| (c, false)).chain(report.skipped.iter().map(|c| (c, true))) {
+        let name = c.input.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        let auc = c.errors.as_ref().map(|e| format!("{:.3}", e.errors.auc_add_s)).unwrap_or_else(|| "-".into());
+        let fps = if c.times.track_s > 0.0 { c.times.frames as f64 / c.times.track_s } else { 0.0 };
+        s.push_str(&format!(
+            "{name:<38} {:<12} {:>6}  {:<12} {:>5.2} {:>6.1} {:>10} {:>10.1}{}\n",
+            c.category.name(),
+            c.quality.frames,
+            decision_name(c.decision),
+            c.quality.mean_confidence,
+            100.0 * c.quality.lost_fraction,
+            auc,
+            fps,
+            if skipped { "  (earlier run)" } else { "" }
+        ));
+    }
+    for f in &report.failed {
+        s.push_str(&format!("FAILED {}\n", f.error));
+    }
+    s
+}
+
+fn decision_name(v: Verification) -> &'static str {
+    match v {
+        Verification::Accepted => "accepted",
+        Verification::NeedsReview => "needs-review",
+        Verification::Rejected => "rejected",
+    }
+}
+
+/// The per-category table: decisions, discard rate next to the paper's, accuracy.
+pub fn category_table_text(rows: &[CategoryRow], total: &CategoryRow) -> String {
+    let mut s = String::from(
+        "\ncategory     clips  accept  review  reject  discard  paper   ADD-S AUC  ADD AUC  rot° (med)  trans cm (med)\n",
+    );
+    let opt = |v: Option<f64>, p: usize| v.map(|x| format!("{x:.p$}")).unwrap_or_else(|| "-".into());
+    let line = |name: &str, r: &CategoryRow| {
+        format!(
+            "{name:<12} {:>5} {:>7} {:>7} {:>7} {:>7.0}% {:>6} {:>10} {:>8} {:>11} {:>15}\n",
+            r.clips,
+            r.accepted,
+            r.review,
+            r.rejected,
+            100.0 * r.discard_rate,
+            r.paper_discard_rate.map(|p| format!("{:.0}%", 100.0 * p)).unwrap_or_else(|| "-".into()),
+            opt(r.add_s_auc, 3),
+            opt(r.add_auc, 3),
+            opt(r.median_rotation_error_deg, 1),
+            opt(r.median_translation_error_cm, 2),
+        )
+    };
+    for r in rows {
+        s.push_str(&line(r.category.name(), r));
+    }
+    s.push_str(&line("all", total));
+    s
+}

@@ -1,0 +1,292 @@
+//! Quality without ground truth: per-frame values, a per-clip summary and the automatic
+//! accept / review / reject decision its thresholds give.
+//!
+//! The thresholds live in one config (`assets/configs/pipeline.toml`, section `[qc]`). The
+//! decision is stored through the dataset's verification record, never by deleting files.
+
+use serde::{Deserialize, Serialize};
+
+use crate::episode::Verification;
+use crate::pose::Pose;
+
+use super::PerceptionError;
+
+/// Quality values of one tracked frame (written to `/quality`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct FrameQuality {
+    /// Render-and-compare confidence in `[0, 1]`.
+    pub confidence: f64,
+    /// IoU of the tool's visible silhouette with the segment stage's mask, inside the
+    /// silhouette's neighbourhood (so a hand or a prop further away does not count).
+    pub mask_iou: f64,
+    /// Median |observed − rendered depth| where the tool is seen (mm).
+    pub depth_residual_mm: f64,
+    /// Matched over matched-or-violating rendered pixels.
+    pub inlier_fraction: f64,
+    /// Fraction of the tool's rendered pixels hidden by something in front.
+    pub occluded_fraction: f64,
+    /// 1 when the track was lost on this frame.
+    pub lost: f64,
+    /// 1 when the pose came from a registration.
+    pub registered: f64,
+    /// Translational acceleration of the output (m/s²), 0 at the ends.
+    pub jitter_m_s2: f64,
+    /// Angular acceleration of the output (rad/s²), 0 at the ends.
+    pub jitter_rad_s2: f64,
+}
+
+impl FrameQuality {
+    /// The named values as the episode's `/quality` record stores them.
+    pub fn values(&self) -> Vec<(String, f64)> {
+        [
+            ("confidence", self.confidence),
+            ("mask_iou", self.mask_iou),
+            ("depth_residual_mm", self.depth_residual_mm),
+            ("inlier_fraction", self.inlier_fraction),
+            ("occluded_fraction", self.occluded_fraction),
+            ("lost", self.lost),
+            ("registered", self.registered),
+            ("jitter_m_s2", self.jitter_m_s2),
+            ("jitter_rad_s2", self.jitter_rad_s2),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_owned(), v))
+        .collect()
+    }
+}
+
+/// Fills each frame's jitter from the output poses: the second difference of the translation
+/// and of the rotation over the frame spacing `dt` (s).
+pub fn fill_jitter(poses: &[Pose], dt: f64, quality: &mut [FrameQuality]) {
+    if dt <= 0.0 {
+        return;
+    }
+    for i in 1..poses.len().saturating_sub(1) {
+        let (a, b, c) = (&poses[i - 1], &poses[i], &poses[i + 1]);
+        let acc = (c.translation() - 2.0 * b.translation() + a.translation()).norm() / (dt * dt);
+        // Angular: the change of the relative rotation between consecutive frames.
+        let w1 = (a.rotation().inverse() * b.rotation()).scaled_axis();
+        let w2 = (b.rotation().inverse() * c.rotation()).scaled_axis();
+        let ang = (w2 - w1).norm() / (dt * dt);
+        if let Some(q) = quality.get_mut(i) {
+            q.jitter_m_s2 = acc;
+            q.jitter_rad_s2 = ang;
+        }
+    }
+}
+
+/// A clip's quality in a few numbers.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct ClipQuality {
+    /// Frames.
+    pub frames: usize,
+    /// Mean confidence.
+    pub mean_confidence: f64,
+    /// Median mask IoU.
+    pub median_mask_iou: f64,
+    /// Median depth residual (mm).
+    pub median_depth_residual_mm: f64,
+    /// Fraction of frames where the track was lost.
+    pub lost_fraction: f64,
+    /// Registrations after the first frame (track losses recovered).
+    pub reregistrations: usize,
+    /// 95th percentile of the translational jitter (m/s²).
+    pub p95_jitter_m_s2: f64,
+}
+
+impl ClipQuality {
+    /// The summary of per-frame values.
+    pub fn of(frames: &[FrameQuality]) -> Self {
+        let n = frames.len();
+        if n == 0 {
+            return Self::default();
+        }
+        let median = |mut v: Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            v.get(v.len() / 2).copied().unwrap_or(0.0)
+        };
+        let p95 = |mut v: Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            v.get(((v.len() as f64 * 0.95) as usize).min(v.len().saturating_sub(1))).copied().unwrap_or(0.0)
+        };
+        Self {
+            frames: n,
+            mean_confidence: frames.iter().map(|f| f.confidence).sum::<f64>() / n as f64,
+            median_mask_iou: median(frames.iter().map(|f| f.mask_iou).collect()),
+            median_depth_residual_mm: median(frames.iter().map(|f| f.depth_residual_mm).collect()),
+            lost_fraction: frames.iter().filter(|f| f.lost > 0.5).count() as f64 / n as f64,
+            reregistrations: frames.iter().skip(1).filter(|f| f.registered > 0.5).count(),
+            p95_jitter_m_s2: p95(frames.iter().map(|f| f.jitter_m_s2).collect()),
+        }
+    }
+}
+
+/// Thresholds of the automatic decision (`[qc]` in `assets/configs/pipeline.toml`). A clip is
+/// accepted when it passes every `accept_*` bound, rejected when it fails any `reject_*` bound,
+/// and left for review otherwise.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct QcThresholds {
+    /// Accept: mean confidence at least this.
+    pub accept_confidence: f64,
+    /// Accept: lost frames at most this fraction.
+    pub accept_lost_fraction: f64,
+    /// Accept: median depth residual at most this (mm).
+    pub accept_depth_residual_mm: f64,
+    /// Accept: 95th-percentile jitter at most this (m/s²).
+    pub accept_jitter_m_s2: f64,
+    /// Reject: mean confidence below this.
+    pub reject_confidence: f64,
+    /// Reject: lost frames above this fraction.
+    pub reject_lost_fraction: f64,
+}
+
+impl Default for QcThresholds {
+    fn default() -> Self {
+        Self {
+            accept_confidence: 0.7,
+            accept_lost_fraction: 0.02,
+            accept_depth_residual_mm: 6.0,
+            accept_jitter_m_s2: 60.0,
+            reject_confidence: 0.45,
+            reject_lost_fraction: 0.2,
+        }
+    }
+}
+
+impl QcThresholds {
+    /// Checks every field; the error names the one out of range.
+    pub fn validate(&self) -> Result<(), PerceptionError> {
+        let fractions = [
+            ("qc.accept_confidence", self.accept_confidence),
+            ("qc.accept_lost_fraction", self.accept_lost_fraction),
+            ("qc.reject_confidence", self.reject_confidence),
+            ("qc.reject_lost_fraction", self.reject_lost_fraction),
+        ];
+        for (field, value) in fractions {
+            if !(0.0..=1.0).contains(&value) {
+                return Err(PerceptionError::Config {
+                    field,
+                    value: value.to_string(),
+                    reason: "must be a fraction in [0, 1]",
+                });
+            }
+        }
+        for (field, value) in [
+            ("qc.accept_depth_residual_mm", self.accept_depth_residual_mm),
+            ("qc.accept_jitter_m_s2", self.accept_jitter_m_s2),
+        ] {
+            if !(value > 0.0) {
+                return Err(PerceptionError::Config {
+                    field,
+                    value: value.to_string(),
+                    reason: "must be positive",
+                });
+            }
+        }
+        if self.reject_confidence > self.accept_confidence {
+            return Err(PerceptionError::Config {
+                field: "qc.reject_confidence",
+                value: self.reject_confidence.to_string(),
+                reason: "must not exceed qc.accept_confidence",
+            });
+        }
+        Ok(())
+    }
+
+    /// The decision for a clip and the reason, in words.
+    pub fn decide(&self, q: &ClipQuality) -> (Verification, String) {
+        let mut reject = Vec::new();
+        if q.mean_confidence < self.reject_confidence {
+            reject.push(format!("confidence {:.2} < {:.2}", q.mean_confidence, self.reject_confidence));
+        }
+        if q.lost_fraction > self.reject_lost_fraction {
+            reject.push(format!(
+                "lost on {:.0}% of frames > {:.0}%",
+                100.0 * q.lost_fraction,
+                100.0 * self.reject_lost_fraction
+            ));
+        }
+        if !reject.is_empty() {
+            return (Verification::Rejected, format!("auto: {}", reject.join("; ")));
+        }
+        let mut review = Vec::new();
+        if q.mean_confidence < self.accept_confidence {
+            review.push(format!("confidence {:.2} < {:.2}", q.mean_confidence, self.accept_confidence));
+        }
+        if q.lost_fraction > self.accept_lost_fraction {
+            review.push(format!("lost on {:.1}% of frames", 100.0 * q.lost_fraction));
+        }
+        if q.median_depth_residual_mm > self.accept_depth_residual_mm {
+            review.push(format!("depth residual {:.1} mm", q.median_depth_residual_mm));
+        }
+        if q.p95_jitter_m_s2 > self.accept_jitter_m_s2 {
+            review.push(format!("jitter {:.0} m/s²", q.p95_jitter_m_s2));
+        }
+        if review.is_empty() {
+            (
+                Verification::Accepted,
+                format!(
+                    "auto: confidence {:.2}, lost {:.1}%, residual {:.1} mm",
+                    q.mean_confidence,
+                    100.0 * q.lost_fraction,
+                    q.median_depth_residual_mm
+                ),
+            )
+        } else {
+            (Verification::NeedsReview, format!("auto: {}", review.join("; ")))
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn clip(confidence: f64, lost: f64) -> ClipQuality {
+        ClipQuality {
+            frames: 100,
+            mean_confidence: confidence,
+            median_mask_iou: 0.8,
+            median_depth_residual_mm: 2.0,
+            lost_fraction: lost,
+            reregistrations: 0,
+            p95_jitter_m_s2: 5.0,
+        }
+    }
+
+    #[test]
+    fn decisions_follow_the_thresholds() {
+        let t = QcThresholds::default();
+        t.validate().unwrap();
+        assert_eq!(t.decide(&clip(0.9, 0.0)).0, Verification::Accepted);
+        assert_eq!(t.decide(&clip(0.6, 0.0)).0, Verification::NeedsReview);
+        let (status, why) = t.decide(&clip(0.9, 0.5));
+        assert_eq!(status, Verification::Rejected);
+        assert!(why.contains("lost on 50%"), "{why}");
+        assert_eq!(t.decide(&clip(0.2, 0.0)).0, Verification::Rejected);
+    }
+
+    #[test]
+    fn bad_thresholds_name_the_field() {
+        let t = QcThresholds {
+            accept_lost_fraction: 2.0,
+            ..QcThresholds::default()
+        };
+        assert!(t.validate().unwrap_err().to_string().contains("qc.accept_lost_fraction"));
+    }
+
+    #[test]
+    fn jitter_is_zero_for_constant_velocity_and_not_for_a_jump() {
+        let poses: Vec<Pose> = (0..5).map(|i| Pose::from_translation(0.01 * i as f64, 0.0, 0.0)).collect();
+        let mut q = vec![FrameQuality::default(); 5];
+        fill_jitter(&poses, 1.0 / 30.0, &mut q);
+        assert!(q.iter().all(|f| f.jitter_m_s2 < 1e-9));
+        let mut jumpy = poses.clone();
+        jumpy[2] = Pose::from_translation(0.05, 0.0, 0.0);
+        fill_jitter(&jumpy, 1.0 / 30.0, &mut q);
+        assert!(q[2].jitter_m_s2 > 10.0, "{}", q[2].jitter_m_s2);
+        let summary = ClipQuality::of(&q);
+        assert_eq!(summary.frames, 5);
+    }
+}

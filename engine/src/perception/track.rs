@@ -1,0 +1,919 @@
+//! Track: the tool's pose in every frame, by render-and-compare against the observed depth.
+//!
+//! - **Registration** (first frame, or after a lost track; no initial guess): rotation
+//!   hypotheses — [`TrackerConfig::views`] viewpoints on a Fibonacci sphere times
+//!   [`TrackerConfig::in_plane`] rotations about the optical axis (FoundationPose samples
+//!   42 × 6 = 252 the same way) — placed at seed points of the candidate mask, each refined by a
+//!   few point-to-plane ICP steps; the best ones are rendered, refined further and scored by
+//!   render-and-compare; the best score wins.
+//! - **Tracking**: from the previous pose, point-to-plane ICP with projective data association
+//!   (each visible model point meets the observed point at its pixel), visibility from a render
+//!   of the model at the current estimate, Huber weights, a shrinking association gate.
+//! - **Scoring** ([`Comparison`]): the model rendered at the pose against the observed depth,
+//!   pixel by pixel: matched, occluded (something in front, e.g. the hand), unknown (no depth),
+//!   or a violation (the observation sees *through* where the model would be).
+//! - **Symmetry**: for a tool with a continuous symmetry axis, the ICP update has its spin about
+//!   that axis removed (it is unobservable, so it would only drift), and after a
+//!   re-registration the pose is the symmetric equivalent closest to the last one: spin about a
+//!   symmetry axis never jitters the output.
+//!
+//! Depth is needed; RGB-only tracking (silhouette and edge alignment) is not built yet.
+
+use nalgebra::{Matrix6, Point3, UnitQuaternion, Vector3, Vector6};
+use serde::{Deserialize, Serialize};
+
+use crate::episode::Intrinsics;
+use crate::mesh::SurfaceSample;
+use crate::pose::Pose;
+use crate::render::{Camera, Frame, ObjectId, Renderer, Scene};
+
+use super::PerceptionError;
+use super::clip::Observation;
+use super::mesh::ToolModel;
+use super::segment::{Mask, back_project};
+
+/// Settings of the [`Tracker`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrackerConfig {
+    /// Surface points sampled on the model (its visible ones drive ICP).
+    pub model_points: usize,
+    /// Most visible points used per ICP step.
+    pub max_points: usize,
+    /// ICP steps per frame while tracking.
+    pub track_iterations: usize,
+    /// Association gate of the first ICP step and of the last (m); it shrinks in between.
+    pub gate_m: [f64; 2],
+    /// Huber threshold of the point-to-plane residuals (m).
+    pub huber_m: f64,
+    /// Render-and-compare: observed and rendered depth agree within this (m).
+    pub match_tolerance_m: f64,
+    /// Below this confidence the track is lost and the frame is registered afresh.
+    pub lost_confidence: f64,
+    /// Registration viewpoints (Fibonacci sphere).
+    pub views: usize,
+    /// Registration rotations about the optical axis per viewpoint.
+    pub in_plane: usize,
+    /// Registration seed points in the candidate mask.
+    pub seeds: usize,
+    /// Coarse ICP steps per registration hypothesis.
+    pub coarse_iterations: usize,
+    /// Registration hypotheses rendered, refined and scored in full.
+    pub refine_top: usize,
+    /// Of those, the best refined further before the winner is chosen.
+    pub finalists: usize,
+    /// After a re-registration that did not recover the track, frames to wait before the next.
+    pub retry_after_frames: usize,
+}
+
+impl Default for TrackerConfig {
+    fn default() -> Self {
+        Self {
+            model_points: 3000,
+            max_points: 500,
+            track_iterations: 12,
+            gate_m: [0.03, 0.008],
+            huber_m: 0.004,
+            match_tolerance_m: 0.01,
+            lost_confidence: 0.4,
+            views: 42,
+            in_plane: 8,
+            seeds: 6,
+            coarse_iterations: 5,
+            refine_top: 24,
+            finalists: 4,
+            retry_after_frames: 10,
+        }
+    }
+}
+
+impl TrackerConfig {
+    /// Checks every field; the error names the one out of range.
+    pub fn validate(&self) -> Result<(), PerceptionError> {
+        let bad = |field, value: String, reason| Err(PerceptionError::Config { field, value, reason });
+        if self.model_points < 50 {
+            return bad("track.model_points", self.model_points.to_string(), "must be at least 50");
+        }
+        if self.max_points < 20 {
+            return bad("track.max_points", self.max_points.to_string(), "must be at least 20");
+        }
+        let [first, last] = self.gate_m;
+        if !(last > 0.0 && first >= last && first < 1.0) {
+            return bad("track.gate_m", format!("{:?}", self.gate_m), "must be [first, last] with 1 > first ≥ last > 0");
+        }
+        if !(self.huber_m > 0.0) {
+            return bad("track.huber_m", self.huber_m.to_string(), "must be positive");
+        }
+        if !(self.match_tolerance_m > 0.0 && self.match_tolerance_m < 0.2) {
+            return bad("track.match_tolerance_m", self.match_tolerance_m.to_string(), "must be in (0, 0.2) m");
+        }
+        if !(0.0..1.0).contains(&self.lost_confidence) {
+            return bad("track.lost_confidence", self.lost_confidence.to_string(), "must be in [0, 1)");
+        }
+        if self.views == 0 || self.in_plane == 0 || self.seeds == 0 || self.refine_top == 0 || self.finalists == 0 {
+            return bad(
+                "track.views/in_plane/seeds/refine_top/finalists",
+                format!("{}/{}/{}/{}/{}", self.views, self.in_plane, self.seeds, self.refine_top, self.finalists),
+                "must all be at least 1",
+            );
+        }
+        Ok(())
+    }
+}
+
+/// The model rendered at a pose against the observed depth (counts of rendered pixels).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct Comparison {
+    /// Pixels the model covers.
+    pub rendered: usize,
+    /// Observed depth within the tolerance of the model's.
+    pub matched: usize,
+    /// Something in front of the model (a hand, a prop).
+    pub occluded: usize,
+    /// The observation sees farther than the model's surface: the model would be in free space.
+    pub violations: usize,
+    /// No observed depth.
+    pub unknown: usize,
+    /// Median |observed − rendered| over matched and violating pixels, each capped at 5 cm (m).
+    pub depth_residual_m: f64,
+    /// Silhouette boundary pixels where the observed surface ends too (a depth edge, or
+    /// something in front): the model's outline lies on an object's outline.
+    pub edges: usize,
+    /// Silhouette boundary pixels where the observed surface carries on at the model's depth:
+    /// the model lies *on* a larger surface (a forearm, a table) rather than being the object.
+    pub continued: usize,
+}
+
+impl Comparison {
+    /// Confidence in `[0, 1]`: matched pixels over the pixels that could have matched (occluded
+    /// ones count a quarter, unknown ones half), times the share of the outline that lies on a
+    /// depth edge.
+    pub fn confidence(&self) -> f64 {
+        let denominator =
+            self.matched as f64 + self.violations as f64 + 0.25 * self.occluded as f64 + 0.5 * self.unknown as f64;
+        if denominator <= 0.0 {
+            return 0.0;
+        }
+        self.matched as f64 / denominator * self.edge_fraction()
+    }
+
+    /// Boundary pixels on a depth edge over all boundary pixels (1 without a boundary).
+    pub fn edge_fraction(&self) -> f64 {
+        let n = self.edges + self.continued;
+        if n == 0 { 1.0 } else { self.edges as f64 / n as f64 }
+    }
+
+    /// Ranking score of registration hypotheses: explained pixels, minus twice the violations,
+    /// minus three times the outline pixels where the observed surface carries on.
+    pub fn score(&self) -> f64 {
+        self.matched as f64 - 2.0 * self.violations as f64 - 0.05 * self.occluded as f64 - 3.0 * self.continued as f64
+    }
+
+    /// Matched pixels over matched and violating ones.
+    pub fn inlier_fraction(&self) -> f64 {
+        let n = self.matched + self.violations;
+        if n == 0 { 0.0 } else { self.matched as f64 / n as f64 }
+    }
+}
+
+/// The tracker's result for one frame.
+#[derive(Debug, Clone)]
+pub struct FrameEstimate {
+    /// The tool in the camera's optical frame.
+    pub camera_from_tool: Pose,
+    /// Render-and-compare at that pose.
+    pub comparison: Comparison,
+    /// [`Comparison::confidence`].
+    pub confidence: f64,
+    /// The track was lost on this frame (even re-registration found no good pose).
+    pub lost: bool,
+    /// The pose came from a registration (first frame or after a loss), not from tracking.
+    pub registered: bool,
+    /// The tool's visible silhouette at the pose: rendered pixels the observation agrees with.
+    pub visible: Mask,
+    /// All pixels the model covers at the pose (occluded ones included).
+    pub silhouette: Mask,
+}
+
+/// The model as the tracker uses it.
+#[derive(Debug, Clone)]
+struct Model {
+    samples: Vec<SurfaceSample>,
+    /// Per registration viewpoint: the indices of the samples facing it, and their centroid.
+    views: Vec<(UnitQuaternion<f64>, Vec<usize>, Point3<f64>)>,
+    /// Per registration viewpoint: the samples on the outline seen from it (normal across the
+    /// view direction).
+    rims: Vec<Vec<usize>>,
+    /// The first continuous symmetry axis (unit, tool frame) and a point on it.
+    spin_axis: Option<(Vector3<f64>, Point3<f64>)>,
+    /// Symmetry transforms (identity first) for choosing among equivalent poses.
+    symmetries: Vec<Pose>,
+    diameter: f64,
+}
+
+/// Follows one tool through the frames of one camera. Keep one per clip.
+pub struct Tracker {
+    config: TrackerConfig,
+    intrinsics: Intrinsics,
+    model: Model,
+    renderer: Renderer,
+    scene: Scene,
+    object: ObjectId,
+    frame: Frame,
+    previous: Option<Pose>,
+    /// Frames to wait before the next re-registration attempt.
+    cooldown: usize,
+}
+
+impl std::fmt::Debug for Tracker {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Tracker").field("config", &self.config).finish()
+    }
+}
+
+const TOOL_INSTANCE: u16 = 1;
+
+/// How a model point finds its observed partner.
+#[derive(Clone, Copy)]
+enum Association<'a> {
+    /// The observed point at the pixel the model point projects to (fast, a narrow basin).
+    Projective,
+    /// The nearest observed candidate point in 3D (an R*-tree query; a wide basin).
+    Nearest(&'a rstar::RTree<[f64; 3]>),
+}
+
+impl Tracker {
+    /// A tracker for `tool` seen through `intrinsics`.
+    pub fn new(tool: &ToolModel, intrinsics: &Intrinsics, config: TrackerConfig) -> Result<Self, PerceptionError> {
+        config.validate()?;
+        let mut samples = tool.mesh.sample_surface_with_normals(config.model_points, 7);
+        if samples.len() < 50 {
+            return Err(PerceptionError::Mesh {
+                origin: tool.origin.clone(),
+                message: "the mesh has no surface area to sample".into(),
+            });
+        }
+        // A fixed shuffle, so that taking every k-th visible point covers the whole surface.
+        interleave(&mut samples);
+        let directions = fibonacci_sphere(config.views);
+        let rims = directions
+            .iter()
+            .map(|d| {
+                samples
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, s)| s.normal.dot(d).abs() < 0.25)
+                    .map(|(i, _)| i)
+                    .collect()
+            })
+            .collect();
+        let views = directions
+            .into_iter()
+            .map(|toward_camera| {
+                // The rotation that turns the model's `toward_camera` direction to face the
+                // camera (optical −z).
+                let r = UnitQuaternion::rotation_between(&toward_camera, &-Vector3::z()).unwrap_or_else(|| {
+                    UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
+                });
+                let facing: Vec<usize> = samples
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, s)| s.normal.dot(&toward_camera) > 0.2)
+                    .map(|(i, _)| i)
+                    .collect();
+                let centroid = facing
+                    .iter()
+                    .fold(Vector3::zeros(), |acc, &i| acc + samples[i].point.coords)
+                    / facing.len().max(1) as f64;
+                (r, facing, Point3::from(centroid))
+            })
+            .collect();
+        let spin_axis = tool.symmetry.continuous.first().and_then(|c| {
+            let axis = Vector3::from(c.axis).try_normalize(1e-12)?;
+            Some((axis, Point3::from(c.offset)))
+        });
+        let symmetries = tool
+            .symmetry
+            .transformations(2f64.to_radians())
+            .map_err(|e| PerceptionError::Mesh {
+                origin: tool.origin.clone(),
+                message: format!("symmetry: {e}"),
+            })?;
+        let mut scene = Scene::new();
+        let object = scene.add(&tool.mesh, Pose::identity(), TOOL_INSTANCE, [200, 200, 200])?;
+        super::clip::check_intrinsics(std::path::Path::new("intrinsics"), intrinsics)?;
+        Ok(Self {
+            config,
+            intrinsics: intrinsics.clone(),
+            model: Model {
+                samples,
+                views,
+                rims,
+                spin_axis,
+                symmetries,
+                diameter: tool.mesh.diameter(),
+            },
+            renderer: Renderer::new(),
+            scene,
+            object,
+            frame: Frame::new(intrinsics.width, intrinsics.height),
+            previous: None,
+            cooldown: 0,
+        })
+    }
+
+    /// Forgets the track: the next frame is registered afresh.
+    pub fn reset(&mut self) {
+        self.previous = None;
+        self.cooldown = 0;
+    }
+
+    /// The pose of the last frame, if any.
+    pub fn previous(&self) -> Option<Pose> {
+        self.previous
+    }
+
+    /// Estimates the pose in `frame`, whose candidate tool pixels are `candidates`: tracking from
+    /// the previous frame, or registration when there is none or the track is lost.
+    pub fn step(&mut self, frame: &Observation, candidates: &Mask) -> Result<FrameEstimate, PerceptionError> {
+        self.check_frame(frame, candidates)?;
+        let mut registered = false;
+        let (mut pose, mut comparison) = match self.previous {
+            Some(previous) => {
+                let pose = self.refine(frame, candidates, previous, self.config.track_iterations)?;
+                let comparison = self.compare(frame, &pose)?;
+                (pose, comparison)
+            }
+            None => {
+                registered = true;
+                self.register(frame, candidates)?
+            }
+        };
+        self.cooldown = self.cooldown.saturating_sub(1);
+        if !registered && comparison.confidence() < self.config.lost_confidence && self.cooldown == 0 {
+            let (again, again_comparison) = self.register(frame, candidates)?;
+            if again_comparison.score() > comparison.score() {
+                pose = again;
+                comparison = again_comparison;
+                registered = true;
+            }
+            if comparison.confidence() < self.config.lost_confidence {
+                // Still lost: track on and try again a few frames later, not on every frame.
+                self.cooldown = self.config.retry_after_frames;
+            }
+        }
+        if registered && let Some(previous) = self.previous {
+            pose = self.closest_equivalent(&pose, &previous);
+        }
+        let confidence = comparison.confidence();
+        let lost = confidence < self.config.lost_confidence;
+        // Render once more at the final pose for the masks.
+        let (visible, silhouette) = self.masks(frame, &pose)?;
+        self.previous = Some(pose);
+        Ok(FrameEstimate {
+            camera_from_tool: pose,
+            comparison,
+            confidence,
+            lost,
+            registered,
+            visible,
+            silhouette,
+        })
+    }
+
+    fn check_frame(&self, frame: &Observation, candidates: &Mask) -> Result<(), PerceptionError> {
+        let (w, h) = (self.intrinsics.width as usize, self.intrinsics.height as usize);
+        let depth_ok = frame.depth.as_ref().is_some_and(|d| d.len() == w * h);
+        if !depth_ok {
+            return Err(PerceptionError::Config {
+                field: "track",
+                value: "render-and-compare".into(),
+                reason: "the built-in tracker needs depth of the image's size (RGB-only tracking is not built yet)",
+            });
+        }
+        if (candidates.width, candidates.height) != (w, h) || frame.rgb.len() != w * h {
+            return Err(PerceptionError::Config {
+                field: "track",
+                value: format!("{}×{}", candidates.width, candidates.height),
+                reason: "the mask and the image must have the intrinsics' size",
+            });
+        }
+        Ok(())
+    }
+
+    /// Registration with no initial guess (see the module docs): the best pose and its score.
+    pub fn register(&mut self, frame: &Observation, candidates: &Mask) -> Result<(Pose, Comparison), PerceptionError> {
+        let seeds = self.seeds(frame, candidates);
+        if seeds.is_empty() {
+            // Nothing to explain: any pose is as bad as another.
+            let pose = self.previous.unwrap_or(Pose::from_translation(0.0, 0.0, 0.5));
+            return Ok((pose, self.compare(frame, &pose)?));
+        }
+        let tree = rstar::RTree::bulk_load(self.candidate_points(frame, candidates, 4000));
+        // Coarse: every hypothesis, a few ICP steps on the points facing its viewpoint.
+        let mut coarse: Vec<(f64, Pose)> = Vec::new();
+        for view in 0..self.model.views.len() {
+            for k in 0..self.config.in_plane {
+                let angle = std::f64::consts::TAU * k as f64 / self.config.in_plane as f64;
+                let (r_view, _, centroid) = &self.model.views[view];
+                let rotation = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), angle) * r_view;
+                for seed in &seeds {
+                    let translation = seed.coords - rotation * centroid.coords;
+                    let mut pose = Pose::from_parts(translation, rotation);
+                    let indices = &self.model.views[view].1;
+                    for i in 0..self.config.coarse_iterations {
+                        let gate = lerp(self.config.gate_m[0] * 2.0, self.config.gate_m[0] * 0.5, i, self.config.coarse_iterations);
+                        if let Some(next) =
+                            self.icp_step(frame, candidates, &pose, indices, gate, 150, Association::Nearest(&tree))
+                        {
+                            pose = next;
+                        }
+                    }
+                    let score = self.point_score(frame, candidates, &pose, indices)
+                        - 2.0 * self.rim_continued(frame, &pose, &self.model.rims[view]);
+                    coarse.push((score, pose));
+                }
+            }
+        }
+        coarse.sort_by(|a, b| b.0.total_cmp(&a.0));
+        // Medium: the best coarse ones refined with rendered visibility and scored in full.
+        let mut medium: Vec<(Pose, Comparison)> = Vec::new();
+        for &(_, pose) in coarse.iter().take(self.config.refine_top) {
+            let pose = self.refine_with(frame, candidates, pose, self.config.track_iterations, Association::Nearest(&tree))?;
+            let comparison = self.compare(frame, &pose)?;
+            medium.push((pose, comparison));
+        }
+        medium.sort_by(|a, b| b.1.score().total_cmp(&a.1.score()));
+        // Fine: the finalists refined further; the best score wins.
+        let mut best: Option<(Pose, Comparison)> = None;
+        for (pose, before) in medium.into_iter().take(self.config.finalists) {
+            let refined = self.refine(frame, candidates, pose, self.config.track_iterations)?;
+            let after = self.compare(frame, &refined)?;
+            let (pose, comparison) = if after.score() >= before.score() { (refined, after) } else { (pose, before) };
+            if best.as_ref().is_none_or(|(_, b)| comparison.score() > b.score()) {
+                best = Some((pose, comparison));
+            }
+        }
+        match best {
+            Some(b) => Ok(b),
+            None => {
+                let pose = Pose::from_translation(0.0, 0.0, 0.5);
+                Ok((pose, self.compare(frame, &pose)?))
+            }
+        }
+    }
+
+    /// Up to [`TrackerConfig::seeds`] observed candidate points, spread out: the one nearest the
+    /// candidates' centroid, then farthest-point sampling.
+    fn seeds(&self, frame: &Observation, candidates: &Mask) -> Vec<Point3<f64>> {
+        let points: Vec<Point3<f64>> = self
+            .candidate_points(frame, candidates, 4000)
+            .into_iter()
+            .map(Point3::from)
+            .collect();
+        if points.is_empty() {
+            return Vec::new();
+        }
+        let centroid = points.iter().fold(Vector3::zeros(), |s, p| s + p.coords) / points.len() as f64;
+        let first = points
+            .iter()
+            .min_by(|a, b| (a.coords - centroid).norm_squared().total_cmp(&(b.coords - centroid).norm_squared()))
+            .copied()
+            .unwrap_or(points[0]);
+        let mut seeds = vec![first];
+        let mut nearest: Vec<f64> = points.iter().map(|p| (p - first).norm()).collect();
+        // Seeds closer than a third of the tool apart add nothing.
+        let spacing = self.model.diameter / 3.0;
+        while seeds.len() < self.config.seeds {
+            let Some((i, &d)) = nearest.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)) else {
+                break;
+            };
+            if d < spacing {
+                break;
+            }
+            let next = points[i];
+            seeds.push(next);
+            for (n, p) in nearest.iter_mut().zip(&points) {
+                *n = n.min((p - next).norm());
+            }
+        }
+        seeds
+    }
+
+    /// The observed candidate points (camera frame), about `most` of them on a regular grid.
+    fn candidate_points(&self, frame: &Observation, candidates: &Mask, most: usize) -> Vec<[f64; 3]> {
+        let k = &self.intrinsics;
+        let w = k.width as usize;
+        let stride = ((candidates.count() / most.max(1)) as f64).sqrt().ceil().max(1.0) as usize;
+        let mut points = Vec::new();
+        for v in (0..candidates.height).step_by(stride) {
+            for u in (0..w).step_by(stride) {
+                if candidates.get(u, v)
+                    && let Some(z) = frame.depth_at(w, u, v)
+                {
+                    let p = back_project(k, u, v, f64::from(z));
+                    points.push([p.x, p.y, p.z]);
+                }
+            }
+        }
+        points
+    }
+
+    /// ICP from `pose`: `iterations` steps with the visible points re-rendered halfway,
+    /// projective association.
+    fn refine(&mut self, frame: &Observation, candidates: &Mask, pose: Pose, iterations: usize) -> Result<Pose, PerceptionError> {
+        self.refine_with(frame, candidates, pose, iterations, Association::Projective)
+    }
+
+    fn refine_with(
+        &mut self,
+        frame: &Observation,
+        candidates: &Mask,
+        mut pose: Pose,
+        iterations: usize,
+        association: Association<'_>,
+    ) -> Result<Pose, PerceptionError> {
+        let rounds = 2;
+        let per_round = iterations.div_ceil(rounds);
+        let mut done = 0;
+        for _ in 0..rounds {
+            let visible = self.visible_points(&pose)?;
+            if visible.len() < 6 {
+                break;
+            }
+            for _ in 0..per_round {
+                if done >= iterations {
+                    break;
+                }
+                let gate = lerp(self.config.gate_m[0], self.config.gate_m[1], done, iterations);
+                match self.icp_step(frame, candidates, &pose, &visible, gate, self.config.max_points, association) {
+                    Some(next) => pose = next,
+                    None => break,
+                }
+                done += 1;
+            }
+        }
+        Ok(pose)
+    }
+
+    /// Indices of the model points visible at `pose`: in the image, facing the camera, and on
+    /// the rendered surface (not hidden behind another part of the tool).
+    fn visible_points(&mut self, pose: &Pose) -> Result<Vec<usize>, PerceptionError> {
+        self.render(pose)?;
+        let k = &self.intrinsics;
+        let (w, h) = (k.width as usize, k.height as usize);
+        let rotation = pose.rotation_matrix();
+        let depth = self.frame.depth();
+        let mut visible = Vec::new();
+        for (i, s) in self.model.samples.iter().enumerate() {
+            let c = pose.transform_point(&s.point);
+            if c.z <= 1e-3 {
+                continue;
+            }
+            let n = rotation * s.normal;
+            if n.dot(&c.coords) >= 0.0 {
+                continue;
+            }
+            let (u, v) = ((k.fx * c.x / c.z + k.cx).round(), (k.fy * c.y / c.z + k.cy).round());
+            if u < 0.0 || v < 0.0 || u >= w as f64 || v >= h as f64 {
+                continue;
+            }
+            let rendered = depth.get(v as usize * w + u as usize).copied().unwrap_or(0.0);
+            if rendered > 0.0 && (f64::from(rendered) - c.z).abs() < 0.004 {
+                visible.push(i);
+            }
+        }
+        Ok(visible)
+    }
+
+    /// One Gauss–Newton point-to-plane step over the points `indices` (at most `max_points`,
+    /// evenly spread), associations farther than `gate` dropped; `None` when too few remain.
+    #[allow(clippy::too_many_arguments)]
+    fn icp_step(
+        &self,
+        frame: &Observation,
+        candidates: &Mask,
+        pose: &Pose,
+        indices: &[usize],
+        gate: f64,
+        max_points: usize,
+        association: Association<'_>,
+    ) -> Option<Pose> {
+        let k = &self.intrinsics;
+        let w = k.width as usize;
+        let rotation = pose.rotation_matrix();
+        let stride = indices.len().div_ceil(max_points).max(1);
+        let mut jtj = Matrix6::<f64>::zeros();
+        let mut jtr = Vector6::<f64>::zeros();
+        let mut used = 0usize;
+        let huber = self.config.huber_m;
+        for &i in indices.iter().step_by(stride) {
+            let s = &self.model.samples[i];
+            let c = pose.transform_point(&s.point);
+            if c.z <= 1e-3 {
+                continue;
+            }
+            let q = match association {
+                Association::Projective => {
+                    let (u, v) = ((k.fx * c.x / c.z + k.cx).round(), (k.fy * c.y / c.z + k.cy).round());
+                    if u < 0.0 || v < 0.0 {
+                        continue;
+                    }
+                    let (u, v) = (u as usize, v as usize);
+                    if !candidates.get(u, v) {
+                        continue;
+                    }
+                    let Some(z) = frame.depth_at(w, u, v) else { continue };
+                    back_project(k, u, v, f64::from(z))
+                }
+                Association::Nearest(tree) => match tree.nearest_neighbor([c.x, c.y, c.z]) {
+                    Some(q) => Point3::new(q[0], q[1], q[2]),
+                    None => continue,
+                },
+            };
+            let diff = c - q;
+            if diff.norm() > gate {
+                continue;
+            }
+            let n = rotation * s.normal;
+            let r = diff.dot(&n);
+            let weight = if r.abs() <= huber { 1.0 } else { huber / r.abs() };
+            let jr = c.coords.cross(&n);
+            let j = Vector6::new(jr.x, jr.y, jr.z, n.x, n.y, n.z);
+            jtj += weight * j * j.transpose();
+            jtr += weight * j * r;
+            used += 1;
+        }
+        if used < 6 {
+            return None;
+        }
+        let damping = 1e-6 * jtj.trace().max(1e-9);
+        for d in 0..6 {
+            jtj[(d, d)] += damping;
+        }
+        let mut xi = jtj.cholesky()?.solve(&(-jtr));
+        if let Some((axis, on_axis)) = &self.model.spin_axis {
+            // Remove the spin about the symmetry axis: it moves no point of the surface.
+            let a = rotation * axis;
+            let o = pose.transform_point(on_axis);
+            let theta = Vector3::new(xi[0], xi[1], xi[2]).dot(&a);
+            let v_spin = o.coords.cross(&a) * theta;
+            for d in 0..3 {
+                xi[d] -= theta * a[d];
+                xi[d + 3] -= v_spin[d];
+            }
+        }
+        if !xi.iter().all(|x| x.is_finite()) {
+            return None;
+        }
+        let omega = Vector3::new(xi[0], xi[1], xi[2]);
+        let dr = UnitQuaternion::from_scaled_axis(omega);
+        let translation = dr * pose.translation() + Vector3::new(xi[3], xi[4], xi[5]);
+        Some(Pose::from_parts(translation, dr * pose.rotation()))
+    }
+
+    /// How many of the points `indices` land on an observed candidate point within the match
+    /// tolerance, minus those that would sit in front of what the camera sees through them.
+    fn point_score(&self, frame: &Observation, candidates: &Mask, pose: &Pose, indices: &[usize]) -> f64 {
+        let k = &self.intrinsics;
+        let (w, h) = (k.width as usize, k.height as usize);
+        let tol = self.config.match_tolerance_m;
+        let stride = indices.len().div_ceil(200).max(1);
+        let mut score = 0.0;
+        for &i in indices.iter().step_by(stride) {
+            let c = pose.transform_point(&self.model.samples[i].point);
+            if c.z <= 1e-3 {
+                score -= 1.0;
+                continue;
+            }
+            let (u, v) = ((k.fx * c.x / c.z + k.cx).round(), (k.fy * c.y / c.z + k.cy).round());
+            if u < 0.0 || v < 0.0 || u >= w as f64 || v >= h as f64 {
+                score -= 0.5;
+                continue;
+            }
+            let (u, v) = (u as usize, v as usize);
+            let Some(z) = frame.depth_at(w, u, v) else { continue };
+            let dz = f64::from(z) - c.z;
+            if dz.abs() < tol {
+                score += if candidates.get(u, v) { 1.0 } else { 0.5 };
+            } else if dz > tol {
+                score -= 2.0;
+            }
+        }
+        score
+    }
+
+    /// How many of (at most 100 of) the outline samples `rims` have the observed surface carry
+    /// on just outside them at their depth: the point-space twin of [`Comparison::continued`].
+    fn rim_continued(&self, frame: &Observation, pose: &Pose, rims: &[usize]) -> f64 {
+        let k = &self.intrinsics;
+        let (w, h) = (k.width as usize, k.height as usize);
+        let tol = self.config.match_tolerance_m;
+        let rotation = pose.rotation_matrix();
+        let stride = rims.len().div_ceil(100).max(1);
+        let mut continued = 0.0;
+        for &i in rims.iter().step_by(stride) {
+            let s = &self.model.samples[i];
+            let c = pose.transform_point(&s.point);
+            if c.z <= 1e-3 {
+                continue;
+            }
+            let n = rotation * s.normal;
+            let Some(out) = nalgebra::Vector2::new(n.x, n.y).try_normalize(1e-9) else { continue };
+            let u = (k.fx * c.x / c.z + k.cx + 3.0 * out.x).round();
+            let v = (k.fy * c.y / c.z + k.cy + 3.0 * out.y).round();
+            if u < 0.0 || v < 0.0 || u >= w as f64 || v >= h as f64 {
+                continue;
+            }
+            if frame.depth_at(w, u as usize, v as usize).is_some_and(|z| (f64::from(z) - c.z).abs() < tol) {
+                continued += 1.0;
+            }
+        }
+        continued
+    }
+
+    fn render(&mut self, camera_from_tool: &Pose) -> Result<(), PerceptionError> {
+        self.scene.set_pose(self.object, *camera_from_tool)?;
+        let camera = Camera::new(self.intrinsics.clone(), Pose::identity());
+        self.renderer.render_depth_mask(&self.scene, &camera, &mut self.frame)?;
+        Ok(())
+    }
+
+    /// Render-and-compare at `pose` (see [`Comparison`]).
+    pub fn compare(&mut self, frame: &Observation, pose: &Pose) -> Result<Comparison, PerceptionError> {
+        self.render(pose)?;
+        let w = self.intrinsics.width as usize;
+        let tol = self.config.match_tolerance_m as f32;
+        let mut c = Comparison::default();
+        let mut residuals = Vec::new();
+        for (i, (&rendered, &id)) in self.frame.depth().iter().zip(self.frame.mask()).enumerate() {
+            if id != TOOL_INSTANCE || rendered <= 0.0 {
+                continue;
+            }
+            c.rendered += 1;
+            match frame.depth_at(w, i % w, i / w) {
+                None => c.unknown += 1,
+                Some(z) => {
+                    let dz = z - rendered;
+                    if dz < -tol {
+                        c.occluded += 1;
+                    } else if dz > tol {
+                        c.violations += 1;
+                        residuals.push(dz.min(0.05));
+                    } else {
+                        c.matched += 1;
+                        residuals.push(dz.abs());
+                    }
+                }
+            }
+        }
+        // The outline: rendered pixels with a 4-neighbour the model does not cover; the
+        // observation two pixels outside says whether the surface ends there.
+        let h = self.intrinsics.height as usize;
+        let (depth, mask) = (self.frame.depth(), self.frame.mask());
+        let covered = |u: usize, v: usize| mask.get(v * w + u).is_some_and(|&id| id == TOOL_INSTANCE);
+        for v in 0..h {
+            for u in 0..w {
+                let i = v * w + u;
+                if !covered(u, v) {
+                    continue;
+                }
+                let z_model = depth.get(i).copied().unwrap_or(0.0);
+                for (du, dv) in [(-1i64, 0i64), (1, 0), (0, -1), (0, 1)] {
+                    let (nu, nv) = (u as i64 + du, v as i64 + dv);
+                    if nu < 0 || nv < 0 || nu >= w as i64 || nv >= h as i64 || covered(nu as usize, nv as usize) {
+                        continue;
+                    }
+                    let (ou, ov) = (u as i64 + 2 * du, v as i64 + 2 * dv);
+                    if ou < 0 || ov < 0 || ou >= w as i64 || ov >= h as i64 {
+                        continue;
+                    }
+                    match frame.depth_at(w, ou as usize, ov as usize) {
+                        Some(z) if (z - z_model).abs() <= tol => c.continued += 1,
+                        _ => c.edges += 1,
+                    }
+                    break;
+                }
+            }
+        }
+        if !residuals.is_empty() {
+            let mid = residuals.len() / 2;
+            residuals.select_nth_unstable_by(mid, f32::total_cmp);
+            c.depth_residual_m = f64::from(residuals[mid]);
+        }
+        Ok(c)
+    }
+
+    /// The visible silhouette (rendered and agreeing with the observation) and the whole one.
+    fn masks(&mut self, frame: &Observation, pose: &Pose) -> Result<(Mask, Mask), PerceptionError> {
+        self.render(pose)?;
+        let (w, h) = (self.intrinsics.width as usize, self.intrinsics.height as usize);
+        let tol = self.config.match_tolerance_m as f32;
+        let mut visible = Mask::empty(w, h);
+        let mut silhouette = Mask::empty(w, h);
+        for (i, (&rendered, &id)) in self.frame.depth().iter().zip(self.frame.mask()).enumerate() {
+            if id != TOOL_INSTANCE || rendered <= 0.0 {
+                continue;
+            }
+            silhouette.data[i] = true;
+            if frame.depth_at(w, i % w, i / w).is_some_and(|z| (z - rendered).abs() <= tol) {
+                visible.data[i] = true;
+            }
+        }
+        Ok((visible, silhouette))
+    }
+
+    /// Among the poses that look the same as `pose` (its symmetries), the one nearest `reference`.
+    pub fn closest_equivalent(&self, pose: &Pose, reference: &Pose) -> Pose {
+        self.model
+            .symmetries
+            .iter()
+            .map(|s| pose * s)
+            .min_by(|a, b| a.rotation_distance_deg(reference).total_cmp(&b.rotation_distance_deg(reference)))
+            .unwrap_or(*pose)
+    }
+}
+
+/// `a` at step 0 to `b` at the last of `n` steps.
+fn lerp(a: f64, b: f64, i: usize, n: usize) -> f64 {
+    if n <= 1 {
+        return b;
+    }
+    a + (b - a) * (i as f64 / (n - 1) as f64).min(1.0)
+}
+
+/// `n` unit vectors spread evenly over the sphere (golden-angle spiral).
+pub fn fibonacci_sphere(n: usize) -> Vec<Vector3<f64>> {
+    let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+    (0..n)
+        .map(|i| {
+            let y = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
+            let r = (1.0 - y * y).max(0.0).sqrt();
+            let phi = golden * i as f64;
+            Vector3::new(r * phi.cos(), y, r * phi.sin())
+        })
+        .collect()
+}
+
+/// Reorders `items` by bit-reversed index, so that every k-th element of any prefix is spread
+/// over the whole list (samples come ordered by triangle).
+fn interleave<T: Clone>(items: &mut Vec<T>) {
+    let n = items.len();
+    if n < 2 {
+        return;
+    }
+    let bits = usize::BITS - (n - 1).leading_zeros();
+    let mut order: Vec<usize> = (0..(1usize << bits))
+        .map(|i| i.reverse_bits() >> (usize::BITS - bits))
+        .filter(|&i| i < n)
+        .collect();
+    order.truncate(n);
+    *items = order.into_iter().map(|i| items[i].clone()).collect();
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fibonacci_points_are_unit_and_spread() {
+        let points = fibonacci_sphere(42);
+        assert!(points.iter().all(|p| (p.norm() - 1.0).abs() < 1e-12));
+        let mean = points.iter().fold(Vector3::zeros(), |s, p| s + p) / 42.0;
+        assert!(mean.norm() < 0.05, "{mean}");
+        let closest = points
+            .iter()
+            .enumerate()
+            .flat_map(|(i, a)| points[i + 1..].iter().map(move |b| (a - b).norm()))
+            .fold(f64::INFINITY, f64::min);
+        assert!(closest > 0.3, "{closest}");
+    }
+
+    #[test]
+    fn interleaving_is_a_permutation() {
+        let mut items: Vec<usize> = (0..37).collect();
+        interleave(&mut items);
+        let mut sorted = items.clone();
+        sorted.sort_unstable();
+        assert_eq!(sorted, (0..37).collect::<Vec<_>>());
+        assert_eq!(&items[..4], &[0, 32, 16, 8]);
+    }
+
+    #[test]
+    fn confidence_counts_occlusion_lightly() {
+        let c = Comparison {
+            rendered: 100,
+            matched: 60,
+            occluded: 40,
+            ..Comparison::default()
+        };
+        assert!((c.confidence() - 60.0 / 70.0).abs() < 1e-12);
+        let bad = Comparison {
+            rendered: 100,
+            matched: 40,
+            violations: 60,
+            ..Comparison::default()
+        };
+        assert!(bad.confidence() < 0.5 && bad.score() < 0.0);
+    }
+}

@@ -1,0 +1,252 @@
+//! Pixels to poses on rendered frames: registration from an unknown start, tracking, symmetric
+//! spin, lost tracks, and bad input; then the pipeline end to end on a simulated human clip.
+#![allow(missing_docs, clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use nalgebra::{UnitQuaternion, Vector3};
+
+use p2pt_engine::episode::Intrinsics;
+use p2pt_engine::mesh::primitives::box_mesh;
+use p2pt_engine::metrics;
+use p2pt_engine::perception::clip::Observation;
+use p2pt_engine::perception::mesh::{MeshSource, ToolModel};
+use p2pt_engine::perception::pipeline::{self, PipelineConfig, RunOptions};
+use p2pt_engine::perception::segment::{DepthSegmenter, DepthSegmenterConfig, Mask, MaskFolder, Segmenter};
+use p2pt_engine::perception::track::{Tracker, TrackerConfig};
+use p2pt_engine::pose::Pose;
+use p2pt_engine::progress::NoProgress;
+use p2pt_engine::render::{Camera, Frame, Renderer, Scene};
+use p2pt_engine::tool::{ToolCategory, ToolLibrary};
+
+fn library() -> ToolLibrary {
+    ToolLibrary::try_builtin().unwrap()
+}
+
+fn model(category: ToolCategory) -> ToolModel {
+    MeshSource::Template(Some(category)).load(&library(), category).unwrap()
+}
+
+/// A camera 0.7 m above a table, looking down at 50°: `camera_from_world`.
+fn camera_from_world() -> Pose {
+    let camera = Camera::look_at(
+        Intrinsics::d435(320, 240),
+        nalgebra::Point3::new(-0.45, 0.0, 0.55),
+        nalgebra::Point3::new(0.0, 0.0, 0.0),
+        Vector3::z(),
+    )
+    .unwrap();
+    camera.world_from_camera.inverse()
+}
+
+/// Renders the tool at `world_from_tool` over a table (top at z = 0) into an observation.
+fn observe(tool: &ToolModel, world_from_tool: &Pose, show_tool: bool) -> Observation {
+    let k = Intrinsics::d435(320, 240);
+    let mut scene = Scene::new();
+    let table = box_mesh([1.6, 1.6, 0.04]).unwrap();
+    scene.add(&table, Pose::from_translation(0.0, 0.0, -0.02), 2, [120, 110, 100]).unwrap();
+    if show_tool {
+        scene.add(&tool.mesh, *world_from_tool, 1, [200, 60, 40]).unwrap();
+    }
+    let camera = Camera::new(k.clone(), camera_from_world().inverse());
+    let mut frame = Frame::new(k.width, k.height);
+    Renderer::new().render(&scene, &camera, &mut frame).unwrap();
+    Observation {
+        t: 0.0,
+        rgb: frame.rgb().to_vec(),
+        depth: Some(frame.depth().to_vec()),
+        world_from_camera: Some(camera.world_from_camera),
+    }
+}
+
+fn tool_on_table(tool: &ToolModel, x: f64, y: f64, yaw: f64, lift: f64) -> Pose {
+    let rest = library().get(tool.category.unwrap()).unwrap().table_from_tool_rest;
+    Pose::from_parts(Vector3::new(x, y, lift), UnitQuaternion::from_euler_angles(0.0, 0.0, yaw)) * rest
+}
+
+fn add_s(tool: &ToolModel, pred: &Pose, gt: &Pose) -> f64 {
+    let points = tool.mesh.sample_surface(500, 3);
+    metrics::add_s(pred, gt, &points).unwrap()
+}
+
+fn candidates(obs: &Observation) -> Mask {
+    let mut seg = DepthSegmenter::new(DepthSegmenterConfig::default()).unwrap();
+    seg.segment(0, obs, &Intrinsics::d435(320, 240)).unwrap().0
+}
+
+#[test]
+fn registration_from_an_unknown_start_converges() {
+    for (category, yaw) in [(ToolCategory::Hammer, 0.7), (ToolCategory::Spatula, -2.0), (ToolCategory::Cup, 1.0)] {
+        let tool = model(category);
+        let gt_world = tool_on_table(&tool, 0.05, -0.04, yaw, 0.03);
+        let obs = observe(&tool, &gt_world, true);
+        let mask = candidates(&obs);
+        assert!(mask.count() > 100, "{category}: the segmenter found {} pixels", mask.count());
+        let mut tracker = Tracker::new(&tool, &Intrinsics::d435(320, 240), TrackerConfig::default()).unwrap();
+        let estimate = tracker.step(&obs, &mask).unwrap();
+        let gt = camera_from_world() * gt_world;
+        let error = add_s(&tool, &estimate.camera_from_tool, &gt);
+        assert!(estimate.registered);
+        assert!(
+            error < 0.1 * tool.mesh.diameter(),
+            "{category}: ADD-S {:.1} mm after registration (confidence {:.2})",
+            error * 1e3,
+            estimate.confidence
+        );
+        assert!(estimate.confidence > 0.7, "{category}: confidence {:.2}", estimate.confidence);
+        assert!(!estimate.lost);
+    }
+}
+
+#[test]
+fn tracking_follows_a_moving_tool_and_flags_a_lost_track() {
+    let tool = model(ToolCategory::Hammer);
+    let mut tracker = Tracker::new(&tool, &Intrinsics::d435(320, 240), TrackerConfig::default()).unwrap();
+    let mut worst: f64 = 0.0;
+    for i in 0..12 {
+        let s = i as f64;
+        let gt_world = tool_on_table(&tool, -0.05 + 0.008 * s, 0.01 * s.sin(), 0.3 + 0.05 * s, 0.04 + 0.004 * s);
+        let obs = observe(&tool, &gt_world, true);
+        let estimate = tracker.step(&obs, &candidates(&obs)).unwrap();
+        let error = add_s(&tool, &estimate.camera_from_tool, &(camera_from_world() * gt_world));
+        worst = worst.max(error);
+        assert!(!estimate.lost, "frame {i}: lost (confidence {:.2})", estimate.confidence);
+        if i > 0 {
+            assert!(!estimate.registered, "frame {i}: re-registered while the tool moved smoothly");
+        }
+    }
+    assert!(worst < 0.01, "worst ADD-S {:.1} mm while tracking", worst * 1e3);
+    // The tool leaves the view: nothing explains the frame, the track is lost.
+    let gone = observe(&tool, &Pose::identity(), false);
+    let estimate = tracker.step(&gone, &candidates(&gone)).unwrap();
+    assert!(estimate.lost, "confidence {:.2} on a frame without the tool", estimate.confidence);
+}
+
+#[test]
+fn a_symmetric_tools_spin_is_neither_error_nor_jitter() {
+    // The screwdriver is symmetric about its shaft (x): spin it about that axis while it moves.
+    let tool = model(ToolCategory::Screwdriver);
+    assert!(!tool.symmetry.continuous.is_empty());
+    let symmetries = tool.symmetry.transformations(1f64.to_radians()).unwrap();
+    let mut tracker = Tracker::new(&tool, &Intrinsics::d435(320, 240), TrackerConfig::default()).unwrap();
+    let mut previous: Option<Pose> = None;
+    for i in 0..10 {
+        let s = i as f64;
+        let spin = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 0.35 * s);
+        let gt_world = Pose::from_parts(
+            Vector3::new(0.02 * s.cos(), 0.004 * s, 0.09),
+            UnitQuaternion::from_euler_angles(0.0, -0.5, 0.4 + 0.02 * s),
+        ) * Pose::from_rotation(spin);
+        let obs = observe(&tool, &gt_world, true);
+        let estimate = tracker.step(&obs, &candidates(&obs)).unwrap();
+        let gt = camera_from_world() * gt_world;
+        let pred = estimate.camera_from_tool;
+        let sym_error = metrics::rotation_error_sym_deg(&pred, &gt, &symmetries);
+        assert!(sym_error < 4.0, "frame {i}: symmetry-aware rotation error {sym_error:.1}°");
+        assert!(add_s(&tool, &pred, &gt) < 0.006, "frame {i}");
+        if let Some(p) = previous {
+            // The output follows the tool's axis but not its spin: 0.35 rad per frame of spin
+            // would be 20°; the output turns by little more than the axis does (≈ 1°).
+            let turn = p.rotation_distance_deg(&pred);
+            assert!(turn < 5.0, "frame {i}: the output turned {turn:.1}° (spin leaked in)");
+        }
+        previous = Some(pred);
+    }
+}
+
+#[test]
+fn bad_input_gives_errors_naming_the_cause() {
+    // A mesh with no faces.
+    let empty = ToolModel {
+        origin: "empty.obj".into(),
+        category: None,
+        mesh: p2pt_engine::mesh::TriMesh::new(vec![], vec![]),
+        symmetry: Default::default(),
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let obj = dir.path().join("empty.obj");
+    std::fs::write(&obj, "# nothing\n").unwrap();
+    let source = MeshSource::File {
+        path: obj.clone(),
+        unit: p2pt_engine::mesh::LengthUnit::Metre,
+        symmetry: Default::default(),
+    };
+    let err = source.load(&library(), ToolCategory::Hammer).unwrap_err().to_string();
+    assert!(err.contains("empty.obj"), "{err}");
+    assert!(Tracker::new(&empty, &Intrinsics::d435(320, 240), TrackerConfig::default()).is_err());
+
+    // Intrinsics that do not match the image size.
+    let tool = model(ToolCategory::Hammer);
+    let mut k = Intrinsics::d435(320, 240);
+    k.cx = 500.0;
+    let err = Tracker::new(&tool, &k, TrackerConfig::default()).unwrap_err().to_string();
+    assert!(err.contains("principal point"), "{err}");
+
+    // An all-zero mask from a mask folder.
+    let masks = dir.path().join("masks");
+    std::fs::create_dir(&masks).unwrap();
+    std::fs::write(masks.join("000000.png"), Mask::empty(320, 240).to_png().unwrap()).unwrap();
+    let mut folder = MaskFolder::new(&masks, MaskFolder::numbered(1)).unwrap();
+    let obs = observe(&tool, &tool_on_table(&tool, 0.0, 0.0, 0.0, 0.0), true);
+    let err = folder.segment(0, &obs, &Intrinsics::d435(320, 240)).unwrap_err().to_string();
+    assert!(err.contains("000000.png") && err.contains("all zero"), "{err}");
+
+    // A frame without depth.
+    let mut tracker = Tracker::new(&tool, &Intrinsics::d435(320, 240), TrackerConfig::default()).unwrap();
+    let rgb_only = Observation { depth: None, ..obs };
+    let err = tracker.step(&rgb_only, &Mask::full(320, 240)).unwrap_err().to_string();
+    assert!(err.contains("depth"), "{err}");
+}
+
+#[test]
+fn the_pipeline_tracks_simulated_clips_and_leaves_bad_ones_aside() {
+    let dir = tempfile::tempdir().unwrap();
+    let clips = dir.path().join("clips");
+    let config = p2pt_engine::sim::human::HumanClipConfig {
+        width: 160,
+        height: 120,
+        fps: 10.0,
+        duration_s: [1.0, 1.0],
+        egocentric_fraction: 0.0,
+        ..Default::default()
+    };
+    let report = p2pt_engine::sim::human::generate_corpus(&library(), 2, 3, &config, &clips, &NoProgress).unwrap();
+    assert_eq!(report.files.len(), 2);
+    // A broken file beside them: reported, the others finish.
+    std::fs::write(clips.join("broken.mcap"), b"not an episode").unwrap();
+    let out = dir.path().join("tracked");
+    let options = RunOptions {
+        mesh: MeshSource::Template(None),
+        camera: None,
+        mask_from: None,
+    };
+    let pipeline_config = PipelineConfig::shipped().unwrap();
+    let run = pipeline::run(&[clips.clone()], &options, &pipeline_config, &library(), &out, &NoProgress).unwrap();
+    assert_eq!(run.processed.len(), 2, "{:?}", run.failed);
+    assert_eq!(run.failed.len(), 1);
+    assert!(run.failed[0].error.contains("broken.mcap"), "{}", run.failed[0].error);
+    assert!(run.failed[0].bad_input);
+    for clip in &run.processed {
+        // Scored against the ground truth (the accuracy itself is `p2pt pipeline bench`'s figure).
+        let errors = clip.errors.as_ref().expect("simulated clips have ground truth");
+        assert_eq!(errors.errors.add_s_m.len(), clip.quality.frames);
+        assert!(errors.errors.auc_add_s.is_finite());
+        // The tracked episode has a pose, a mask and quality per frame.
+        let reader = p2pt_engine::episode::EpisodeReader::open(&clip.output).unwrap();
+        let frames = clip.quality.frames;
+        assert_eq!(reader.records_on("/tool/pose").count(), frames);
+        assert_eq!(reader.records_on("/camera/main/mask").count(), frames);
+        assert_eq!(reader.records_on("/quality").count(), frames);
+        assert!(reader.records_on("/tool/pose_ground_truth").count() == frames);
+        let scene_gt: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(clip.output.with_extension("scene_gt.json")).unwrap()).unwrap();
+        assert_eq!(scene_gt.as_object().unwrap().len(), frames);
+        assert_eq!(scene_gt["0"][0]["cam_R_m2c"].as_array().unwrap().len(), 9);
+    }
+    // The decisions went into the verification record.
+    let sidecar = p2pt_engine::episode::dataset::read_sidecar(&out).unwrap();
+    assert_eq!(sidecar.len(), 2);
+    // A rerun skips the finished clips.
+    let again = pipeline::run(&[clips], &options, &pipeline_config, &library(), &out, &NoProgress).unwrap();
+    assert_eq!(again.skipped.len(), 2);
+    assert!(again.processed.is_empty());
+}
+
