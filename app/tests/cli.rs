@@ -486,7 +486,11 @@ fn eval_runs_twice_with_the_same_arguments() {
     let (first, second) = (run(), run());
     assert_ne!(first, second);
     for folder in [&first, &second] {
-        assert!(folder.starts_with(dir.path().join("recordings/eval")), "{}", folder.display());
+        assert!(
+            folder.starts_with(dir.path().join("recordings/eval")),
+            "{}",
+            folder.display()
+        );
         let saved = std::fs::read_dir(folder.join("episodes")).unwrap().count();
         assert_eq!(saved, 2, "an episode and its .rrd in {}", folder.display());
     }
@@ -512,25 +516,56 @@ fn existing_outputs_are_refused_before_the_work_or_replaced_on_request() {
     let again = eval(&[]);
     let stderr = String::from_utf8_lossy(&again.stderr);
     assert_eq!(again.status.code(), Some(2), "{stderr}");
-    assert!(stderr.contains("eval.json") && stderr.contains("--overwrite"), "{stderr}");
-    assert!(!stderr.contains("(os error"), "no raw I/O error after the work: {stderr}");
+    assert!(
+        stderr.contains("eval.json") && stderr.contains("--overwrite"),
+        "{stderr}"
+    );
+    assert!(
+        !stderr.contains("(os error"),
+        "no raw I/O error after the work: {stderr}"
+    );
     assert_eq!(stderr.lines().count(), 1, "{stderr}");
-    assert!(started.elapsed().as_secs() < 30, "refused only after {:?}", started.elapsed());
-    assert_eq!(std::fs::read(&report).unwrap(), before, "a refused run must not touch the report");
+    assert!(
+        started.elapsed().as_secs() < 30,
+        "refused only after {:?}",
+        started.elapsed()
+    );
+    assert_eq!(
+        std::fs::read(&report).unwrap(),
+        before,
+        "a refused run must not touch the report"
+    );
     let replaced = eval(&["--overwrite"]);
-    assert!(replaced.status.success(), "{}", String::from_utf8_lossy(&replaced.stderr));
+    assert!(
+        replaced.status.success(),
+        "{}",
+        String::from_utf8_lossy(&replaced.stderr)
+    );
 
     let collect = |extra: &[&str]| {
         let out = d("robot");
-        let mut args = vec!["sim", "collect", "--task", "knife", "--episodes", "1", "--no-images", "-o", &out];
+        let mut args = vec![
+            "sim",
+            "collect",
+            "--task",
+            "knife",
+            "--episodes",
+            "1",
+            "--no-images",
+            "-o",
+            &out,
+        ];
         args.extend_from_slice(extra);
         p2pt().args(&args).output().unwrap()
     };
+    // Exit code 2 with `needle` in the message, and no panic.
+    let refused = |out: std::process::Output, needle: &str| {
+        let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+        assert_eq!(out.status.code(), Some(2), "{stderr}");
+        assert!(stderr.contains(needle) && !stderr.contains("panicked"), "{stderr}");
+    };
     assert!(collect(&[]).status.success());
-    bad_input(
-        &["sim", "collect", "--task", "knife", "--episodes", "1", "--no-images", "-o", &d("robot")],
-        "knife_000000.mcap",
-    );
+    refused(collect(&[]), "knife_000000.mcap");
     assert!(collect(&["--overwrite"]).status.success());
 
     let human = |extra: &[&str]| {
@@ -540,9 +575,6 @@ fn existing_outputs_are_refused_before_the_work_or_replaced_on_request() {
         p2pt().args(&args).output().unwrap()
     };
     assert!(human(&[]).status.success());
-    bad_input(
-        &["sim", "human", "--clips", "1", "--size", "32x24", "-o", &d("human")],
-        "--overwrite",
-    );
+    refused(human(&[]), "--overwrite");
     assert!(human(&["--overwrite"]).status.success());
 }

@@ -96,7 +96,11 @@ pub fn new_run_folder(parent: &Path) -> Result<PathBuf, OutputError> {
 
 /// The files of `planned` that exist already, in order.
 pub fn existing(planned: &[PathBuf]) -> Vec<PathBuf> {
-    planned.iter().filter(|p| p.symlink_metadata().is_ok()).cloned().collect()
+    planned
+        .iter()
+        .filter(|p| p.symlink_metadata().is_ok())
+        .cloned()
+        .collect()
 }
 
 /// Makes sure a run may write `planned`: with [`Overwrite::Refuse`] it fails, listing them, when
@@ -173,7 +177,10 @@ mod tests {
         }
         assert!(b.exists(), "refusing must not touch the file");
         let message = claim(&planned, Overwrite::Refuse).unwrap_err().to_string();
-        assert!(message.contains("b.mcap") && message.contains("1 existing file"), "{message}");
+        assert!(
+            message.contains("b.mcap") && message.contains("1 existing file"),
+            "{message}"
+        );
         claim(&planned, Overwrite::Replace).unwrap();
         assert!(!b.exists());
         claim(&planned, Overwrite::Refuse).unwrap();
@@ -194,7 +201,11 @@ mod tests {
         write_atomic(&path, b"first").unwrap();
         write_atomic(&path, b"second").unwrap();
         assert_eq!(std::fs::read_to_string(&path).unwrap(), "second");
-        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1, "no temporary file left");
+        assert_eq!(
+            std::fs::read_dir(dir.path()).unwrap().count(),
+            1,
+            "no temporary file left"
+        );
         let err = write_atomic(&dir.path().join("missing/report.json"), b"x").unwrap_err();
         assert!(err.to_string().contains("missing"), "{err}");
     }

@@ -42,7 +42,9 @@ fn observe(tool: &ToolModel, world_from_tool: &Pose, show_tool: bool) -> Observa
     let k = Intrinsics::d435(320, 240);
     let mut scene = Scene::new();
     let table = box_mesh([1.6, 1.6, 0.04]).unwrap();
-    scene.add(&table, Pose::from_translation(0.0, 0.0, -0.02), 2, [120, 110, 100]).unwrap();
+    scene
+        .add(&table, Pose::from_translation(0.0, 0.0, -0.02), 2, [120, 110, 100])
+        .unwrap();
     if show_tool {
         scene.add(&tool.mesh, *world_from_tool, 1, [200, 60, 40]).unwrap();
     }
@@ -59,7 +61,10 @@ fn observe(tool: &ToolModel, world_from_tool: &Pose, show_tool: bool) -> Observa
 
 fn tool_on_table(tool: &ToolModel, x: f64, y: f64, yaw: f64, lift: f64) -> Pose {
     let rest = library().get(tool.category.unwrap()).unwrap().table_from_tool_rest;
-    Pose::from_parts(Vector3::new(x, y, lift), UnitQuaternion::from_euler_angles(0.0, 0.0, yaw)) * rest
+    Pose::from_parts(
+        Vector3::new(x, y, lift),
+        UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
+    ) * rest
 }
 
 fn add_s(tool: &ToolModel, pred: &Pose, gt: &Pose) -> f64 {
@@ -74,12 +79,20 @@ fn candidates(obs: &Observation) -> Mask {
 
 #[test]
 fn registration_from_an_unknown_start_converges() {
-    for (category, yaw) in [(ToolCategory::Hammer, 0.7), (ToolCategory::Spatula, -2.0), (ToolCategory::Cup, 1.0)] {
+    for (category, yaw) in [
+        (ToolCategory::Hammer, 0.7),
+        (ToolCategory::Spatula, -2.0),
+        (ToolCategory::Cup, 1.0),
+    ] {
         let tool = model(category);
         let gt_world = tool_on_table(&tool, 0.05, -0.04, yaw, 0.03);
         let obs = observe(&tool, &gt_world, true);
         let mask = candidates(&obs);
-        assert!(mask.count() > 100, "{category}: the segmenter found {} pixels", mask.count());
+        assert!(
+            mask.count() > 100,
+            "{category}: the segmenter found {} pixels",
+            mask.count()
+        );
         let mut tracker = Tracker::new(&tool, &Intrinsics::d435(320, 240), TrackerConfig::default()).unwrap();
         let estimate = tracker.step(&obs, &mask).unwrap();
         let gt = camera_from_world() * gt_world;
@@ -91,7 +104,11 @@ fn registration_from_an_unknown_start_converges() {
             error * 1e3,
             estimate.confidence
         );
-        assert!(estimate.confidence > 0.7, "{category}: confidence {:.2}", estimate.confidence);
+        assert!(
+            estimate.confidence > 0.7,
+            "{category}: confidence {:.2}",
+            estimate.confidence
+        );
         assert!(!estimate.lost);
     }
 }
@@ -103,21 +120,38 @@ fn tracking_follows_a_moving_tool_and_flags_a_lost_track() {
     let mut worst: f64 = 0.0;
     for i in 0..12 {
         let s = i as f64;
-        let gt_world = tool_on_table(&tool, -0.05 + 0.008 * s, 0.01 * s.sin(), 0.3 + 0.05 * s, 0.04 + 0.004 * s);
+        let gt_world = tool_on_table(
+            &tool,
+            -0.05 + 0.008 * s,
+            0.01 * s.sin(),
+            0.3 + 0.05 * s,
+            0.04 + 0.004 * s,
+        );
         let obs = observe(&tool, &gt_world, true);
         let estimate = tracker.step(&obs, &candidates(&obs)).unwrap();
         let error = add_s(&tool, &estimate.camera_from_tool, &(camera_from_world() * gt_world));
         worst = worst.max(error);
-        assert!(!estimate.lost, "frame {i}: lost (confidence {:.2})", estimate.confidence);
+        assert!(
+            !estimate.lost,
+            "frame {i}: lost (confidence {:.2})",
+            estimate.confidence
+        );
         if i > 0 {
-            assert!(!estimate.registered, "frame {i}: re-registered while the tool moved smoothly");
+            assert!(
+                !estimate.registered,
+                "frame {i}: re-registered while the tool moved smoothly"
+            );
         }
     }
     assert!(worst < 0.01, "worst ADD-S {:.1} mm while tracking", worst * 1e3);
     // The tool leaves the view: nothing explains the frame, the track is lost.
     let gone = observe(&tool, &Pose::identity(), false);
     let estimate = tracker.step(&gone, &candidates(&gone)).unwrap();
-    assert!(estimate.lost, "confidence {:.2} on a frame without the tool", estimate.confidence);
+    assert!(
+        estimate.lost,
+        "confidence {:.2} on a frame without the tool",
+        estimate.confidence
+    );
 }
 
 #[test]
@@ -140,7 +174,10 @@ fn a_symmetric_tools_spin_is_neither_error_nor_jitter() {
         let gt = camera_from_world() * gt_world;
         let pred = estimate.camera_from_tool;
         let sym_error = metrics::rotation_error_sym_deg(&pred, &gt, &symmetries);
-        assert!(sym_error < 4.0, "frame {i}: symmetry-aware rotation error {sym_error:.1}°");
+        assert!(
+            sym_error < 4.0,
+            "frame {i}: symmetry-aware rotation error {sym_error:.1}°"
+        );
         assert!(add_s(&tool, &pred, &gt) < 0.006, "frame {i}");
         if let Some(p) = previous {
             // The output follows the tool's axis but not its spin: 0.35 rad per frame of spin
@@ -177,7 +214,9 @@ fn bad_input_gives_errors_naming_the_cause() {
     let tool = model(ToolCategory::Hammer);
     let mut k = Intrinsics::d435(320, 240);
     k.cx = 500.0;
-    let err = Tracker::new(&tool, &k, TrackerConfig::default()).unwrap_err().to_string();
+    let err = Tracker::new(&tool, &k, TrackerConfig::default())
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("principal point"), "{err}");
 
     // An all-zero mask from a mask folder.
@@ -186,7 +225,10 @@ fn bad_input_gives_errors_naming_the_cause() {
     std::fs::write(masks.join("000000.png"), Mask::empty(320, 240).to_png().unwrap()).unwrap();
     let mut folder = MaskFolder::new(&masks, MaskFolder::numbered(1)).unwrap();
     let obs = observe(&tool, &tool_on_table(&tool, 0.0, 0.0, 0.0, 0.0), true);
-    let err = folder.segment(0, &obs, &Intrinsics::d435(320, 240)).unwrap_err().to_string();
+    let err = folder
+        .segment(0, &obs, &Intrinsics::d435(320, 240))
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("000000.png") && err.contains("all zero"), "{err}");
 
     // A frame without depth.
@@ -219,7 +261,15 @@ fn the_pipeline_tracks_simulated_clips_and_leaves_bad_ones_aside() {
         mask_from: None,
     };
     let pipeline_config = PipelineConfig::shipped().unwrap();
-    let run = pipeline::run(&[clips.clone()], &options, &pipeline_config, &library(), &out, &NoProgress).unwrap();
+    let run = pipeline::run(
+        std::slice::from_ref(&clips),
+        &options,
+        &pipeline_config,
+        &library(),
+        &out,
+        &NoProgress,
+    )
+    .unwrap();
     assert_eq!(run.processed.len(), 2, "{:?}", run.failed);
     assert_eq!(run.failed.len(), 1);
     assert!(run.failed[0].error.contains("broken.mcap"), "{}", run.failed[0].error);
@@ -237,7 +287,8 @@ fn the_pipeline_tracks_simulated_clips_and_leaves_bad_ones_aside() {
         assert_eq!(reader.records_on("/quality").count(), frames);
         assert!(reader.records_on("/tool/pose_ground_truth").count() == frames);
         let scene_gt: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(clip.output.with_extension("scene_gt.json")).unwrap()).unwrap();
+            serde_json::from_str(&std::fs::read_to_string(clip.output.with_extension("scene_gt.json")).unwrap())
+                .unwrap();
         assert_eq!(scene_gt.as_object().unwrap().len(), frames);
         assert_eq!(scene_gt["0"][0]["cam_R_m2c"].as_array().unwrap().len(), 9);
     }
@@ -249,4 +300,3 @@ fn the_pipeline_tracks_simulated_clips_and_leaves_bad_ones_aside() {
     assert_eq!(again.skipped.len(), 2);
     assert!(again.processed.is_empty());
 }
-

@@ -275,7 +275,10 @@ pub fn run_pipeline(args: PipelineArgs, quiet: bool) -> Result<(), Failure> {
         out.join("tracked").display(),
         all.add_s_auc.map(|x| format!("{x:.3}")).unwrap_or_else(|| "-".into())
     );
-    print!("{}", p2pt_engine::perception::pipeline::category_table_text(&categories, &all));
+    print!(
+        "{}",
+        p2pt_engine::perception::pipeline::category_table_text(&categories, &all)
+    );
     for failure in &tracked.failed {
         println!("  tracking failed: {}", failure.error);
     }

@@ -131,3 +131,23 @@ pub fn parse_size(text: &str, range: std::ops::RangeInclusive<u32>) -> Result<[u
     };
     Ok([parse(w)?, parse(h)?])
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_cause_already_in_the_message_is_not_repeated() {
+        let io = std::io::Error::new(std::io::ErrorKind::AlreadyExists, "File exists (os error 17)");
+        let error = p2pt_engine::outputs::OutputError::Io {
+            path: "x.mcap".into(),
+            source: io,
+        };
+        assert_eq!(
+            error_message(&anyhow::Error::new(error)),
+            "x.mcap: File exists (os error 17)"
+        );
+        let chained = anyhow::anyhow!("inner").context("outer");
+        assert_eq!(error_message(&chained), "outer: inner");
+    }
+}

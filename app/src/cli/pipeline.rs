@@ -9,9 +9,9 @@ use serde::Serialize;
 
 use p2pt_engine::mesh::LengthUnit;
 use p2pt_engine::outputs;
+use p2pt_engine::perception::PerceptionError;
 use p2pt_engine::perception::mesh::MeshSource;
 use p2pt_engine::perception::pipeline::{self, CategoryRow, PipelineConfig, PipelineReport, RunOptions};
-use p2pt_engine::perception::PerceptionError;
 use p2pt_engine::tool::{ToolCategory, ToolLibrary};
 
 use super::output::{Failure, bad_input, other, output_failure, print_json};
@@ -106,7 +106,10 @@ fn perception_error(e: PerceptionError) -> Failure {
 /// The category a prompt names ("the claw hammer" → hammer).
 pub fn category_of_prompt(prompt: &str) -> Result<ToolCategory, Failure> {
     let lower = prompt.to_lowercase();
-    let words: Vec<&str> = lower.split(|c: char| !c.is_alphanumeric()).filter(|w| !w.is_empty()).collect();
+    let words: Vec<&str> = lower
+        .split(|c: char| !c.is_alphanumeric())
+        .filter(|w| !w.is_empty())
+        .collect();
     for word in &words {
         let singular = word.strip_suffix('s').unwrap_or(word);
         for candidate in [*word, singular] {
@@ -139,11 +142,17 @@ fn out_folder(out: Option<&PathBuf>, prefix: &str) -> Result<PathBuf, Failure> {
                 return Ok(run);
             }
             // `bench_<time>` beside the `run_<time>` folders.
-            let name = run.file_name().map(|n| n.to_string_lossy().replacen("run_", &format!("{prefix}_"), 1));
+            let name = run
+                .file_name()
+                .map(|n| n.to_string_lossy().replacen("run_", &format!("{prefix}_"), 1));
             match name {
                 Some(name) if !parent.join(&name).exists() => {
-                    std::fs::rename(&run, parent.join(&name))
-                        .map_err(|source| output_failure(outputs::OutputError::Io { path: run.clone(), source }))?;
+                    std::fs::rename(&run, parent.join(&name)).map_err(|source| {
+                        output_failure(outputs::OutputError::Io {
+                            path: run.clone(),
+                            source,
+                        })
+                    })?;
                     Ok(parent.join(name))
                 }
                 _ => Ok(run),
@@ -177,7 +186,10 @@ pub fn pipeline_report(args: &RunArgs, quiet: bool) -> Result<(PipelineReport, P
     let files = pipeline::expand_inputs(&args.inputs).map_err(perception_error)?;
     let library = ToolLibrary::try_builtin().map_err(other)?;
     if let MeshSource::File { .. } = &options.mesh {
-        options.mesh.load(&library, ToolCategory::Hammer).map_err(perception_error)?;
+        options
+            .mesh
+            .load(&library, ToolCategory::Hammer)
+            .map_err(perception_error)?;
     }
     if let Some(dir) = &options.mask_from
         && !dir.is_dir()
@@ -341,4 +353,18 @@ fn run_bench(args: BenchArgs, quiet: bool) -> Result<(), Failure> {
     );
     println!("tracked clips in {}", bench.folder.display());
     failures(&report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn prompts_name_categories() {
+        assert_eq!(category_of_prompt("the hammer").unwrap(), ToolCategory::Hammer);
+        assert_eq!(category_of_prompt("Two SPOONS, please").unwrap(), ToolCategory::Spoon);
+        let err = category_of_prompt("a banana").unwrap_err();
+        assert_eq!(err.exit_code(), 2);
+        assert!(err.message().contains("banana") && err.message().contains("hammer"));
+    }
 }

@@ -255,9 +255,11 @@ pub fn human_report(args: &HumanArgs, quiet: bool) -> Result<human::CorpusReport
     let planned = human::planned_files(&mix, args.clips, args.seed, &args.out);
     outputs::claim(&planned, Overwrite::allowed(args.overwrite)).map_err(output_failure)?;
     let progress = TerminalProgress::new(quiet || args.json);
-    human::generate_corpus_with(&library, &mix, args.clips, args.seed, &config, &args.out, &progress).map_err(|e| match e {
-        human::HumanError::Config { .. } | human::HumanError::Exists { .. } => bad_input(e),
-        e => other(e),
+    human::generate_corpus_with(&library, &mix, args.clips, args.seed, &config, &args.out, &progress).map_err(|e| {
+        match e {
+            human::HumanError::Config { .. } | human::HumanError::Exists { .. } => bad_input(e),
+            e => other(e),
+        }
     })
 }
 
@@ -319,8 +321,12 @@ pub fn eval_report(args: &EvalArgs, quiet: bool) -> Result<(EvalReport, PathBuf)
     let factory = spec.factory(&assets, sim.control_hz).map_err(bad_input)?;
     let out = match &args.out {
         Some(dir) => {
-            std::fs::create_dir_all(dir)
-                .map_err(|source| output_failure(outputs::OutputError::Io { path: dir.clone(), source }))?;
+            std::fs::create_dir_all(dir).map_err(|source| {
+                output_failure(outputs::OutputError::Io {
+                    path: dir.clone(),
+                    source,
+                })
+            })?;
             dir.clone()
         }
         None => outputs::new_run_folder(Path::new(DEFAULT_EVAL_FOLDER)).map_err(output_failure)?,

@@ -200,7 +200,11 @@ fn every_literal_of_the_ui_has_a_glyph() {
         }
     }
     assert!(checked > 300, "only {checked} literals found: is the scanner broken?");
-    assert!(bad.is_empty(), "characters without a glyph (drawn as boxes):\n{}", bad.join("\n"));
+    assert!(
+        bad.is_empty(),
+        "characters without a glyph (drawn as boxes):\n{}",
+        bad.join("\n")
+    );
 }
 
 /// Every text shape in `shapes`, nested ones included.
@@ -263,10 +267,18 @@ fn every_painted_text_has_a_glyph() {
         output.textures_delta.clear();
         std::thread::sleep(std::time::Duration::from_millis(20));
     }
-    assert!(app.episode.is_some() && app.dataset.is_some(), "the episode and its folder did not open");
+    assert!(
+        app.episode.is_some() && app.dataset.is_some(),
+        "the episode and its folder did not open"
+    );
     let mut bad = Vec::new();
     let mut painted = 0;
-    for tab in [super::PlotTab::Pose, super::PlotTab::Quality, super::PlotTab::Joints, super::PlotTab::Actions] {
+    for tab in [
+        super::PlotTab::Pose,
+        super::PlotTab::Quality,
+        super::PlotTab::Joints,
+        super::PlotTab::Actions,
+    ] {
         app.plot_tab = tab;
         app.time = 1.0;
         let mut output = ctx.run_ui(input(), |ui| app.frame_ui(ui));
@@ -283,8 +295,15 @@ fn every_painted_text_has_a_glyph() {
             }
         }
     }
-    assert!(painted > 500, "only {painted} bytes of text painted: did the app draw its panels?");
+    assert!(
+        painted > 500,
+        "only {painted} bytes of text painted: did the app draw its panels?"
+    );
     bad.sort();
     bad.dedup();
-    assert!(bad.is_empty(), "painted characters without a glyph:\n{}", bad.join("\n"));
+    assert!(
+        bad.is_empty(),
+        "painted characters without a glyph:\n{}",
+        bad.join("\n")
+    );
 }

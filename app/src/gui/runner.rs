@@ -110,7 +110,10 @@ impl Workstation {
         ui.heading("Pixels to poses");
         match self.dataset.as_ref().map(|d| d.dataset.root.clone()) {
             Some(root) => {
-                let name = root.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+                let name = root
+                    .file_name()
+                    .map(|n| n.to_string_lossy().into_owned())
+                    .unwrap_or_default();
                 let out = root.with_file_name(format!("{name}_tracked"));
                 ui.label(format!("track the clips of {name} into {}", out.display()));
                 if ui

@@ -115,7 +115,12 @@ impl Clip {
         let depth_topic = format!("/camera/{camera}/depth");
         for record in reader.records() {
             match record? {
-                Record::Image { t, camera: c, format, data } if c == camera => {
+                Record::Image {
+                    t,
+                    camera: c,
+                    format,
+                    data,
+                } if c == camera => {
                     let rgb = decode_image(path, t, format, &data, width, height)?;
                     images.insert(t.max(0.0).to_bits(), rgb);
                 }
@@ -197,7 +202,9 @@ pub fn check_intrinsics(path: &Path, k: &Intrinsics) -> Result<(), PerceptionErr
     }
     for (name, v) in [("fx", k.fx), ("fy", k.fy)] {
         if !(v.is_finite() && v > 0.0) {
-            return Err(bad(format!("intrinsics: {name} = {v} must be a positive number of pixels")));
+            return Err(bad(format!(
+                "intrinsics: {name} = {v} must be a positive number of pixels"
+            )));
         }
     }
     let (w, h) = (f64::from(k.width), f64::from(k.height));

@@ -83,7 +83,12 @@ fn checked(model: ToolModel) -> Result<ToolModel, PerceptionError> {
     if model.mesh.triangles.is_empty() {
         return Err(bad("the mesh has no faces".into()));
     }
-    if model.mesh.vertices.iter().any(|p| !p.coords.iter().all(|x| x.is_finite())) {
+    if model
+        .mesh
+        .vertices
+        .iter()
+        .any(|p| !p.coords.iter().all(|x| x.is_finite()))
+    {
         return Err(bad("the mesh has a vertex that is not a finite number".into()));
     }
     let diameter = model.mesh.diameter();

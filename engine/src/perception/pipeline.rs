@@ -67,7 +67,11 @@ impl PipelineConfig {
     /// assets are not installed.
     pub fn shipped() -> Result<Self, PerceptionError> {
         let path = crate::assets::asset_path("configs/pipeline.toml");
-        if path.is_file() { Self::from_file(&path) } else { Ok(Self::default()) }
+        if path.is_file() {
+            Self::from_file(&path)
+        } else {
+            Ok(Self::default())
+        }
     }
 
     /// Checks every section.
@@ -228,7 +232,11 @@ pub fn track_clip(
             mask_iou: estimate.visible.iou(&observed),
             depth_residual_mm: c.depth_residual_m * 1e3,
             inlier_fraction: c.inlier_fraction(),
-            occluded_fraction: if c.rendered == 0 { 0.0 } else { c.occluded as f64 / c.rendered as f64 },
+            occluded_fraction: if c.rendered == 0 {
+                0.0
+            } else {
+                c.occluded as f64 / c.rendered as f64
+            },
             lost: f64::from(u8::from(estimate.lost)),
             registered: f64::from(u8::from(estimate.registered)),
             jitter_m_s2: 0.0,
@@ -237,7 +245,11 @@ pub fn track_clip(
         out.camera_from_tool.push(estimate.camera_from_tool);
         out.masks.push(estimate.visible);
     }
-    let dt = if clip.meta.fps > 0.0 { 1.0 / clip.meta.fps } else { 1.0 / 30.0 };
+    let dt = if clip.meta.fps > 0.0 {
+        1.0 / clip.meta.fps
+    } else {
+        1.0 / 30.0
+    };
     fill_jitter(&out.camera_from_tool, dt, &mut out.quality);
     Ok(out)
 }
@@ -250,7 +262,12 @@ pub fn score(clip: &Clip, tracked: &TrackedClip, tool: &ToolModel) -> Result<Opt
     }
     let mut preds = Vec::new();
     let mut gts = Vec::new();
-    for ((frame, gt), pred) in clip.frames.iter().zip(&clip.ground_truth).zip(&tracked.camera_from_tool) {
+    for ((frame, gt), pred) in clip
+        .frames
+        .iter()
+        .zip(&clip.ground_truth)
+        .zip(&tracked.camera_from_tool)
+    {
         let Some(gt) = gt else { continue };
         let gt_in_camera = match (&frame.world_from_camera, clip.ground_truth_frame.as_str()) {
             (Some(world_from_camera), "world") => world_from_camera.inverse() * *gt,
@@ -318,7 +335,9 @@ pub fn expand_inputs(inputs: &[PathBuf]) -> Result<Vec<PathBuf>, PerceptionError
 }
 
 fn stem(path: &Path) -> String {
-    path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "clip".into())
+    path.file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "clip".into())
 }
 
 /// The summary file of the clip `input` in `out_dir`.
@@ -349,13 +368,16 @@ pub fn run(
         if let Some(earlier) = names.insert(stem(f), f.clone()) {
             return Err(PerceptionError::BadInput {
                 path: f.clone(),
-                message: format!("has the same name as {}: their outputs would collide", earlier.display()),
+                message: format!(
+                    "has the same name as {}: their outputs would collide",
+                    earlier.display()
+                ),
             });
         }
     }
     progress.begin("pixels to poses", files.len() as u64);
     let stop = AtomicBool::new(false);
-    let results: Vec<(PathBuf, Result<(ClipOutcome, bool), PerceptionError>)> = files
+    let results: Vec<(PathBuf, ClipResult)> = files
         .par_iter()
         .map(|input| {
             let cancelled = || progress.cancelled() || stop.load(Ordering::Relaxed);
@@ -390,7 +412,10 @@ pub fn run(
         let Some(name) = outcome.output.file_name().map(|n| n.to_string_lossy().into_owned()) else {
             continue;
         };
-        if reviewed.get(&name).is_some_and(|entry| !entry.note.starts_with("auto:")) {
+        if reviewed
+            .get(&name)
+            .is_some_and(|entry| !entry.note.starts_with("auto:"))
+        {
             continue;
         }
         crate::episode::dataset::set_verification(out_dir, &name, outcome.decision, &outcome.note)?;
@@ -398,6 +423,9 @@ pub fn run(
     report.wall_s = started.elapsed().as_secs_f64();
     Ok(report)
 }
+
+/// A clip's outcome and whether it was read back from an earlier run, or its error.
+type ClipResult = Result<(ClipOutcome, bool), PerceptionError>;
 
 /// The clip's outcome: read back when an earlier run finished it (`true`), else processed.
 fn process_or_skip(
@@ -407,7 +435,7 @@ fn process_or_skip(
     library: &ToolLibrary,
     out_dir: &Path,
     cancelled: &dyn Fn() -> bool,
-) -> Result<(ClipOutcome, bool), PerceptionError> {
+) -> ClipResult {
     let summary = summary_path(out_dir, input);
     let output = out_dir.join(format!("{}.mcap", stem(input)));
     if summary.is_file() && output.is_file() {
@@ -469,7 +497,10 @@ fn process(
     let started = Instant::now();
     let output = out_dir.join(format!("{}.mcap", stem(input)));
     write_episode(&clip, &tracked, &output)?;
-    write_scene_gt(&out_dir.join(format!("{}.scene_gt.json", stem(input))), &tracked.camera_from_tool)?;
+    write_scene_gt(
+        &out_dir.join(format!("{}.scene_gt.json", stem(input))),
+        &tracked.camera_from_tool,
+    )?;
     crate::mesh::write_obj(&tool.mesh, out_dir.join(format!("{}.tool.obj", stem(input))))?;
     tracked.times.write_s = started.elapsed().as_secs_f64();
     let quality = ClipQuality::of(&tracked.quality);
@@ -507,23 +538,34 @@ pub fn write_episode(clip: &Clip, tracked: &TrackedClip, output: &Path) -> Resul
         let is_frame = record.topic() == image_topic;
         let t = record.time();
         // Records the pipeline writes itself are not copied (a clip tracked twice).
-        let ours = matches!(&record, Record::ToolPose { ground_truth: false, .. } | Record::Quality { .. })
-            || matches!(&record, Record::Mask { camera, .. } if *camera == clip.camera);
+        let ours = matches!(
+            &record,
+            Record::ToolPose {
+                ground_truth: false,
+                ..
+            } | Record::Quality { .. }
+        ) || matches!(&record, Record::Mask { camera, .. } if *camera == clip.camera);
         if !ours {
             writer.write(record)?;
         }
-        if is_frame && let Some(frame) = clip.frames.get(next) {
-            if (frame.t - t).abs() < 1e-9 {
-                write_frame(clip, tracked, next, &writer)?;
-                next += 1;
-            }
+        if is_frame
+            && let Some(frame) = clip.frames.get(next)
+            && (frame.t - t).abs() < 1e-9
+        {
+            write_frame(clip, tracked, next, &writer)?;
+            next += 1;
         }
     }
     writer.finish()?;
     Ok(())
 }
 
-fn write_frame(clip: &Clip, tracked: &TrackedClip, index: usize, writer: &EpisodeWriter) -> Result<(), PerceptionError> {
+fn write_frame(
+    clip: &Clip,
+    tracked: &TrackedClip,
+    index: usize,
+    writer: &EpisodeWriter,
+) -> Result<(), PerceptionError> {
     let (Some(frame), Some(pose), Some(quality), Some(mask)) = (
         clip.frames.get(index),
         tracked.camera_from_tool.get(index),
@@ -682,10 +724,22 @@ fn row(category: ToolCategory, clips: &[&ClipOutcome], paper: Option<f64>) -> Re
         accepted: count(Verification::Accepted),
         review: count(Verification::NeedsReview),
         rejected,
-        discard_rate: if clips.is_empty() { 0.0 } else { rejected as f64 / clips.len() as f64 },
+        discard_rate: if clips.is_empty() {
+            0.0
+        } else {
+            rejected as f64 / clips.len() as f64
+        },
         paper_discard_rate: paper,
-        add_s_auc: if add_s.is_empty() { None } else { Some(metrics::auc(&add_s, 0.1)?) },
-        add_auc: if add.is_empty() { None } else { Some(metrics::auc(&add, 0.1)?) },
+        add_s_auc: if add_s.is_empty() {
+            None
+        } else {
+            Some(metrics::auc(&add_s, 0.1)?)
+        },
+        add_auc: if add.is_empty() {
+            None
+        } else {
+            Some(metrics::auc(&add, 0.1)?)
+        },
         median_rotation_error_deg: median(&mut rot),
         median_translation_error_cm: median(&mut trans).map(|m| m * 100.0),
     })
@@ -693,11 +747,30 @@ fn row(category: ToolCategory, clips: &[&ClipOutcome], paper: Option<f64>) -> Re
 
 /// One line per clip.
 pub fn clip_table(report: &PipelineReport) -> String {
-    let mut s = String::from("clip                                   category     frames  decision      conf  lost%  ADD-S AUC  track fps\n");
-    for (c, skipped) in report.processed.iter().map(|c| (c, false)).chain(report.skipped.iter().map(|c| (c, true))) {
-        let name = c.input.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-        let auc = c.errors.as_ref().map(|e| format!("{:.3}", e.errors.auc_add_s)).unwrap_or_else(|| "-".into());
-        let fps = if c.times.track_s > 0.0 { c.times.frames as f64 / c.times.track_s } else { 0.0 };
+    let mut s = String::from(
+        "clip                                   category     frames  decision      conf  lost%  ADD-S AUC  track fps\n",
+    );
+    for (c, skipped) in report
+        .processed
+        .iter()
+        .map(|c| (c, false))
+        .chain(report.skipped.iter().map(|c| (c, true)))
+    {
+        let name = c
+            .input
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let auc = c
+            .errors
+            .as_ref()
+            .map(|e| format!("{:.3}", e.errors.auc_add_s))
+            .unwrap_or_else(|| "-".into());
+        let fps = if c.times.track_s > 0.0 {
+            c.times.frames as f64 / c.times.track_s
+        } else {
+            0.0
+        };
         s.push_str(&format!(
             "{name:<38} {:<12} {:>6}  {:<12} {:>5.2} {:>6.1} {:>10} {:>10.1}{}\n",
             c.category.name(),
@@ -738,7 +811,9 @@ pub fn category_table_text(rows: &[CategoryRow], total: &CategoryRow) -> String 
             r.review,
             r.rejected,
             100.0 * r.discard_rate,
-            r.paper_discard_rate.map(|p| format!("{:.0}%", 100.0 * p)).unwrap_or_else(|| "-".into()),
+            r.paper_discard_rate
+                .map(|p| format!("{:.0}%", 100.0 * p))
+                .unwrap_or_else(|| "-".into()),
             opt(r.add_s_auc, 3),
             opt(r.add_auc, 3),
             opt(r.median_rotation_error_deg, 1),

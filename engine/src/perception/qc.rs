@@ -107,7 +107,9 @@ impl ClipQuality {
         };
         let p95 = |mut v: Vec<f64>| {
             v.sort_by(f64::total_cmp);
-            v.get(((v.len() as f64 * 0.95) as usize).min(v.len().saturating_sub(1))).copied().unwrap_or(0.0)
+            v.get(((v.len() as f64 * 0.95) as usize).min(v.len().saturating_sub(1)))
+                .copied()
+                .unwrap_or(0.0)
         };
         Self {
             frames: n,
@@ -176,7 +178,7 @@ impl QcThresholds {
             ("qc.accept_depth_residual_mm", self.accept_depth_residual_mm),
             ("qc.accept_jitter_m_s2", self.accept_jitter_m_s2),
         ] {
-            if !(value > 0.0) {
+            if value.is_nan() || value <= 0.0 {
                 return Err(PerceptionError::Config {
                     field,
                     value: value.to_string(),
@@ -198,7 +200,10 @@ impl QcThresholds {
     pub fn decide(&self, q: &ClipQuality) -> (Verification, String) {
         let mut reject = Vec::new();
         if q.mean_confidence < self.reject_confidence {
-            reject.push(format!("confidence {:.2} < {:.2}", q.mean_confidence, self.reject_confidence));
+            reject.push(format!(
+                "confidence {:.2} < {:.2}",
+                q.mean_confidence, self.reject_confidence
+            ));
         }
         if q.lost_fraction > self.reject_lost_fraction {
             reject.push(format!(
@@ -212,7 +217,10 @@ impl QcThresholds {
         }
         let mut review = Vec::new();
         if q.mean_confidence < self.accept_confidence {
-            review.push(format!("confidence {:.2} < {:.2}", q.mean_confidence, self.accept_confidence));
+            review.push(format!(
+                "confidence {:.2} < {:.2}",
+                q.mean_confidence, self.accept_confidence
+            ));
         }
         if q.lost_fraction > self.accept_lost_fraction {
             review.push(format!("lost on {:.1}% of frames", 100.0 * q.lost_fraction));
@@ -273,12 +281,19 @@ mod tests {
             accept_lost_fraction: 2.0,
             ..QcThresholds::default()
         };
-        assert!(t.validate().unwrap_err().to_string().contains("qc.accept_lost_fraction"));
+        assert!(
+            t.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("qc.accept_lost_fraction")
+        );
     }
 
     #[test]
     fn jitter_is_zero_for_constant_velocity_and_not_for_a_jump() {
-        let poses: Vec<Pose> = (0..5).map(|i| Pose::from_translation(0.01 * i as f64, 0.0, 0.0)).collect();
+        let poses: Vec<Pose> = (0..5)
+            .map(|i| Pose::from_translation(0.01 * i as f64, 0.0, 0.0))
+            .collect();
         let mut q = vec![FrameQuality::default(); 5];
         fill_jitter(&poses, 1.0 / 30.0, &mut q);
         assert!(q.iter().all(|f| f.jitter_m_s2 < 1e-9));

@@ -158,7 +158,6 @@ impl Mask {
     }
 }
 
-
 /// The segment stage: candidate tool pixels of a frame, and a score in `[0, 1]` of how sure the
 /// method is. `index` is the frame's position in its clip.
 pub trait Segmenter: Send {
@@ -226,29 +225,53 @@ impl DepthSegmenterConfig {
             reason,
         };
         if !(self.plane_tolerance_m > 0.0 && self.plane_tolerance_m < 0.2) {
-            return Err(bad("segment.plane_tolerance_m", self.plane_tolerance_m, "must be in (0, 0.2) m"));
+            return Err(bad(
+                "segment.plane_tolerance_m",
+                self.plane_tolerance_m,
+                "must be in (0, 0.2) m",
+            ));
         }
         if !(self.min_height_m >= 0.0 && self.min_height_m < 0.5) {
             return Err(bad("segment.min_height_m", self.min_height_m, "must be in [0, 0.5) m"));
         }
         let [near, far] = self.depth_range_m;
         if !(near >= 0.0 && far > near && far.is_finite()) {
-            return Err(bad("segment.depth_range_m", far, "must be [near, far] with 0 ≤ near < far"));
+            return Err(bad(
+                "segment.depth_range_m",
+                far,
+                "must be [near, far] with 0 ≤ near < far",
+            ));
         }
         if self.ransac_iterations == 0 {
             return Err(bad("segment.ransac_iterations", 0.0, "must be at least 1"));
         }
         if !(0.0..=1.0).contains(&self.min_plane_fraction) {
-            return Err(bad("segment.min_plane_fraction", self.min_plane_fraction, "must be in [0, 1]"));
+            return Err(bad(
+                "segment.min_plane_fraction",
+                self.min_plane_fraction,
+                "must be in [0, 1]",
+            ));
         }
         if !(self.background_margin_m > 0.0 && self.background_margin_m < 0.5) {
-            return Err(bad("segment.background_margin_m", self.background_margin_m, "must be in (0, 0.5) m"));
+            return Err(bad(
+                "segment.background_margin_m",
+                self.background_margin_m,
+                "must be in (0, 0.5) m",
+            ));
         }
         if !(0.5..=1.0).contains(&self.background_quantile) {
-            return Err(bad("segment.background_quantile", self.background_quantile, "must be in [0.5, 1]"));
+            return Err(bad(
+                "segment.background_quantile",
+                self.background_quantile,
+                "must be in [0.5, 1]",
+            ));
         }
         if !(0.0..1.0).contains(&self.min_region_fraction) {
-            return Err(bad("segment.min_region_fraction", self.min_region_fraction, "must be in [0, 1)"));
+            return Err(bad(
+                "segment.min_region_fraction",
+                self.min_region_fraction,
+                "must be in [0, 1)",
+            ));
         }
         Ok(())
     }
@@ -294,7 +317,11 @@ impl DepthSegmenter {
     /// its valid depths over (up to 60 evenly spaced) frames; `None` when the camera moves
     /// (its pose on `/tf` changes) or there are fewer than 5 frames with depth.
     pub fn background_model(&self, frames: &[Observation], pixels: usize) -> Option<Vec<f32>> {
-        let with_depth: Vec<&Vec<f32>> = frames.iter().filter_map(|f| f.depth.as_ref()).filter(|d| d.len() == pixels).collect();
+        let with_depth: Vec<&Vec<f32>> = frames
+            .iter()
+            .filter_map(|f| f.depth.as_ref())
+            .filter(|d| d.len() == pixels)
+            .collect();
         if with_depth.len() < 5 {
             return None;
         }
@@ -356,11 +383,11 @@ impl DepthSegmenter {
             s + d * d.transpose()
         });
         let eig = cov.symmetric_eigen();
-        let (i, _) = eig
-            .eigenvalues
-            .iter()
-            .enumerate()
-            .fold((0, f64::INFINITY), |(bi, bv), (i, &v)| if v < bv { (i, v) } else { (bi, bv) });
+        let (i, _) =
+            eig.eigenvalues.iter().enumerate().fold(
+                (0, f64::INFINITY),
+                |(bi, bv), (i, &v)| if v < bv { (i, v) } else { (bi, bv) },
+            );
         let n = eig.eigenvectors.column(i).into_owned();
         Some(oriented(n, -n.dot(&mean)))
     }
@@ -391,12 +418,7 @@ impl Segmenter for DepthSegmenter {
         Ok(())
     }
 
-    fn segment(
-        &mut self,
-        _index: usize,
-        frame: &Observation,
-        k: &Intrinsics,
-    ) -> Result<(Mask, f64), PerceptionError> {
+    fn segment(&mut self, _index: usize, frame: &Observation, k: &Intrinsics) -> Result<(Mask, f64), PerceptionError> {
         let (w, h) = (k.width as usize, k.height as usize);
         let Some(depth) = frame.depth.as_ref() else {
             return Err(PerceptionError::Config {
@@ -521,12 +543,7 @@ impl Segmenter for MaskFolder {
         "mask-folder"
     }
 
-    fn segment(
-        &mut self,
-        index: usize,
-        _frame: &Observation,
-        k: &Intrinsics,
-    ) -> Result<(Mask, f64), PerceptionError> {
+    fn segment(&mut self, index: usize, _frame: &Observation, k: &Intrinsics) -> Result<(Mask, f64), PerceptionError> {
         let name = self.names.get(index).ok_or_else(|| PerceptionError::BadInput {
             path: self.folder.clone(),
             message: format!("no mask name for frame {index}"),

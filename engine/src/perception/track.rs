@@ -92,28 +92,47 @@ impl TrackerConfig {
     pub fn validate(&self) -> Result<(), PerceptionError> {
         let bad = |field, value: String, reason| Err(PerceptionError::Config { field, value, reason });
         if self.model_points < 50 {
-            return bad("track.model_points", self.model_points.to_string(), "must be at least 50");
+            return bad(
+                "track.model_points",
+                self.model_points.to_string(),
+                "must be at least 50",
+            );
         }
         if self.max_points < 20 {
             return bad("track.max_points", self.max_points.to_string(), "must be at least 20");
         }
         let [first, last] = self.gate_m;
         if !(last > 0.0 && first >= last && first < 1.0) {
-            return bad("track.gate_m", format!("{:?}", self.gate_m), "must be [first, last] with 1 > first ≥ last > 0");
+            return bad(
+                "track.gate_m",
+                format!("{:?}", self.gate_m),
+                "must be [first, last] with 1 > first ≥ last > 0",
+            );
         }
-        if !(self.huber_m > 0.0) {
+        if self.huber_m.is_nan() || self.huber_m <= 0.0 {
             return bad("track.huber_m", self.huber_m.to_string(), "must be positive");
         }
         if !(self.match_tolerance_m > 0.0 && self.match_tolerance_m < 0.2) {
-            return bad("track.match_tolerance_m", self.match_tolerance_m.to_string(), "must be in (0, 0.2) m");
+            return bad(
+                "track.match_tolerance_m",
+                self.match_tolerance_m.to_string(),
+                "must be in (0, 0.2) m",
+            );
         }
         if !(0.0..1.0).contains(&self.lost_confidence) {
-            return bad("track.lost_confidence", self.lost_confidence.to_string(), "must be in [0, 1)");
+            return bad(
+                "track.lost_confidence",
+                self.lost_confidence.to_string(),
+                "must be in [0, 1)",
+            );
         }
         if self.views == 0 || self.in_plane == 0 || self.seeds == 0 || self.refine_top == 0 || self.finalists == 0 {
             return bad(
                 "track.views/in_plane/seeds/refine_top/finalists",
-                format!("{}/{}/{}/{}/{}", self.views, self.in_plane, self.seeds, self.refine_top, self.finalists),
+                format!(
+                    "{}/{}/{}/{}/{}",
+                    self.views, self.in_plane, self.seeds, self.refine_top, self.finalists
+                ),
                 "must all be at least 1",
             );
         }
@@ -272,9 +291,8 @@ impl Tracker {
             .map(|toward_camera| {
                 // The rotation that turns the model's `toward_camera` direction to face the
                 // camera (optical −z).
-                let r = UnitQuaternion::rotation_between(&toward_camera, &-Vector3::z()).unwrap_or_else(|| {
-                    UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
-                });
+                let r = UnitQuaternion::rotation_between(&toward_camera, &-Vector3::z())
+                    .unwrap_or_else(|| UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI));
                 let facing: Vec<usize> = samples
                     .iter()
                     .enumerate()
@@ -422,10 +440,21 @@ impl Tracker {
                     let mut pose = Pose::from_parts(translation, rotation);
                     let indices = &self.model.views[view].1;
                     for i in 0..self.config.coarse_iterations {
-                        let gate = lerp(self.config.gate_m[0] * 2.0, self.config.gate_m[0] * 0.5, i, self.config.coarse_iterations);
-                        if let Some(next) =
-                            self.icp_step(frame, candidates, &pose, indices, gate, 150, Association::Nearest(&tree))
-                        {
+                        let gate = lerp(
+                            self.config.gate_m[0] * 2.0,
+                            self.config.gate_m[0] * 0.5,
+                            i,
+                            self.config.coarse_iterations,
+                        );
+                        if let Some(next) = self.icp_step(
+                            frame,
+                            candidates,
+                            &pose,
+                            indices,
+                            gate,
+                            150,
+                            Association::Nearest(&tree),
+                        ) {
                             pose = next;
                         }
                     }
@@ -439,7 +468,13 @@ impl Tracker {
         // Medium: the best coarse ones refined with rendered visibility and scored in full.
         let mut medium: Vec<(Pose, Comparison)> = Vec::new();
         for &(_, pose) in coarse.iter().take(self.config.refine_top) {
-            let pose = self.refine_with(frame, candidates, pose, self.config.track_iterations, Association::Nearest(&tree))?;
+            let pose = self.refine_with(
+                frame,
+                candidates,
+                pose,
+                self.config.track_iterations,
+                Association::Nearest(&tree),
+            )?;
             let comparison = self.compare(frame, &pose)?;
             medium.push((pose, comparison));
         }
@@ -449,7 +484,11 @@ impl Tracker {
         for (pose, before) in medium.into_iter().take(self.config.finalists) {
             let refined = self.refine(frame, candidates, pose, self.config.track_iterations)?;
             let after = self.compare(frame, &refined)?;
-            let (pose, comparison) = if after.score() >= before.score() { (refined, after) } else { (pose, before) };
+            let (pose, comparison) = if after.score() >= before.score() {
+                (refined, after)
+            } else {
+                (pose, before)
+            };
             if best.as_ref().is_none_or(|(_, b)| comparison.score() > b.score()) {
                 best = Some((pose, comparison));
             }
@@ -477,7 +516,11 @@ impl Tracker {
         let centroid = points.iter().fold(Vector3::zeros(), |s, p| s + p.coords) / points.len() as f64;
         let first = points
             .iter()
-            .min_by(|a, b| (a.coords - centroid).norm_squared().total_cmp(&(b.coords - centroid).norm_squared()))
+            .min_by(|a, b| {
+                (a.coords - centroid)
+                    .norm_squared()
+                    .total_cmp(&(b.coords - centroid).norm_squared())
+            })
             .copied()
             .unwrap_or(points[0]);
         let mut seeds = vec![first];
@@ -521,7 +564,13 @@ impl Tracker {
 
     /// ICP from `pose`: `iterations` steps with the visible points re-rendered halfway,
     /// projective association.
-    fn refine(&mut self, frame: &Observation, candidates: &Mask, pose: Pose, iterations: usize) -> Result<Pose, PerceptionError> {
+    fn refine(
+        &mut self,
+        frame: &Observation,
+        candidates: &Mask,
+        pose: Pose,
+        iterations: usize,
+    ) -> Result<Pose, PerceptionError> {
         self.refine_with(frame, candidates, pose, iterations, Association::Projective)
     }
 
@@ -546,7 +595,15 @@ impl Tracker {
                     break;
                 }
                 let gate = lerp(self.config.gate_m[0], self.config.gate_m[1], done, iterations);
-                match self.icp_step(frame, candidates, &pose, &visible, gate, self.config.max_points, association) {
+                match self.icp_step(
+                    frame,
+                    candidates,
+                    &pose,
+                    &visible,
+                    gate,
+                    self.config.max_points,
+                    association,
+                ) {
                     Some(next) => pose = next,
                     None => break,
                 }
@@ -719,13 +776,18 @@ impl Tracker {
                 continue;
             }
             let n = rotation * s.normal;
-            let Some(out) = nalgebra::Vector2::new(n.x, n.y).try_normalize(1e-9) else { continue };
+            let Some(out) = nalgebra::Vector2::new(n.x, n.y).try_normalize(1e-9) else {
+                continue;
+            };
             let u = (k.fx * c.x / c.z + k.cx + 3.0 * out.x).round();
             let v = (k.fy * c.y / c.z + k.cy + 3.0 * out.y).round();
             if u < 0.0 || v < 0.0 || u >= w as f64 || v >= h as f64 {
                 continue;
             }
-            if frame.depth_at(w, u as usize, v as usize).is_some_and(|z| (f64::from(z) - c.z).abs() < tol) {
+            if frame
+                .depth_at(w, u as usize, v as usize)
+                .is_some_and(|z| (f64::from(z) - c.z).abs() < tol)
+            {
                 continued += 1.0;
             }
         }
@@ -816,7 +878,10 @@ impl Tracker {
                 continue;
             }
             silhouette.data[i] = true;
-            if frame.depth_at(w, i % w, i / w).is_some_and(|z| (z - rendered).abs() <= tol) {
+            if frame
+                .depth_at(w, i % w, i / w)
+                .is_some_and(|z| (z - rendered).abs() <= tol)
+            {
                 visible.data[i] = true;
             }
         }
@@ -829,7 +894,10 @@ impl Tracker {
             .symmetries
             .iter()
             .map(|s| pose * s)
-            .min_by(|a, b| a.rotation_distance_deg(reference).total_cmp(&b.rotation_distance_deg(reference)))
+            .min_by(|a, b| {
+                a.rotation_distance_deg(reference)
+                    .total_cmp(&b.rotation_distance_deg(reference))
+            })
             .unwrap_or(*pose)
     }
 }

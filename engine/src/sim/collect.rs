@@ -185,7 +185,9 @@ impl CollectConfig {
 
     /// Every file a run into `dir` may write (one per seed), for [`crate::outputs::claim`].
     pub fn planned_files(&self, dir: &Path) -> Vec<PathBuf> {
-        (0..self.episodes).map(|k| self.episode_path(dir, self.seed + k as u64)).collect()
+        (0..self.episodes)
+            .map(|k| self.episode_path(dir, self.seed + k as u64))
+            .collect()
     }
 }
 
