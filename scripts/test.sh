@@ -11,5 +11,7 @@ if ! command -v rerun >/dev/null 2>&1; then
   command -v pyenv >/dev/null 2>&1 && pyenv rehash || true
 fi
 cd "$repo"
+# The README's two commands must share one build (no crate compiled twice for different features).
+scripts/check-features.sh
 cargo test --workspace --all-targets --locked "$@"
 cargo test --workspace --doc --locked
