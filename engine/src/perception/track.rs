@@ -161,6 +161,10 @@ pub struct Comparison {
     /// Silhouette boundary pixels where the observed surface carries on at the model's depth:
     /// the model lies *on* a larger surface (a forearm, a table) rather than being the object.
     pub continued: usize,
+    /// Matched pixels weighted by how much of their observed segment (a patch of one colour
+    /// and continuous depth) the model covers: a model lying on part of a larger patch (the
+    /// sleeve of a forearm) explains little of it.
+    pub explained: f64,
 }
 
 impl Comparison {
@@ -182,10 +186,10 @@ impl Comparison {
         if n == 0 { 1.0 } else { self.edges as f64 / n as f64 }
     }
 
-    /// Ranking score of registration hypotheses: explained pixels, minus twice the violations,
+    /// Ranking score of registration hypotheses: [`Comparison::explained`], minus twice the violations,
     /// minus three times the outline pixels where the observed surface carries on.
     pub fn score(&self) -> f64 {
-        self.matched as f64 - 2.0 * self.violations as f64 - 0.05 * self.occluded as f64 - 3.0 * self.continued as f64
+        self.explained - 2.0 * self.violations as f64 - 0.05 * self.occluded as f64 - 3.0 * self.continued as f64
     }
 
     /// Matched pixels over matched and violating ones.
@@ -214,6 +218,82 @@ pub struct FrameEstimate {
     pub silhouette: Mask,
 }
 
+/// The observed frame cut into patches of one colour and continuous depth (4-connected
+/// candidate pixels whose neighbours differ by at most 14 levels per channel and 8 mm).
+#[derive(Debug, Clone, Default)]
+struct Segments {
+    /// Segment per pixel (`u32::MAX`: none).
+    id: Vec<u32>,
+    /// Pixels per segment.
+    size: Vec<usize>,
+}
+
+impl Segments {
+    fn of(frame: &Observation, candidates: &Mask, w: usize, h: usize) -> Segments {
+        let n = w * h;
+        let mut parent: Vec<u32> = (0..n as u32).collect();
+        fn find(parent: &mut [u32], mut i: u32) -> u32 {
+            while parent[i as usize] != i {
+                let next = parent[parent[i as usize] as usize];
+                parent[i as usize] = next;
+                i = next;
+            }
+            i
+        }
+        let usable = |u: usize, v: usize| candidates.get(u, v) && frame.depth_at(w, u, v).is_some();
+        let similar = |a: usize, b: usize| {
+            let (ca, cb) = (frame.rgb[a], frame.rgb[b]);
+            let colour = (0..3).all(|c| ca[c].abs_diff(cb[c]) <= 14);
+            let depth = match &frame.depth {
+                Some(d) => (d[a] - d[b]).abs() <= 0.008,
+                None => false,
+            };
+            colour && depth
+        };
+        for v in 0..h {
+            for u in 0..w {
+                if !usable(u, v) {
+                    continue;
+                }
+                let i = v * w + u;
+                for j in [
+                    (u + 1 < w && usable(u + 1, v)).then(|| i + 1),
+                    (v + 1 < h && usable(u, v + 1)).then(|| i + w),
+                ]
+                .into_iter()
+                .flatten()
+                {
+                    if similar(i, j) {
+                        let (a, b) = (find(&mut parent, i as u32), find(&mut parent, j as u32));
+                        if a != b {
+                            parent[a.max(b) as usize] = a.min(b);
+                        }
+                    }
+                }
+            }
+        }
+        let mut id = vec![u32::MAX; n];
+        let mut label = vec![u32::MAX; n];
+        let mut size = Vec::new();
+        for v in 0..h {
+            for u in 0..w {
+                if !usable(u, v) {
+                    continue;
+                }
+                let i = v * w + u;
+                let root = find(&mut parent, i as u32) as usize;
+                if label[root] == u32::MAX {
+                    label[root] = size.len() as u32;
+                    size.push(0);
+                }
+                id[i] = label[root];
+                size[label[root] as usize] += 1;
+            }
+        }
+        Segments { id, size }
+    }
+}
+
 /// The model as the tracker uses it.
 #[derive(Debug, Clone)]
 struct Model {
@@ -228,6 +308,8 @@ struct Model {
     /// Symmetry transforms (identity first) for choosing among equivalent poses.
     symmetries: Vec<Pose>,
     diameter: f64,
+    /// Surface area one sample stands for (m²).
+    area_per_sample: f64,
 }
 
 /// Follows one tool through the frames of one camera. Keep one per clip.
@@ -242,6 +324,8 @@ pub struct Tracker {
     previous: Option<Pose>,
     /// Frames to wait before the next re-registration attempt.
     cooldown: usize,
+    /// The current frame's segments, for [`Comparison::explained`].
+    segments: Segments,
 }
 
 impl std::fmt::Debug for Tracker {
@@ -317,6 +401,7 @@ impl Tracker {
                 origin: tool.origin.clone(),
                 message: format!("symmetry: {e}"),
             })?;
+        let area_per_sample = tool.mesh.surface_area() / samples.len().max(1) as f64;
         let mut scene = Scene::new();
         let object = scene.add(&tool.mesh, Pose::identity(), TOOL_INSTANCE, [200, 200, 200])?;
         super::clip::check_intrinsics(std::path::Path::new("intrinsics"), intrinsics)?;
@@ -330,6 +415,7 @@ impl Tracker {
                 spin_axis,
                 symmetries,
                 diameter: tool.mesh.diameter(),
+                area_per_sample,
             },
             renderer: Renderer::new(),
             scene,
@@ -337,6 +423,7 @@ impl Tracker {
             frame: Frame::new(intrinsics.width, intrinsics.height),
             previous: None,
             cooldown: 0,
+            segments: Segments::default(),
         })
     }
 
@@ -355,6 +442,8 @@ impl Tracker {
     /// the previous frame, or registration when there is none or the track is lost.
     pub fn step(&mut self, frame: &Observation, candidates: &Mask) -> Result<FrameEstimate, PerceptionError> {
         self.check_frame(frame, candidates)?;
+        let (w, h) = (self.intrinsics.width as usize, self.intrinsics.height as usize);
+        self.segments = Segments::of(frame, candidates, w, h);
         let mut registered = false;
         let (mut pose, mut comparison) = match self.previous {
             Some(previous) => {
@@ -364,12 +453,12 @@ impl Tracker {
             }
             None => {
                 registered = true;
-                self.register(frame, candidates)?
+                self.register_segmented(frame, candidates)?
             }
         };
         self.cooldown = self.cooldown.saturating_sub(1);
         if !registered && comparison.confidence() < self.config.lost_confidence && self.cooldown == 0 {
-            let (again, again_comparison) = self.register(frame, candidates)?;
+            let (again, again_comparison) = self.register_segmented(frame, candidates)?;
             if again_comparison.score() > comparison.score() {
                 pose = again;
                 comparison = again_comparison;
@@ -421,6 +510,18 @@ impl Tracker {
 
     /// Registration with no initial guess (see the module docs): the best pose and its score.
     pub fn register(&mut self, frame: &Observation, candidates: &Mask) -> Result<(Pose, Comparison), PerceptionError> {
+        self.check_frame(frame, candidates)?;
+        let (w, h) = (self.intrinsics.width as usize, self.intrinsics.height as usize);
+        self.segments = Segments::of(frame, candidates, w, h);
+        self.register_segmented(frame, candidates)
+    }
+
+    /// [`Tracker::register`] on a frame whose segments are computed.
+    fn register_segmented(
+        &mut self,
+        frame: &Observation,
+        candidates: &Mask,
+    ) -> Result<(Pose, Comparison), PerceptionError> {
         let seeds = self.seeds(frame, candidates);
         if seeds.is_empty() {
             // Nothing to explain: any pose is as bad as another.
@@ -458,7 +559,7 @@ impl Tracker {
                             pose = next;
                         }
                     }
-                    let score = self.point_score(frame, candidates, &pose, indices)
+                    let score = self.point_score(frame, &pose, indices)
                         - 2.0 * self.rim_continued(frame, &pose, &self.model.rims[view]);
                     coarse.push((score, pose));
                 }
@@ -729,14 +830,17 @@ impl Tracker {
         Some(Pose::from_parts(translation, dr * pose.rotation()))
     }
 
-    /// How many of the points `indices` land on an observed candidate point within the match
-    /// tolerance, minus those that would sit in front of what the camera sees through them.
-    fn point_score(&self, frame: &Observation, candidates: &Mask, pose: &Pose, indices: &[usize]) -> f64 {
+    /// The point-space twin of [`Comparison::score`] for the coarse stage: the points `indices`
+    /// that land on an observed point within the match tolerance, each weighted by how much of
+    /// its observed segment the model would cover, minus twice those that would sit in front of
+    /// what the camera sees through them.
+    fn point_score(&self, frame: &Observation, pose: &Pose, indices: &[usize]) -> f64 {
         let k = &self.intrinsics;
         let (w, h) = (k.width as usize, k.height as usize);
         let tol = self.config.match_tolerance_m;
         let stride = indices.len().div_ceil(200).max(1);
         let mut score = 0.0;
+        let mut per_segment: std::collections::HashMap<u32, (usize, f64)> = std::collections::HashMap::new();
         for &i in indices.iter().step_by(stride) {
             let c = pose.transform_point(&self.model.samples[i].point);
             if c.z <= 1e-3 {
@@ -752,10 +856,26 @@ impl Tracker {
             let Some(z) = frame.depth_at(w, u, v) else { continue };
             let dz = f64::from(z) - c.z;
             if dz.abs() < tol {
-                score += if candidates.get(u, v) { 1.0 } else { 0.5 };
+                match self.segments.id.get(v * w + u) {
+                    Some(&s) if s != u32::MAX => {
+                        let entry = per_segment.entry(s).or_insert((0usize, 0.0f64));
+                        entry.0 += 1;
+                        entry.1 += c.z;
+                    }
+                    _ => score += 0.25,
+                }
             } else if dz > tol {
                 score -= 2.0;
             }
+        }
+        // Matched samples weighted by the share of their segment the model would cover, from
+        // the pixels one sample stands for at its depth (surface area per sample, projected).
+        for (s, (m, z_sum)) in per_segment {
+            let z = z_sum / m as f64;
+            let pixels_per_sample = self.model.area_per_sample * stride as f64 * (k.fx / z).powi(2) * 0.6;
+            let size = self.segments.size.get(s as usize).copied().unwrap_or(1).max(1) as f64;
+            let coverage = (m as f64 * pixels_per_sample / size).min(1.0);
+            score += m as f64 * coverage;
         }
         score
     }
@@ -808,6 +928,8 @@ impl Tracker {
         let tol = self.config.match_tolerance_m as f32;
         let mut c = Comparison::default();
         let mut residuals = Vec::new();
+        let mut per_segment: std::collections::HashMap<u32, usize> = std::collections::HashMap::new();
+        let (mut unsegmented, use_segments) = (0usize, self.segments.id.len() == w * self.intrinsics.height as usize);
         for (i, (&rendered, &id)) in self.frame.depth().iter().zip(self.frame.mask()).enumerate() {
             if id != TOOL_INSTANCE || rendered <= 0.0 {
                 continue;
@@ -825,10 +947,27 @@ impl Tracker {
                     } else {
                         c.matched += 1;
                         residuals.push(dz.abs());
+                        match self.segments.id.get(i) {
+                            Some(&s) if use_segments && s != u32::MAX => *per_segment.entry(s).or_default() += 1,
+                            _ => unsegmented += 1,
+                        }
                     }
                 }
             }
         }
+        c.explained = if use_segments {
+            // Pixels outside every segment (matched but not candidates) count a quarter.
+            0.25 * unsegmented as f64
+                + per_segment
+                    .iter()
+                    .map(|(&s, &m)| {
+                        let size = self.segments.size.get(s as usize).copied().unwrap_or(m).max(m);
+                        m as f64 * m as f64 / size as f64
+                    })
+                    .sum::<f64>()
+        } else {
+            c.matched as f64
+        };
         // The outline: rendered pixels with a 4-neighbour the model does not cover; the
         // observation two pixels outside says whether the surface ends there.
         let h = self.intrinsics.height as usize;
