@@ -512,7 +512,15 @@ fn existing_outputs_are_refused_before_the_work_or_replaced_on_request() {
     assert!(eval(&[]).status.success());
     let report = dir.path().join("eval/eval.json");
     let before = std::fs::read(&report).unwrap();
-    let started = std::time::Instant::now();
+    let listing = |dir: &std::path::Path| {
+        let mut names: Vec<_> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        names.sort();
+        names
+    };
+    let episodes_before = listing(&dir.path().join("eval/episodes"));
     let again = eval(&[]);
     let stderr = String::from_utf8_lossy(&again.stderr);
     assert_eq!(again.status.code(), Some(2), "{stderr}");
@@ -525,15 +533,15 @@ fn existing_outputs_are_refused_before_the_work_or_replaced_on_request() {
         "no raw I/O error after the work: {stderr}"
     );
     assert_eq!(stderr.lines().count(), 1, "{stderr}");
-    assert!(
-        started.elapsed().as_secs() < 30,
-        "refused only after {:?}",
-        started.elapsed()
-    );
     assert_eq!(
         std::fs::read(&report).unwrap(),
         before,
         "a refused run must not touch the report"
+    );
+    assert_eq!(
+        listing(&dir.path().join("eval/episodes")),
+        episodes_before,
+        "nor write an episode"
     );
     let replaced = eval(&["--overwrite"]);
     assert!(
