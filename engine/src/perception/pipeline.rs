@@ -208,18 +208,57 @@ pub fn track_clip(
         },
     };
     segmenter.prepare(&clip.frames, &clip.intrinsics)?;
-    // The neighbourhood of the silhouette in which the mask IoU is measured.
-    let window = (w.max(h) / 40).max(2);
+    let n = clip.frames.len();
+    let mut candidates = Vec::with_capacity(n);
     for (index, frame) in clip.frames.iter().enumerate() {
         if cancelled() {
             return Err(PerceptionError::Cancelled);
         }
         let started = Instant::now();
-        let (candidates, _score) = segmenter.segment(index, frame, &clip.intrinsics)?;
+        candidates.push(segmenter.segment(index, frame, &clip.intrinsics)?.0);
         out.times.segment_s += started.elapsed().as_secs_f64();
-        let started = Instant::now();
-        let estimate: FrameEstimate = tracker.step(frame, &candidates)?;
-        out.times.track_s += started.elapsed().as_secs_f64();
+    }
+    // The anchor: of a few evenly spaced frames, the one whose registration is most confident
+    // (the tool is often most hidden at the start, when the hand closes on it). The track runs
+    // forward from it to the end, then backward from it to the start.
+    let started = Instant::now();
+    let tries = config.track.anchor_frames.clamp(1, n.max(1));
+    let mut anchor: Option<(usize, Pose, f64)> = None;
+    for k in 0..tries {
+        let index = k * n / tries;
+        let (Some(frame), Some(mask)) = (clip.frames.get(index), candidates.get(index)) else {
+            continue;
+        };
+        let (pose, comparison) = tracker.register(frame, mask)?;
+        if anchor.is_none_or(|(_, _, best)| comparison.confidence() > best) {
+            anchor = Some((index, pose, comparison.confidence()));
+        }
+    }
+    let mut estimates: Vec<Option<FrameEstimate>> = vec![None; n];
+    if let Some((start, pose, _)) = anchor {
+        let order = (start..n)
+            .map(|i| (i, i == start))
+            .chain((0..start).rev().map(|i| (i, i + 1 == start)));
+        for (index, restart) in order {
+            if cancelled() {
+                return Err(PerceptionError::Cancelled);
+            }
+            if restart {
+                tracker.start_from(pose);
+            }
+            let (Some(frame), Some(mask)) = (clip.frames.get(index), candidates.get(index)) else {
+                continue;
+            };
+            let mut estimate = tracker.step(frame, mask)?;
+            estimate.registered |= index == start;
+            estimates[index] = Some(estimate);
+        }
+    }
+    out.times.track_s += started.elapsed().as_secs_f64();
+    // The neighbourhood of the silhouette in which the mask IoU is measured.
+    let window = (w.max(h) / 40).max(2);
+    for (estimate, candidates) in estimates.into_iter().zip(&candidates) {
+        let Some(estimate) = estimate else { continue };
         let near = estimate.silhouette.dilated(window);
         let observed = Mask {
             width: w,

@@ -64,6 +64,8 @@ pub struct TrackerConfig {
     pub finalists: usize,
     /// After a re-registration that did not recover the track, frames to wait before the next.
     pub retry_after_frames: usize,
+    /// Evenly spaced frames of a clip registered to choose the one the track starts from.
+    pub anchor_frames: usize,
 }
 
 impl Default for TrackerConfig {
@@ -83,6 +85,7 @@ impl Default for TrackerConfig {
             refine_top: 24,
             finalists: 4,
             retry_after_frames: 10,
+            anchor_frames: 6,
         }
     }
 }
@@ -126,12 +129,18 @@ impl TrackerConfig {
                 "must be in [0, 1)",
             );
         }
-        if self.views == 0 || self.in_plane == 0 || self.seeds == 0 || self.refine_top == 0 || self.finalists == 0 {
+        if self.views == 0
+            || self.in_plane == 0
+            || self.seeds == 0
+            || self.refine_top == 0
+            || self.finalists == 0
+            || self.anchor_frames == 0
+        {
             return bad(
-                "track.views/in_plane/seeds/refine_top/finalists",
+                "track.views/in_plane/seeds/refine_top/finalists/anchor_frames",
                 format!(
-                    "{}/{}/{}/{}/{}",
-                    self.views, self.in_plane, self.seeds, self.refine_top, self.finalists
+                    "{}/{}/{}/{}/{}/{}",
+                    self.views, self.in_plane, self.seeds, self.refine_top, self.finalists, self.anchor_frames
                 ),
                 "must all be at least 1",
             );
@@ -430,6 +439,12 @@ impl Tracker {
     /// Forgets the track: the next frame is registered afresh.
     pub fn reset(&mut self) {
         self.previous = None;
+        self.cooldown = 0;
+    }
+
+    /// Continues the track from `camera_from_tool` as if the last frame had ended there.
+    pub fn start_from(&mut self, camera_from_tool: Pose) {
+        self.previous = Some(camera_from_tool);
         self.cooldown = 0;
     }
 
