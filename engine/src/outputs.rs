@@ -71,14 +71,24 @@ impl Overwrite {
 
 /// The name of a run folder started at `now`: `run_YYYYMMDD-HHMMSS` in UTC, which sorts by time.
 pub fn run_name(now: jiff::Timestamp) -> String {
-    format!("run_{}", now.strftime("%Y%m%d-%H%M%S"))
+    stamped_name("run", now)
+}
+
+/// `<prefix>_YYYYMMDD-HHMMSS` in UTC.
+fn stamped_name(prefix: &str, now: jiff::Timestamp) -> String {
+    format!("{prefix}_{}", now.strftime("%Y%m%d-%H%M%S"))
 }
 
 /// Creates a new, empty run folder inside `parent` (created when missing) named by the current
 /// time ([`run_name`]); when that name is taken, `-2`, `-3`, … is appended. Never reuses a folder.
 pub fn new_run_folder(parent: &Path) -> Result<PathBuf, OutputError> {
+    new_stamped_folder(parent, "run")
+}
+
+/// [`new_run_folder`] with another prefix than `run` (e.g. `bench_<date-time>`).
+pub fn new_stamped_folder(parent: &Path, prefix: &str) -> Result<PathBuf, OutputError> {
     std::fs::create_dir_all(parent).map_err(io(parent))?;
-    let base = run_name(jiff::Timestamp::now());
+    let base = stamped_name(prefix, jiff::Timestamp::now());
     for n in 1..10_000u32 {
         let name = if n == 1 { base.clone() } else { format!("{base}-{n}") };
         let path = parent.join(name);

@@ -135,29 +135,7 @@ fn load_config(path: Option<&Path>) -> Result<PipelineConfig, Failure> {
 fn out_folder(out: Option<&PathBuf>, prefix: &str) -> Result<PathBuf, Failure> {
     match out {
         Some(dir) => Ok(dir.clone()),
-        None => {
-            let parent = Path::new(DEFAULT_FOLDER);
-            let run = outputs::new_run_folder(parent).map_err(output_failure)?;
-            if prefix == "run" {
-                return Ok(run);
-            }
-            // `bench_<time>` beside the `run_<time>` folders.
-            let name = run
-                .file_name()
-                .map(|n| n.to_string_lossy().replacen("run_", &format!("{prefix}_"), 1));
-            match name {
-                Some(name) if !parent.join(&name).exists() => {
-                    std::fs::rename(&run, parent.join(&name)).map_err(|source| {
-                        output_failure(outputs::OutputError::Io {
-                            path: run.clone(),
-                            source,
-                        })
-                    })?;
-                    Ok(parent.join(name))
-                }
-                _ => Ok(run),
-            }
-        }
+        None => outputs::new_stamped_folder(Path::new(DEFAULT_FOLDER), prefix).map_err(output_failure),
     }
 }
 

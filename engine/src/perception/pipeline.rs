@@ -32,7 +32,7 @@ use crate::tool::{ToolCategory, ToolLibrary};
 use super::PerceptionError;
 use super::clip::Clip;
 use super::mesh::{MeshSource, ToolModel};
-use super::qc::{ClipQuality, FrameQuality, QcThresholds, fill_jitter};
+use super::qc::{ClipQuality, FrameQuality, QcThresholds, fill_jitter, median};
 use super::segment::{DepthSegmenter, DepthSegmenterConfig, Mask, MaskFolder, Segmenter};
 use super::track::{FrameEstimate, Tracker, TrackerConfig};
 
@@ -327,11 +327,7 @@ pub fn score(clip: &Clip, tracked: &TrackedClip, tool: &ToolModel) -> Result<Opt
             message: format!("symmetry: {e}"),
         })?;
     let errors = metrics::evaluate_sequence(&preds, &gts, &points, &symmetries, 0.1)?;
-    let median = |v: &[f64]| {
-        let mut v = v.to_vec();
-        v.sort_by(f64::total_cmp);
-        v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
-    };
+    let median = |v: &[f64]| median(v.to_vec()).unwrap_or(f64::NAN);
     Ok(Some(ClipErrors {
         mean_add_s_m: errors.add_s_m.iter().sum::<f64>() / errors.add_s_m.len() as f64,
         median_rotation_error_sym_deg: median(&errors.rotation_error_sym_deg),
@@ -379,9 +375,14 @@ fn stem(path: &Path) -> String {
         .unwrap_or_else(|| "clip".into())
 }
 
+/// The output file `<stem of input><suffix>` in `out_dir` (`.mcap`, `.scene_gt.json`, …).
+fn output_file(out_dir: &Path, input: &Path, suffix: &str) -> PathBuf {
+    out_dir.join(format!("{}{suffix}", stem(input)))
+}
+
 /// The summary file of the clip `input` in `out_dir`.
 pub fn summary_path(out_dir: &Path, input: &Path) -> PathBuf {
-    out_dir.join(format!("{}.pipeline.json", stem(input)))
+    output_file(out_dir, input, ".pipeline.json")
 }
 
 /// Runs the pipeline on every episode of `inputs` into `out_dir`, in parallel over clips (one
@@ -476,7 +477,7 @@ fn process_or_skip(
     cancelled: &dyn Fn() -> bool,
 ) -> ClipResult {
     let summary = summary_path(out_dir, input);
-    let output = out_dir.join(format!("{}.mcap", stem(input)));
+    let output = output_file(out_dir, input, ".mcap");
     if summary.is_file() && output.is_file() {
         let text = std::fs::read_to_string(&summary).map_err(|source| PerceptionError::Io {
             path: summary.clone(),
@@ -534,13 +535,13 @@ fn process(
     tracked.times.read_s = read_s;
     let errors = score(&clip, &tracked, &tool)?;
     let started = Instant::now();
-    let output = out_dir.join(format!("{}.mcap", stem(input)));
+    let output = output_file(out_dir, input, ".mcap");
     write_episode(&clip, &tracked, &output)?;
     write_scene_gt(
-        &out_dir.join(format!("{}.scene_gt.json", stem(input))),
+        &output_file(out_dir, input, ".scene_gt.json"),
         &tracked.camera_from_tool,
     )?;
-    crate::mesh::write_obj(&tool.mesh, out_dir.join(format!("{}.tool.obj", stem(input))))?;
+    crate::mesh::write_obj(&tool.mesh, output_file(out_dir, input, ".tool.obj"))?;
     tracked.times.write_s = started.elapsed().as_secs_f64();
     let quality = ClipQuality::of(&tracked.quality);
     let (decision, note) = config.qc.decide(&quality);
@@ -752,10 +753,6 @@ fn row(category: ToolCategory, clips: &[&ClipOutcome], paper: Option<f64>) -> Re
             trans.extend(&e.errors.translation_error_m);
         }
     }
-    let median = |v: &mut Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        v.get(v.len() / 2).copied()
-    };
     let rejected = count(Verification::Rejected);
     Ok(CategoryRow {
         category,
@@ -779,8 +776,8 @@ fn row(category: ToolCategory, clips: &[&ClipOutcome], paper: Option<f64>) -> Re
         } else {
             Some(metrics::auc(&add, 0.1)?)
         },
-        median_rotation_error_deg: median(&mut rot),
-        median_translation_error_cm: median(&mut trans).map(|m| m * 100.0),
+        median_rotation_error_deg: median(rot),
+        median_translation_error_cm: median(trans).map(|m| m * 100.0),
     })
 }
 

@@ -75,6 +75,12 @@ pub fn fill_jitter(poses: &[Pose], dt: f64, quality: &mut [FrameQuality]) {
     }
 }
 
+/// The upper median of `values` (the element at `len / 2` once sorted), `None` when empty.
+pub fn median(mut values: Vec<f64>) -> Option<f64> {
+    values.sort_by(f64::total_cmp);
+    values.get(values.len() / 2).copied()
+}
+
 /// A clip's quality in a few numbers.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct ClipQuality {
@@ -101,10 +107,7 @@ impl ClipQuality {
         if n == 0 {
             return Self::default();
         }
-        let median = |mut v: Vec<f64>| {
-            v.sort_by(f64::total_cmp);
-            v.get(v.len() / 2).copied().unwrap_or(0.0)
-        };
+        let median = |v: Vec<f64>| median(v).unwrap_or(0.0);
         let p95 = |mut v: Vec<f64>| {
             v.sort_by(f64::total_cmp);
             v.get(((v.len() as f64 * 0.95) as usize).min(v.len().saturating_sub(1)))

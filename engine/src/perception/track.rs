@@ -335,6 +335,8 @@ pub struct Tracker {
     cooldown: usize,
     /// The current frame's segments, for [`Comparison::explained`].
     segments: Segments,
+    /// The pose `frame` holds the render of.
+    rendered: Option<Pose>,
 }
 
 impl std::fmt::Debug for Tracker {
@@ -433,6 +435,7 @@ impl Tracker {
             previous: None,
             cooldown: 0,
             segments: Segments::default(),
+            rendered: None,
         })
     }
 
@@ -929,10 +932,17 @@ impl Tracker {
         continued
     }
 
+    /// Renders the model at `camera_from_tool` into `self.frame`, unless the frame already
+    /// holds that render (a frame's score and its masks are taken at the same pose).
     fn render(&mut self, camera_from_tool: &Pose) -> Result<(), PerceptionError> {
+        if self.rendered == Some(*camera_from_tool) {
+            return Ok(());
+        }
+        self.rendered = None;
         self.scene.set_pose(self.object, *camera_from_tool)?;
         let camera = Camera::new(self.intrinsics.clone(), Pose::identity());
         self.renderer.render_depth_mask(&self.scene, &camera, &mut self.frame)?;
+        self.rendered = Some(*camera_from_tool);
         Ok(())
     }
 
