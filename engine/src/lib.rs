@@ -17,6 +17,8 @@
 //!   crash recovery, datasets.
 //! - [`demo`]: the scripted pick-and-move that `p2pt demo` runs.
 //! - [`perception`]: pixels to poses — segment, mesh, track and QC a demonstration clip.
+//! - [`model`]: the frozen encoders (DINOv2, SigLIP, T5, and tiny built-in ones) and the
+//!   Stage-1 world model: training, checkpoints, evaluation against baselines.
 //! - [`outputs`]: run folders and overwrite checks, so every command can be run again.
 
 pub mod assets;
@@ -26,6 +28,7 @@ pub mod device;
 pub mod episode;
 pub mod mesh;
 pub mod metrics;
+pub mod model;
 pub mod outputs;
 pub mod perception;
 pub mod pose;

@@ -234,6 +234,7 @@ pub fn run_pipeline(args: PipelineArgs, quiet: bool) -> Result<(), Failure> {
         thresholds: None,
         max_seconds: 40.0,
         json: true,
+        what: None,
     };
     let (report, _) = super::sim::eval_report(&eval, quiet || args.json)?;
     if args.json {

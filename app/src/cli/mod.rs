@@ -12,6 +12,7 @@ mod render;
 mod robot;
 mod sim;
 mod tools;
+mod train;
 
 use clap::{Parser, Subcommand};
 
@@ -62,7 +63,12 @@ pub enum Command {
     /// automatic accept / review / reject), and its accuracy on clips with ground truth.
     #[command(subcommand)]
     Pipeline(pipeline::PipelineCommand),
-    /// Evaluate a policy in the simulator on the six tasks (like the paper's Table I).
+    /// Train the learned models: `world-model` (Stage 1).
+    #[command(subcommand)]
+    Train(train::TrainCommand),
+    /// Evaluate a policy in the simulator on the six tasks (like the paper's Table I), or a
+    /// trained world model on held-out clips (`eval world-model`).
+    #[command(args_conflicts_with_subcommands = true)]
     Eval(sim::EvalArgs),
     /// Render an episode or a Rerun recording to PNG (or video) without a window or GPU.
     Render(render::RenderArgs),
@@ -107,6 +113,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         Command::LogRerun(args) => log_rerun::run(args),
         Command::Sim(cmd) => sim::run(cmd, cli.quiet),
         Command::Pipeline(cmd) => pipeline::run(cmd, cli.quiet),
+        Command::Train(cmd) => train::run(cmd, cli.quiet),
         Command::Eval(args) => sim::run_eval(args, cli.quiet),
         Command::Render(args) => render::run(args, cli.quiet),
         Command::App(args) => crate::gui::run(args),

@@ -124,6 +124,17 @@ pub struct EvalArgs {
     /// Print JSON.
     #[arg(long)]
     pub json: bool,
+    /// Evaluate something other than a policy.
+    #[command(subcommand)]
+    pub what: Option<EvalWhat>,
+}
+
+/// What `eval` evaluates besides a policy.
+#[derive(Debug, clap::Subcommand)]
+pub enum EvalWhat {
+    /// A trained world model: future-pose error per horizon step on held-out tracked clips,
+    /// against the constant-pose and constant-velocity baselines.
+    WorldModel(super::train::EvalWorldModelArgs),
 }
 
 fn sim_error(e: SimError) -> Failure {
@@ -264,7 +275,10 @@ pub fn human_report(args: &HumanArgs, quiet: bool) -> Result<human::CorpusReport
 }
 
 /// Runs `eval`.
-pub fn run_eval(args: EvalArgs, quiet: bool) -> Result<(), Failure> {
+pub fn run_eval(mut args: EvalArgs, quiet: bool) -> Result<(), Failure> {
+    if let Some(EvalWhat::WorldModel(what)) = args.what.take() {
+        return super::train::run_eval(what, quiet);
+    }
     let (report, out) = eval_report(&args, quiet)?;
     if args.json {
         #[derive(serde::Serialize)]

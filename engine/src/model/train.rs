@@ -1,0 +1,929 @@
+//! Training the world model: data preparation over cached features, AdamW with warm-up and
+//! cosine decay, gradient clipping, optional EMA, checkpoints that resume exactly (the
+//! optimizer's moments are saved too), scalars to CSV and to whoever observes the run.
+
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use tch::{Device, Kind, Tensor, nn};
+
+use super::ModelError;
+use super::data::{Selection, TrackedClip, is_validation, select};
+use super::encoder::{EncoderSpec, image_encoder, text_encoder};
+use super::features::{Encoders, episode_features};
+use super::store::{LoadOptions, load_tensors_strict, metadata_json, read_tensors, write_tensors};
+use super::world::{InputShape, Normalization, WorldInput, WorldModel, WorldModelConfig, parameter_count};
+use crate::progress::Progress;
+
+/// Format tag of world-model checkpoints.
+pub const FORMAT: &str = "p2pt-world-model/1";
+
+/// Settings of a training run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Optimizer steps.
+    pub steps: usize,
+    /// Samples per step.
+    pub batch_size: usize,
+    /// Peak learning rate.
+    pub lr: f64,
+    /// Linear warm-up steps (then cosine decay to 10 % of the peak).
+    pub warmup_steps: usize,
+    /// AdamW decoupled weight decay.
+    pub weight_decay: f64,
+    /// Largest gradient norm (clipped above).
+    pub grad_clip: f64,
+    /// EMA decay of the weights kept for evaluation (`None`: no EMA).
+    pub ema: Option<f64>,
+    /// Seed of initialisation, sampling and augmentation.
+    pub seed: u64,
+    /// Share of clips held out for validation (by clip, never by frame).
+    pub val_fraction: f64,
+    /// Steps between validation losses.
+    pub val_every: usize,
+    /// Steps between checkpoints.
+    pub checkpoint_every: usize,
+    /// Augmentation: standard deviation of the noise added to the normalized input pose.
+    pub pose_noise: f64,
+    /// Augmentation: probability that the image features come from a neighbouring frame.
+    pub frame_jitter: f64,
+    /// Clip selection.
+    pub selection: Selection,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            steps: 2000,
+            batch_size: 64,
+            lr: 5e-4,
+            warmup_steps: 100,
+            weight_decay: 0.01,
+            grad_clip: 1.0,
+            ema: None,
+            seed: 0,
+            val_fraction: 0.15,
+            val_every: 100,
+            checkpoint_every: 500,
+            pose_noise: 0.02,
+            frame_jitter: 0.2,
+            selection: Selection::default(),
+        }
+    }
+}
+
+impl TrainConfig {
+    /// Learning rate at `step`.
+    pub fn lr_at(&self, step: usize) -> f64 {
+        if step < self.warmup_steps {
+            return self.lr * (step + 1) as f64 / self.warmup_steps as f64;
+        }
+        let span = self.steps.saturating_sub(self.warmup_steps).max(1) as f64;
+        let progress = ((step - self.warmup_steps) as f64 / span).min(1.0);
+        let floor = 0.1 * self.lr;
+        floor + (self.lr - floor) * 0.5 * (1.0 + (std::f64::consts::PI * progress).cos())
+    }
+
+    /// Checks the fields; the error names the one at fault.
+    pub fn validate(&self) -> Result<(), ModelError> {
+        let bad = |field: &str, value: String, reason: &str| {
+            Err(ModelError::Config {
+                origin: "training config".into(),
+                field: field.into(),
+                value,
+                reason: reason.into(),
+            })
+        };
+        if self.steps == 0 || self.batch_size == 0 {
+            return bad(
+                "steps/batch_size",
+                format!("{}/{}", self.steps, self.batch_size),
+                "must be at least 1",
+            );
+        }
+        if !(self.lr > 0.0 && self.lr < 1.0) {
+            return bad("lr", self.lr.to_string(), "must be in (0, 1)");
+        }
+        if let Some(d) = self.ema
+            && !(0.0..1.0).contains(&d)
+        {
+            return bad("ema", d.to_string(), "must be in [0, 1)");
+        }
+        if !(0.0..0.9).contains(&self.val_fraction) {
+            return bad("val_fraction", self.val_fraction.to_string(), "must be in [0, 0.9)");
+        }
+        Ok(())
+    }
+}
+
+/// Scalars of one logged step.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Scalars {
+    /// Step (1-based: after this many optimizer steps).
+    pub step: usize,
+    /// Total training loss.
+    pub loss: f64,
+    /// Pose loss.
+    pub pose_loss: f64,
+    /// Frame loss.
+    pub frame_loss: f64,
+    /// Learning rate.
+    pub lr: f64,
+    /// Gradient norm before clipping.
+    pub grad_norm: f64,
+    /// Training samples per second (this step).
+    pub samples_per_s: f64,
+    /// Validation pose loss, on the steps it is measured.
+    pub val_pose_loss: Option<f64>,
+}
+
+/// Receives the scalars of a run as it goes (a terminal bar, a Rerun stream, the app's plot).
+pub trait TrainObserver {
+    /// Called after every step.
+    fn scalars(&self, scalars: &Scalars);
+}
+
+/// A trained model with what it needs to run: encoders, normalization, config.
+pub struct Trained {
+    /// The model.
+    pub model: WorldModel,
+    /// Its parameters.
+    pub vs: nn::VarStore,
+    /// Normalization statistics.
+    pub normalization: Normalization,
+    /// Encoder specs.
+    pub encoders: Vec<EncoderSpec>,
+    /// Device.
+    pub device: Device,
+}
+
+impl std::fmt::Debug for Trained {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Trained").field("config", &self.model.config).finish()
+    }
+}
+
+/// The run's data in tensors: every usable frame of every clip, concatenated.
+#[derive(Debug)]
+pub struct Prepared {
+    /// The clips.
+    pub clips: Vec<TrackedClip>,
+    /// `[F, N, D]` image tokens.
+    pub image: Tensor,
+    /// `[F, 16]` normalized tracked poses.
+    pub pose: Tensor,
+    /// `[F, D]` normalized pooled features (frame-head targets).
+    pub pooled: Tensor,
+    /// `[C, L, Dt]` text tokens per clip.
+    pub text: Tensor,
+    /// `[C, L]` text masks.
+    pub text_mask: Tensor,
+    /// First frame index of each clip in the concatenation.
+    pub offsets: Vec<usize>,
+    /// Windows `(clip, first frame within clip)` whose whole horizon is tracked (no lost frame).
+    pub windows: Vec<(usize, usize)>,
+    /// Frames newly encoded (not read from the cache).
+    pub encoded_clips: usize,
+}
+
+/// Reads clips and their features; frames of all clips are concatenated.
+pub fn prepare(
+    files: &[PathBuf],
+    encoders: &Encoders,
+    config: &WorldModelConfig,
+    normalization: Option<&Normalization>,
+    progress: &dyn Progress,
+) -> Result<(Prepared, Normalization), ModelError> {
+    progress.begin("features", files.len() as u64);
+    let mut clips = Vec::new();
+    let mut images = Vec::new();
+    let mut texts = Vec::new();
+    let mut masks = Vec::new();
+    let mut encoded = 0;
+    for file in files {
+        if progress.cancelled() {
+            return Err(ModelError::Cancelled);
+        }
+        let clip = TrackedClip::read(file)?;
+        let f = episode_features(encoders, file, &clip.camera, &clip.instruction, clip.len())?;
+        encoded += usize::from(f.computed);
+        images.push(f.image);
+        texts.push(f.text);
+        masks.push(f.text_mask);
+        clips.push(clip);
+        progress.advance(1);
+    }
+    progress.end();
+    let image = Tensor::cat(&images, 0);
+    let raw_pose: Vec<f64> = clips
+        .iter()
+        .flat_map(|c| c.poses.iter().flat_map(|p| p.to_vec16()))
+        .collect();
+    let raw_pose = Tensor::from_slice(&raw_pose).view([-1, 16]).to_kind(Kind::Float);
+    let pooled = image.select(1, 0);
+    let normalization = match normalization {
+        Some(n) => n.clone(),
+        None => {
+            let stats = |t: &Tensor| -> (Vec<f64>, Vec<f64>) {
+                let mean = t.mean_dim(0, false, Kind::Double);
+                let std = t.to_kind(Kind::Double).std_dim(0, false, false);
+                let std = std.where_self(&std.gt(1e-6), &std.ones_like());
+                (
+                    Vec::<f64>::try_from(mean).unwrap_or_default(),
+                    Vec::<f64>::try_from(std).unwrap_or_default(),
+                )
+            };
+            let (pose_mean, pose_std) = stats(&raw_pose);
+            let (feature_mean, feature_std) = stats(&pooled);
+            Normalization {
+                pose_mean,
+                pose_std,
+                feature_mean,
+                feature_std,
+            }
+        }
+    };
+    let (pm, ps) = normalization.pose();
+    let (fm, fs) = normalization.features();
+    let pose = (raw_pose - pm) / ps;
+    let pooled = (pooled - fm) / fs;
+    // Text tokens padded to one length.
+    let len = texts.iter().map(|t| t.size()[0]).max().unwrap_or(1);
+    let pad = |t: &Tensor, dims: usize| {
+        let missing = len - t.size()[0];
+        if dims == 2 {
+            t.constant_pad_nd([0, 0, 0, missing])
+        } else {
+            t.constant_pad_nd([0, missing])
+        }
+    };
+    let text = Tensor::stack(&texts.iter().map(|t| pad(t, 2)).collect::<Vec<_>>(), 0);
+    let text_mask = Tensor::stack(&masks.iter().map(|t| pad(t, 1)).collect::<Vec<_>>(), 0);
+    let span = (config.steps() * config.stride) as usize;
+    let mut offsets = Vec::with_capacity(clips.len());
+    let mut windows = Vec::new();
+    let mut offset = 0;
+    for (c, clip) in clips.iter().enumerate() {
+        offsets.push(offset);
+        offset += clip.len();
+        for t in 0..clip.len().saturating_sub(span) {
+            if !clip.lost[t..=t + span].iter().any(|&l| l) {
+                windows.push((c, t));
+            }
+        }
+    }
+    Ok((
+        Prepared {
+            clips,
+            image,
+            pose,
+            pooled,
+            text,
+            text_mask,
+            offsets,
+            windows,
+            encoded_clips: encoded,
+        },
+        normalization,
+    ))
+}
+
+/// One batch: inputs and normalized targets.
+#[derive(Debug)]
+pub struct Batch {
+    /// Inputs.
+    pub input: WorldInput,
+    /// `[B, H−1, 16]`.
+    pub poses: Tensor,
+    /// `[B, H−1, D]`.
+    pub frames: Tensor,
+}
+
+impl Prepared {
+    /// The batch of `windows` (indices into [`Prepared::windows`]), with augmentation when `rng`
+    /// is given.
+    pub fn batch(
+        &self,
+        windows: &[usize],
+        config: &WorldModelConfig,
+        augment: Option<(&mut ChaCha8Rng, &TrainConfig)>,
+        device: Device,
+    ) -> Batch {
+        let steps = config.steps();
+        let stride = config.stride as usize;
+        let mut now = Vec::with_capacity(windows.len());
+        let mut image_at = Vec::with_capacity(windows.len());
+        let mut clip_of = Vec::with_capacity(windows.len());
+        let mut future = Vec::with_capacity(windows.len() * steps as usize);
+        let mut rng_cfg = augment;
+        for &w in windows {
+            let (c, t) = self.windows[w];
+            let base = self.offsets[c] + t;
+            now.push(base as i64);
+            let mut shown = base;
+            if let Some((rng, cfg)) = rng_cfg.as_mut()
+                && rng.random::<f64>() < cfg.frame_jitter
+            {
+                let len = self.clips[c].len();
+                shown = if rng.random::<bool>() && t + 1 < len {
+                    base + 1
+                } else {
+                    base.saturating_sub(usize::from(t > 0))
+                };
+            }
+            image_at.push(shown as i64);
+            clip_of.push(c as i64);
+            for k in 1..=steps as usize {
+                future.push((base + k * stride) as i64);
+            }
+        }
+        let idx = |v: &[i64]| Tensor::from_slice(v);
+        let b = windows.len() as i64;
+        let mut pose = self.pose.index_select(0, &idx(&now));
+        if let Some((rng, cfg)) = rng_cfg.as_mut()
+            && cfg.pose_noise > 0.0
+        {
+            let noise: Vec<f32> = (0..pose.numel())
+                .map(|_| {
+                    let u: f64 = rng.random::<f64>().max(1e-12);
+                    let v: f64 = rng.random();
+                    ((-2.0 * u.ln()).sqrt() * (2.0 * std::f64::consts::PI * v).cos() * cfg.pose_noise) as f32
+                })
+                .collect();
+            pose = pose + Tensor::from_slice(&noise).view([b, 16]);
+        }
+        let clip_idx = idx(&clip_of);
+        let future = idx(&future);
+        Batch {
+            input: WorldInput {
+                image: self.image.index_select(0, &idx(&image_at)).to_device(device),
+                text: self.text.index_select(0, &clip_idx).to_device(device),
+                text_mask: self.text_mask.index_select(0, &clip_idx).to_device(device),
+                pose: pose.to_device(device),
+            },
+            poses: self
+                .pose
+                .index_select(0, &future)
+                .view([b, steps, 16])
+                .to_device(device),
+            frames: self
+                .pooled
+                .index_select(0, &future)
+                .view([b, steps, -1])
+                .to_device(device),
+        }
+    }
+}
+
+/// Builds the encoders of `specs` (the last one is the text encoder).
+pub fn build_encoders(
+    image: &[EncoderSpec],
+    text: &EncoderSpec,
+    grid: i64,
+    device: Device,
+) -> Result<Encoders, ModelError> {
+    let image = image
+        .iter()
+        .map(|s| image_encoder(s, grid, device))
+        .collect::<Result<Vec<_>, _>>()?;
+    if image.is_empty() {
+        return Err(ModelError::Config {
+            origin: "encoders".into(),
+            field: "image".into(),
+            value: "[]".into(),
+            reason: "at least one image encoder is needed".into(),
+        });
+    }
+    Ok(Encoders {
+        image,
+        text: text_encoder(text, device)?,
+    })
+}
+
+/// Everything a run records about itself (checkpoint metadata and `run.json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunInfo {
+    /// Checkpoint format.
+    pub format: String,
+    /// Model config.
+    pub config: WorldModelConfig,
+    /// Input shapes.
+    pub shape: InputShape,
+    /// Image encoder specs, then the text encoder's.
+    pub image_encoders: Vec<EncoderSpec>,
+    /// Text encoder spec.
+    pub text_encoder: EncoderSpec,
+    /// Patch-token grid side of the image encoders.
+    pub grid: i64,
+    /// Feature cache key.
+    pub features_key: String,
+    /// Training settings.
+    pub train: TrainConfig,
+    /// Dataset folder.
+    pub data: PathBuf,
+    /// CRC-32 over the training files' names and contents' fingerprints.
+    pub data_hash: String,
+    /// Training clips (file names).
+    pub train_clips: Vec<String>,
+    /// Validation clips.
+    pub val_clips: Vec<String>,
+    /// Steps taken.
+    pub step: usize,
+    /// Trainable parameters of the world model.
+    pub parameters: i64,
+    /// Wall time spent training so far (s).
+    pub wall_s: f64,
+}
+
+/// What [`train`] reports at the end.
+#[derive(Debug, Clone, Serialize)]
+pub struct TrainReport {
+    /// The run folder.
+    pub run: PathBuf,
+    /// The run's record.
+    pub info: RunInfo,
+    /// Scalars of the last step.
+    pub last: Option<Scalars>,
+    /// Steps resumed from (0 for a fresh run).
+    pub resumed_from: usize,
+    /// Training windows and validation windows.
+    pub windows: (usize, usize),
+    /// Rejected and unreviewed clips left out.
+    pub left_out: (usize, usize),
+}
+
+/// Where a run is and what it needs.
+#[derive(Debug, Clone)]
+pub struct RunRequest {
+    /// Dataset folder.
+    pub data: PathBuf,
+    /// Run folder.
+    pub out: PathBuf,
+    /// Model config.
+    pub config: WorldModelConfig,
+    /// Training settings.
+    pub train: TrainConfig,
+    /// Image encoders.
+    pub image_encoders: Vec<EncoderSpec>,
+    /// Text encoder.
+    pub text_encoder: EncoderSpec,
+    /// Patch grid of the image tokens.
+    pub grid: i64,
+    /// Device.
+    pub device: Device,
+    /// Continue from the run folder's checkpoint.
+    pub resume: bool,
+}
+
+/// The checkpoint a run folder resumes from.
+pub fn checkpoint_path(run: &Path) -> PathBuf {
+    run.join("checkpoint.safetensors")
+}
+
+/// The inference weights of a run folder (EMA weights when EMA is on).
+pub fn model_path(run: &Path) -> PathBuf {
+    run.join("model.safetensors")
+}
+
+/// AdamW state: first and second moments per parameter.
+struct AdamW {
+    names: Vec<String>,
+    params: Vec<Tensor>,
+    m: Vec<Tensor>,
+    v: Vec<Tensor>,
+    ema: Option<(f64, Vec<Tensor>)>,
+}
+
+impl AdamW {
+    fn new(vs: &nn::VarStore, ema: Option<f64>) -> Self {
+        let mut vars: Vec<(String, Tensor)> = vs.variables().into_iter().collect();
+        vars.sort_by(|a, b| a.0.cmp(&b.0));
+        let names = vars.iter().map(|(n, _)| n.clone()).collect();
+        let params: Vec<Tensor> = vars.into_iter().map(|(_, t)| t).collect();
+        let m = params.iter().map(Tensor::zeros_like).collect();
+        let v = params.iter().map(Tensor::zeros_like).collect();
+        let ema = ema.map(|d| (d, params.iter().map(|p| p.detach().copy()).collect()));
+        Self {
+            names,
+            params,
+            m,
+            v,
+            ema,
+        }
+    }
+
+    /// Clips the gradients to `max_norm` and returns the norm before clipping.
+    fn clip(&self, max_norm: f64) -> f64 {
+        let grads: Vec<Tensor> = self.params.iter().map(Tensor::grad).filter(Tensor::defined).collect();
+        let total: f64 = grads
+            .iter()
+            .map(|g| g.pow_tensor_scalar(2).sum(Kind::Double).double_value(&[]))
+            .sum();
+        let norm = total.sqrt();
+        if norm > max_norm && norm.is_finite() {
+            let scale = max_norm / (norm + 1e-6);
+            tch::no_grad(|| {
+                for g in &grads {
+                    let _ = g.shallow_clone().g_mul_scalar_(scale);
+                }
+            });
+        }
+        norm
+    }
+
+    fn step(&mut self, step: usize, lr: f64, weight_decay: f64) {
+        let (b1, b2, eps) = (0.9f64, 0.999f64, 1e-8);
+        let t = (step + 1) as f64;
+        let (c1, c2) = (1.0 - b1.powf(t), 1.0 - b2.powf(t));
+        tch::no_grad(|| {
+            for ((p, m), v) in self.params.iter().zip(&mut self.m).zip(&mut self.v) {
+                let g = p.grad();
+                if !g.defined() {
+                    continue;
+                }
+                let mut p = p.shallow_clone();
+                // Decoupled weight decay on matrices only (not biases, norms, embeddings of one row).
+                if p.dim() >= 2 {
+                    let _ = p.g_mul_scalar_(1.0 - lr * weight_decay);
+                }
+                let _ = m.g_mul_scalar_(b1).g_add_(&(&g * (1.0 - b1)));
+                let _ = v.g_mul_scalar_(b2).g_add_(&(&g * &g * (1.0 - b2)));
+                let update = (&*m / c1) / ((&*v / c2).sqrt() + eps);
+                let _ = p.g_sub_(&(update * lr));
+            }
+            if let Some((decay, shadow)) = &mut self.ema {
+                for (s, p) in shadow.iter_mut().zip(&self.params) {
+                    let _ = s.g_mul_scalar_(*decay).g_add_(&(p * (1.0 - *decay)));
+                }
+            }
+        });
+    }
+
+    fn zero_grad(&mut self) {
+        for p in &mut self.params {
+            p.zero_grad();
+        }
+    }
+
+    fn state(&self) -> Vec<(String, Tensor)> {
+        let mut out = Vec::new();
+        for (i, name) in self.names.iter().enumerate() {
+            out.push((format!("optim.m.{name}"), self.m[i].shallow_clone()));
+            out.push((format!("optim.v.{name}"), self.v[i].shallow_clone()));
+            if let Some((_, shadow)) = &self.ema {
+                out.push((format!("ema.{name}"), shadow[i].shallow_clone()));
+            }
+        }
+        out
+    }
+
+    fn restore(&mut self, state: &BTreeMap<String, Tensor>, origin: &Path) -> Result<(), ModelError> {
+        for (i, name) in self.names.iter().enumerate() {
+            let get = |key: String| {
+                state.get(&key).ok_or_else(|| ModelError::Weights {
+                    path: origin.to_owned(),
+                    message: format!("missing key {key}: the checkpoint cannot resume this run"),
+                })
+            };
+            tch::no_grad(|| -> Result<(), ModelError> {
+                self.m[i].f_copy_(get(format!("optim.m.{name}"))?)?;
+                self.v[i].f_copy_(get(format!("optim.v.{name}"))?)?;
+                if let Some((_, shadow)) = &mut self.ema {
+                    shadow[i].f_copy_(get(format!("ema.{name}"))?)?;
+                }
+                Ok(())
+            })?;
+        }
+        Ok(())
+    }
+
+    /// Inference weights: the EMA shadow when on, else the parameters.
+    fn inference(&self) -> Vec<(String, Tensor)> {
+        match &self.ema {
+            Some((_, shadow)) => self
+                .names
+                .iter()
+                .cloned()
+                .zip(shadow.iter().map(Tensor::shallow_clone))
+                .collect(),
+            None => self
+                .names
+                .iter()
+                .cloned()
+                .zip(self.params.iter().map(Tensor::shallow_clone))
+                .collect(),
+        }
+    }
+}
+
+fn data_hash(files: &[PathBuf]) -> Result<String, ModelError> {
+    let mut hasher = crc32fast::Hasher::new();
+    for f in files {
+        hasher.update(
+            f.file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default()
+                .as_bytes(),
+        );
+        hasher.update(super::encoder::file_fingerprint(f)?.as_bytes());
+    }
+    Ok(format!("{:08x}", hasher.finalize()))
+}
+
+/// Validation pose loss over (at most 512 of) `windows`.
+fn validate(model: &WorldModel, data: &Prepared, windows: &[usize], config: &WorldModelConfig, device: Device) -> f64 {
+    if windows.is_empty() {
+        return f64::NAN;
+    }
+    let step = (windows.len() / 512).max(1);
+    let chosen: Vec<usize> = windows.iter().step_by(step).copied().collect();
+    let mut total = 0.0;
+    let mut n = 0.0;
+    tch::no_grad(|| {
+        for chunk in chosen.chunks(128) {
+            let batch = data.batch(chunk, config, None, device);
+            let out = model.forward(&batch.input, false);
+            let (_, pose, _) = model.loss(&out, &batch.poses, &batch.frames);
+            total += pose.double_value(&[]) * chunk.len() as f64;
+            n += chunk.len() as f64;
+        }
+    });
+    total / n
+}
+
+/// Trains a world model (or continues one with [`RunRequest::resume`]).
+pub fn train(
+    request: &RunRequest,
+    progress: &dyn Progress,
+    observer: &dyn TrainObserver,
+) -> Result<TrainReport, ModelError> {
+    request.config.validate()?;
+    request.train.validate()?;
+    let device = request.device;
+    let cfg = &request.config;
+    let tc = &request.train;
+    let selected = select(&request.data, &tc.selection)?;
+    for bad in &selected.unreadable {
+        tracing::warn!("left out, unreadable: {bad}");
+    }
+    let encoders = build_encoders(
+        &request.image_encoders,
+        &request.text_encoder,
+        request.grid,
+        Device::Cpu,
+    )?;
+    let checkpoint = checkpoint_path(&request.out);
+    let resumed = if request.resume && checkpoint.is_file() {
+        let (tensors, meta) = read_tensors(&checkpoint)?;
+        let info: RunInfo = metadata_json(&checkpoint, &meta, "run")?;
+        let normalization: Normalization = metadata_json(&checkpoint, &meta, "normalization")?;
+        if info.config != *cfg {
+            return Err(ModelError::Config {
+                origin: checkpoint.display().to_string(),
+                field: "config".into(),
+                value: info.config.name.clone(),
+                reason: "the run was started with another model config; resume with the same one".into(),
+            });
+        }
+        Some((tensors, info, normalization))
+    } else {
+        None
+    };
+    let (data, normalization) = prepare(
+        &selected.files,
+        &encoders,
+        cfg,
+        resumed.as_ref().map(|(_, _, n)| n),
+        progress,
+    )?;
+    let (mut train_w, mut val_w) = (Vec::new(), Vec::new());
+    for (i, &(c, _)) in data.windows.iter().enumerate() {
+        if is_validation(&data.clips[c].file, tc.val_fraction, tc.seed) {
+            val_w.push(i);
+        } else {
+            train_w.push(i);
+        }
+    }
+    if train_w.is_empty() {
+        return Err(ModelError::Data {
+            path: request.data.clone(),
+            message: format!(
+                "no training windows: {} clips, none with {} tracked frames in a row outside the validation split",
+                data.clips.len(),
+                cfg.steps() * cfg.stride + 1
+            ),
+        });
+    }
+    let shape = InputShape {
+        image_tokens: data.image.size()[1],
+        image_width: data.image.size()[2],
+        text_width: data.text.size()[2],
+    };
+    tch::manual_seed(tc.seed as i64);
+    let mut vs = nn::VarStore::new(device);
+    let model = WorldModel::new(&vs.root(), cfg.clone(), shape)?;
+    let mut opt = AdamW::new(&vs, tc.ema);
+    let names = |set: &[usize]| -> Vec<String> {
+        let mut v: Vec<String> = set
+            .iter()
+            .map(|&i| data.clips[data.windows[i].0].file.clone())
+            .collect();
+        v.dedup();
+        v
+    };
+    let mut info = RunInfo {
+        format: FORMAT.into(),
+        config: cfg.clone(),
+        shape,
+        image_encoders: request.image_encoders.clone(),
+        text_encoder: request.text_encoder.clone(),
+        grid: request.grid,
+        features_key: encoders.key(),
+        train: tc.clone(),
+        data: request.data.clone(),
+        data_hash: data_hash(&selected.files)?,
+        train_clips: names(&train_w),
+        val_clips: names(&val_w),
+        step: 0,
+        parameters: parameter_count(&vs),
+        wall_s: 0.0,
+    };
+    let mut resumed_from = 0;
+    if let Some((tensors, old, _)) = resumed {
+        if old.data_hash != info.data_hash {
+            tracing::warn!(
+                "the dataset changed since the run started (data hash {} → {}): resuming on the new data",
+                old.data_hash,
+                info.data_hash
+            );
+        }
+        let weights: BTreeMap<String, Tensor> = tensors
+            .iter()
+            .filter(|(k, _)| !k.starts_with("optim.") && !k.starts_with("ema."))
+            .map(|(k, v)| (k.clone(), v.shallow_clone()))
+            .collect();
+        load_tensors_strict(&mut vs, &checkpoint, weights, &LoadOptions::default())?;
+        opt.restore(&tensors, &checkpoint)?;
+        resumed_from = old.step;
+        info.step = old.step;
+        info.wall_s = old.wall_s;
+    }
+    std::fs::create_dir_all(&request.out).map_err(ModelError::io(&request.out))?;
+    let csv_path = request.out.join("scalars.csv");
+    let mut csv = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&csv_path)
+        .map_err(ModelError::io(&csv_path))?;
+    if resumed_from == 0 {
+        csv.set_len(0).map_err(ModelError::io(&csv_path))?;
+        writeln!(
+            csv,
+            "step,loss,pose_loss,frame_loss,lr,grad_norm,samples_per_s,val_pose_loss"
+        )
+        .map_err(ModelError::io(&csv_path))?;
+    }
+    let save = |info: &RunInfo, opt: &AdamW, vs: &nn::VarStore| -> Result<(), ModelError> {
+        let mut meta = BTreeMap::new();
+        meta.insert("format".to_owned(), FORMAT.to_owned());
+        meta.insert("run".to_owned(), serde_json::to_string(info).unwrap_or_default());
+        meta.insert(
+            "normalization".to_owned(),
+            serde_json::to_string(&normalization).unwrap_or_default(),
+        );
+        let mut all: Vec<(String, Tensor)> = vs.variables().into_iter().collect();
+        all.extend(opt.state());
+        all.sort_by(|a, b| a.0.cmp(&b.0));
+        write_tensors(&checkpoint_path(&request.out), &all, &meta)?;
+        write_tensors(&model_path(&request.out), &opt.inference(), &meta)?;
+        let json = serde_json::to_string_pretty(info).unwrap_or_default();
+        crate::outputs::write_atomic(&request.out.join("run.json"), json.as_bytes())?;
+        Ok(())
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(tc.seed ^ (resumed_from as u64).wrapping_mul(0x9E37_79B9));
+    let start = Instant::now();
+    let wall_before = info.wall_s;
+    let mut last = None;
+    progress.begin("train", (tc.steps.saturating_sub(resumed_from)) as u64);
+    for step in resumed_from..tc.steps {
+        if progress.cancelled() {
+            info.step = step;
+            info.wall_s = wall_before + start.elapsed().as_secs_f64();
+            save(&info, &opt, &vs)?;
+            progress.end();
+            return Err(ModelError::Cancelled);
+        }
+        let t0 = Instant::now();
+        let chosen: Vec<usize> = (0..tc.batch_size)
+            .map(|_| train_w[rng.random_range(0..train_w.len())])
+            .collect();
+        let batch = data.batch(&chosen, cfg, Some((&mut rng, tc)), device);
+        let out = model.forward(&batch.input, true);
+        let (loss, pose_loss, frame_loss) = model.loss(&out, &batch.poses, &batch.frames);
+        opt.zero_grad();
+        loss.backward();
+        let grad_norm = opt.clip(tc.grad_clip);
+        let lr = tc.lr_at(step);
+        opt.step(step, lr, tc.weight_decay);
+        let done = step + 1;
+        let val =
+            (done % tc.val_every.max(1) == 0 || done == tc.steps).then(|| validate(&model, &data, &val_w, cfg, device));
+        let scalars = Scalars {
+            step: done,
+            loss: loss.double_value(&[]),
+            pose_loss: pose_loss.double_value(&[]),
+            frame_loss: frame_loss.double_value(&[]),
+            lr,
+            grad_norm,
+            samples_per_s: tc.batch_size as f64 / t0.elapsed().as_secs_f64().max(1e-9),
+            val_pose_loss: val,
+        };
+        if !scalars.loss.is_finite() {
+            return Err(ModelError::Data {
+                path: request.data.clone(),
+                message: format!(
+                    "the loss became {} at step {done} (lower the learning rate?)",
+                    scalars.loss
+                ),
+            });
+        }
+        writeln!(
+            csv,
+            "{},{:.6e},{:.6e},{:.6e},{:.6e},{:.4},{:.1},{}",
+            done,
+            scalars.loss,
+            scalars.pose_loss,
+            scalars.frame_loss,
+            lr,
+            grad_norm,
+            scalars.samples_per_s,
+            val.map(|v| format!("{v:.6e}")).unwrap_or_default()
+        )
+        .map_err(ModelError::io(&csv_path))?;
+        observer.scalars(&scalars);
+        last = Some(scalars);
+        progress.advance(1);
+        if done % tc.checkpoint_every.max(1) == 0 || done == tc.steps {
+            info.step = done;
+            info.wall_s = wall_before + start.elapsed().as_secs_f64();
+            save(&info, &opt, &vs)?;
+        }
+    }
+    progress.end();
+    if resumed_from >= tc.steps {
+        info.step = resumed_from;
+        save(&info, &opt, &vs)?;
+    }
+    Ok(TrainReport {
+        run: request.out.clone(),
+        info,
+        last,
+        resumed_from,
+        windows: (train_w.len(), val_w.len()),
+        left_out: (selected.rejected, selected.unreviewed),
+    })
+}
+
+/// Loads a run's inference weights (`model.safetensors`) with its config, normalization and
+/// encoder specs; a file that is not such a checkpoint, or does not match its own config, is an
+/// error naming it.
+pub fn load(run: &Path, device: Device) -> Result<(Trained, RunInfo), ModelError> {
+    let path = if run.is_dir() { model_path(run) } else { run.to_owned() };
+    let (tensors, meta) = read_tensors(&path)?;
+    if meta.get("format").map(String::as_str) != Some(FORMAT) {
+        return Err(ModelError::Weights {
+            path,
+            message: format!(
+                "not a world-model checkpoint (format {:?}, expected {FORMAT})",
+                meta.get("format")
+            ),
+        });
+    }
+    let info: RunInfo = metadata_json(&path, &meta, "run")?;
+    let normalization: Normalization = metadata_json(&path, &meta, "normalization")?;
+    let mut vs = nn::VarStore::new(device);
+    let model = WorldModel::new(&vs.root(), info.config.clone(), info.shape)?;
+    load_tensors_strict(&mut vs, &path, tensors, &LoadOptions::default())?;
+    vs.freeze();
+    Ok((
+        Trained {
+            model,
+            vs,
+            normalization,
+            encoders: info
+                .image_encoders
+                .iter()
+                .cloned()
+                .chain([info.text_encoder.clone()])
+                .collect(),
+            device,
+        },
+        info,
+    ))
+}

@@ -1,0 +1,391 @@
+//! The object-centric world model (paper Sec. III-B).
+//!
+//! Inputs: the frozen image tokens of the current frame (DINOv2 + SigLIP, or the tiny encoder),
+//! the instruction's text tokens (T5), and the current tool pose `p_t = vec(P)` ∈ R¹⁶. Each is
+//! projected to the model width and tagged with a learnable modality embedding; learnable fusion
+//! tokens join them. After the context come `H − 1` pose queries and `H − 1` visual queries,
+//! one of each per future step with a step embedding. One transformer runs over the whole
+//! sequence with a block-causal mask: context tokens see the context; the queries of step k see
+//! the context and the queries of steps ≤ k — the autoregressive structure over the horizon in a
+//! single pass. The pose queries' outputs are the pose latents `Z^pose_{t+1..t+H−1}` the policy
+//! reads; the visual queries' outputs are `Z^vis`.
+//!
+//! Heads: `D_pose` decodes each pose latent to the normalized 16-vector as a change from the
+//! current pose (so an untrained model starts at the constant-pose prediction), decoded to a
+//! rigid pose by the SO(3) projection when used. `D_frame` predicts the *frozen feature* of the
+//! future frame (the image encoders' pooled tokens), not its pixels: it is what the cache holds,
+//! it is what the paper's frame head supervises the latents with, and it costs a few hundred
+//! numbers instead of an image per step. Loss `L_pose + λ·L_frame` (λ = 0.01), each a mean over
+//! the horizon.
+
+use serde::{Deserialize, Serialize};
+use tch::nn;
+use tch::{Kind, Tensor};
+
+use super::ModelError;
+
+/// Size of a world model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WorldModelConfig {
+    /// Preset name (`tiny`, `small`, `base`, `large`) or `custom`.
+    pub name: String,
+    /// Token width.
+    pub width: i64,
+    /// Transformer blocks.
+    pub layers: i64,
+    /// Attention heads.
+    pub heads: i64,
+    /// MLP width over token width.
+    pub mlp_ratio: f64,
+    /// Learnable fusion tokens.
+    pub fusion_tokens: i64,
+    /// Horizon H: the model predicts steps t+1 … t+H−1.
+    pub horizon: i64,
+    /// Frames between horizon steps (1: every frame at the clip's rate).
+    pub stride: i64,
+    /// Weight λ of the frame loss.
+    pub frame_weight: f64,
+    /// Dropout in attention outputs and MLPs while training.
+    pub dropout: f64,
+}
+
+impl WorldModelConfig {
+    /// A preset: `tiny` (CPU), `small`, `base`, `large`.
+    pub fn preset(name: &str) -> Result<Self, ModelError> {
+        let (width, layers, heads) = match name {
+            "tiny" => (128, 3, 4),
+            "small" => (768, 12, 12),
+            "base" => (1024, 24, 16),
+            "large" => (1536, 32, 24),
+            other => {
+                return Err(ModelError::Config {
+                    origin: "--config".into(),
+                    field: "config".into(),
+                    value: other.into(),
+                    reason: "expected tiny, small, base or large".into(),
+                });
+            }
+        };
+        Ok(Self {
+            name: name.into(),
+            width,
+            layers,
+            heads,
+            mlp_ratio: 4.0,
+            fusion_tokens: 4,
+            horizon: 16,
+            stride: 1,
+            frame_weight: 0.01,
+            dropout: if name == "tiny" { 0.0 } else { 0.1 },
+        })
+    }
+
+    /// Checks the fields; the error names the one at fault.
+    pub fn validate(&self) -> Result<(), ModelError> {
+        let bad = |field: &str, value: String, reason: &str| {
+            Err(ModelError::Config {
+                origin: format!("world model config '{}'", self.name),
+                field: field.into(),
+                value,
+                reason: reason.into(),
+            })
+        };
+        if self.width <= 0 || self.heads <= 0 || self.width % self.heads != 0 {
+            return bad("width", self.width.to_string(), "must be a positive multiple of heads");
+        }
+        if self.layers <= 0 {
+            return bad("layers", self.layers.to_string(), "must be at least 1");
+        }
+        if self.horizon < 2 {
+            return bad(
+                "horizon",
+                self.horizon.to_string(),
+                "must be at least 2 (it predicts H − 1 steps)",
+            );
+        }
+        if self.stride < 1 {
+            return bad("stride", self.stride.to_string(), "must be at least 1");
+        }
+        if !(0.0..1.0).contains(&self.dropout) {
+            return bad("dropout", self.dropout.to_string(), "must be in [0, 1)");
+        }
+        if !(self.frame_weight >= 0.0 && self.frame_weight.is_finite()) {
+            return bad(
+                "frame_weight",
+                self.frame_weight.to_string(),
+                "must be a finite number ≥ 0",
+            );
+        }
+        Ok(())
+    }
+
+    /// Future steps predicted (H − 1).
+    pub fn steps(&self) -> i64 {
+        self.horizon - 1
+    }
+}
+
+/// Shapes of the model's inputs, fixed by the encoders.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct InputShape {
+    /// Image tokens per frame.
+    pub image_tokens: i64,
+    /// Image token width.
+    pub image_width: i64,
+    /// Text token width.
+    pub text_width: i64,
+}
+
+/// Normalization statistics of the training data, saved with the checkpoint.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Normalization {
+    /// Mean of each of the 16 pose entries.
+    pub pose_mean: Vec<f64>,
+    /// Standard deviation of each (1 where the entry is constant, e.g. the bottom row).
+    pub pose_std: Vec<f64>,
+    /// Mean of each pooled image-feature channel (the frame head's target).
+    pub feature_mean: Vec<f64>,
+    /// Its standard deviation.
+    pub feature_std: Vec<f64>,
+}
+
+impl Normalization {
+    /// `[16]` tensors (mean, std).
+    pub fn pose(&self) -> (Tensor, Tensor) {
+        (
+            Tensor::from_slice(&self.pose_mean).to_kind(Kind::Float),
+            Tensor::from_slice(&self.pose_std).to_kind(Kind::Float),
+        )
+    }
+
+    /// `[D]` tensors (mean, std).
+    pub fn features(&self) -> (Tensor, Tensor) {
+        (
+            Tensor::from_slice(&self.feature_mean).to_kind(Kind::Float),
+            Tensor::from_slice(&self.feature_std).to_kind(Kind::Float),
+        )
+    }
+}
+
+#[derive(Debug)]
+struct Block {
+    norm1: nn::LayerNorm,
+    qkv: nn::Linear,
+    out: nn::Linear,
+    norm2: nn::LayerNorm,
+    fc1: nn::Linear,
+    fc2: nn::Linear,
+}
+
+/// A batch of inputs (normalized pose, features as cached).
+#[derive(Debug)]
+pub struct WorldInput {
+    /// `[B, N, Di]` image tokens.
+    pub image: Tensor,
+    /// `[B, L, Dt]` text tokens.
+    pub text: Tensor,
+    /// `[B, L]` text mask (1 = token).
+    pub text_mask: Tensor,
+    /// `[B, 16]` normalized current pose.
+    pub pose: Tensor,
+}
+
+/// What the model outputs for a batch.
+#[derive(Debug)]
+pub struct WorldOutput {
+    /// `[B, H−1, width]` pose latents Z^pose.
+    pub pose_latents: Tensor,
+    /// `[B, H−1, 16]` normalized predicted poses.
+    pub poses: Tensor,
+    /// `[B, H−1, Di]` normalized predicted frozen features of the future frames.
+    pub frames: Tensor,
+}
+
+/// The world model's parameters (on a [`nn::VarStore`]).
+#[derive(Debug)]
+pub struct WorldModel {
+    /// Its config.
+    pub config: WorldModelConfig,
+    /// Its input shapes.
+    pub shape: InputShape,
+    image_proj: nn::Linear,
+    text_proj: nn::Linear,
+    pose_proj: nn::Sequential,
+    modality: Tensor,
+    fusion: Tensor,
+    pose_queries: Tensor,
+    vis_queries: Tensor,
+    step: Tensor,
+    blocks: Vec<Block>,
+    norm: nn::LayerNorm,
+    pose_head: nn::Sequential,
+    frame_head: nn::Sequential,
+}
+
+impl WorldModel {
+    /// Builds the parameters under `p`.
+    pub fn new(p: &nn::Path<'_>, config: WorldModelConfig, shape: InputShape) -> Result<Self, ModelError> {
+        config.validate()?;
+        let d = config.width;
+        let steps = config.steps();
+        let small = nn::Init::Randn { mean: 0.0, stdev: 0.02 };
+        let lin = |path: nn::Path<'_>, i: i64, o: i64| nn::linear(path, i, o, Default::default());
+        let image_proj = lin(p / "image_proj", shape.image_width, d);
+        let text_proj = lin(p / "text_proj", shape.text_width, d);
+        let pose_proj = nn::seq()
+            .add(lin(p / "pose_proj" / 0, 16, d))
+            .add_fn(|x| x.gelu("tanh"))
+            .add(lin(p / "pose_proj" / 2, d, d));
+        let modality = p.var("modality", &[3, d], small);
+        let fusion = p.var("fusion", &[config.fusion_tokens.max(1), d], small);
+        let pose_queries = p.var("pose_queries", &[1, d], small);
+        let vis_queries = p.var("vis_queries", &[1, d], small);
+        let step = p.var("step", &[steps, d], small);
+        let hidden = (d as f64 * config.mlp_ratio) as i64;
+        let blocks = (0..config.layers)
+            .map(|i| {
+                let b = p / "blocks" / i;
+                Block {
+                    norm1: nn::layer_norm(&b / "norm1", vec![d], Default::default()),
+                    qkv: lin(&b / "qkv", d, 3 * d),
+                    out: lin(&b / "out", d, d),
+                    norm2: nn::layer_norm(&b / "norm2", vec![d], Default::default()),
+                    fc1: lin(&b / "fc1", d, hidden),
+                    fc2: lin(&b / "fc2", hidden, d),
+                }
+            })
+            .collect();
+        let norm = nn::layer_norm(p / "norm", vec![d], Default::default());
+        let zero = nn::LinearConfig {
+            ws_init: nn::Init::Const(0.0),
+            bs_init: Some(nn::Init::Const(0.0)),
+            bias: true,
+        };
+        let pose_head = nn::seq()
+            .add(lin(p / "pose_head" / 0, d, d))
+            .add_fn(|x| x.gelu("tanh"))
+            .add(nn::linear(p / "pose_head" / 2, d, 16, zero));
+        let frame_head = nn::seq()
+            .add(lin(p / "frame_head" / 0, d, d))
+            .add_fn(|x| x.gelu("tanh"))
+            .add(lin(p / "frame_head" / 2, d, shape.image_width));
+        Ok(Self {
+            config,
+            shape,
+            image_proj,
+            text_proj,
+            pose_proj,
+            modality,
+            fusion,
+            pose_queries,
+            vis_queries,
+            step,
+            blocks,
+            norm,
+            pose_head,
+            frame_head,
+        })
+    }
+
+    /// Attention mask `[B, 1, S, S]` (true = may attend): context sees context (not text
+    /// padding); the queries of step k see the context and the queries of steps ≤ k.
+    fn mask(&self, text_mask: &Tensor, n_image: i64, device: tch::Device) -> Tensor {
+        let b = text_mask.size()[0];
+        let l = text_mask.size()[1];
+        let steps = self.config.steps();
+        let context = n_image + l + 1 + self.config.fusion_tokens.max(1);
+        let total = context + 2 * steps;
+        // Step index of each position: -1 for context; queries are laid out step by step
+        // (pose k, vis k).
+        let mut step_of = vec![-1i64; total as usize];
+        for k in 0..steps {
+            step_of[(context + 2 * k) as usize] = k;
+            step_of[(context + 2 * k + 1) as usize] = k;
+        }
+        let mut allowed = vec![false; (total * total) as usize];
+        for (i, &si) in step_of.iter().enumerate() {
+            for (j, &sj) in step_of.iter().enumerate() {
+                allowed[i * total as usize + j] = if si < 0 { sj < 0 } else { sj <= si };
+            }
+        }
+        let base = Tensor::from_slice(&allowed)
+            .view([1, 1, total, total])
+            .to_device(device);
+        // Keys that are text padding are hidden from everyone.
+        let keys = Tensor::ones([b, total], (Kind::Bool, device));
+        let text_keep = text_mask.to_device(device).to_kind(Kind::Bool);
+        let keys = Tensor::cat(
+            &[
+                keys.narrow(1, 0, n_image),
+                text_keep,
+                keys.narrow(1, n_image + l, total - n_image - l),
+            ],
+            1,
+        );
+        base.logical_and(&keys.view([b, 1, 1, total]))
+    }
+
+    /// Runs the model.
+    pub fn forward(&self, input: &WorldInput, train: bool) -> WorldOutput {
+        let d = self.config.width;
+        let b = input.pose.size()[0];
+        let device = input.pose.device();
+        let steps = self.config.steps();
+        let n_image = input.image.size()[1];
+        let image = input.image.apply(&self.image_proj) + self.modality.get(0);
+        let text = input.text.apply(&self.text_proj) + self.modality.get(1);
+        let pose = input.pose.apply(&self.pose_proj).unsqueeze(1) + self.modality.get(2);
+        let fusion = self.fusion.unsqueeze(0).expand([b, -1, d], false);
+        // Queries interleaved per step: [pose_1, vis_1, pose_2, vis_2, …].
+        let pose_q = &self.pose_queries + &self.step; // [steps, d]
+        let vis_q = &self.vis_queries + &self.step;
+        let queries = Tensor::stack(&[pose_q, vis_q], 1)
+            .reshape([1, 2 * steps, d])
+            .expand([b, -1, d], false);
+        let mut x = Tensor::cat(&[image, text, pose, fusion, queries], 1);
+        let mask = self.mask(&input.text_mask, n_image, device);
+        let heads = self.config.heads;
+        let dropout = if train { self.config.dropout } else { 0.0 };
+        let s = x.size()[1];
+        for block in &self.blocks {
+            let h = x
+                .apply(&block.norm1)
+                .apply(&block.qkv)
+                .view([b, s, 3, heads, d / heads]);
+            let h = h.permute([2, 0, 3, 1, 4]);
+            let (q, k, v) = (h.get(0), h.get(1), h.get(2));
+            let a = Tensor::scaled_dot_product_attention(&q, &k, &v, Some(&mask), 0.0, false, None, false);
+            let a = a.transpose(1, 2).contiguous().view([b, s, d]).apply(&block.out);
+            x = x + a.dropout(dropout, train);
+            let h = x.apply(&block.norm2).apply(&block.fc1).gelu("tanh").apply(&block.fc2);
+            x = x + h.dropout(dropout, train);
+        }
+        let x = x.apply(&self.norm);
+        let context = s - 2 * steps;
+        let queries = x.narrow(1, context, 2 * steps).view([b, steps, 2, d]);
+        let pose_latents = queries.select(2, 0);
+        let vis_latents = queries.select(2, 1);
+        let poses = input.pose.unsqueeze(1) + pose_latents.apply(&self.pose_head);
+        let frames = vis_latents.apply(&self.frame_head);
+        WorldOutput {
+            pose_latents,
+            poses,
+            frames,
+        }
+    }
+
+    /// `L_pose + λ·L_frame` and its parts, against normalized targets `[B, H−1, 16]` and
+    /// `[B, H−1, Di]`.
+    pub fn loss(&self, output: &WorldOutput, poses: &Tensor, frames: &Tensor) -> (Tensor, Tensor, Tensor) {
+        let pose = output.poses.mse_loss(poses, tch::Reduction::Mean);
+        let frame = output.frames.mse_loss(frames, tch::Reduction::Mean);
+        let total = &pose + &frame * self.config.frame_weight;
+        (total, pose, frame)
+    }
+}
+
+/// Parameters of a store (all of them).
+pub fn parameter_count(vs: &nn::VarStore) -> i64 {
+    vs.variables().values().map(Tensor::numel).map(|n| n as i64).sum()
+}
