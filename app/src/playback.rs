@@ -51,7 +51,8 @@ impl<T> Track<T> {
         self.0.is_empty()
     }
 
-    fn sort(&mut self) {
+    /// Sorts by time.
+    pub fn sort(&mut self) {
         self.0.sort_by(|a, b| a.0.total_cmp(&b.0));
     }
 }
@@ -335,6 +336,12 @@ impl Playback {
         let (track, ground_truth) = self.tool_track();
         let framed = track.at(t)?;
         Some((self.world_from(&framed.frame, t)? * framed.pose, ground_truth))
+    }
+
+    /// The simulator's ground-truth tool pose in the world at `t`, when recorded.
+    pub fn ground_truth_world_from_tool(&self, t: f64) -> Option<Pose> {
+        let framed = self.tool_ground_truth.at(t)?;
+        Some(self.world_from(&framed.frame, t)? * framed.pose)
     }
 
     /// The track driving the tool (tracked, else ground truth) and whether it is ground truth.

@@ -447,11 +447,20 @@ fn demo_collects_evaluates_and_writes_recordings() {
         "2",
         "--trials",
         "1",
+        "--wm-steps",
+        "20",
         "--out",
         dir.path().to_str().unwrap(),
         "--json",
     ]);
     assert_eq!(out["robot_demos"].as_array().unwrap().len(), 6, "{out}");
+    // Stage 1 on the tracked clips: trained for the steps asked, or skipped with the reason
+    // (e.g. every clip rejected by the tracker's QC).
+    let world = &out["world_model"];
+    match world.get("train") {
+        Some(train) => assert_eq!(train["info"]["step"], 20, "{world}"),
+        None => assert!(world["skipped"].as_str().is_some_and(|s| !s.is_empty()), "{world}"),
+    }
     assert_eq!(out["human_clips"].as_array().unwrap().len(), 2);
     let tasks = out["eval"]["tasks"].as_array().unwrap();
     assert_eq!(tasks.len(), 6);

@@ -3,6 +3,8 @@
 //! with transformers 4.57.6): the same weights loaded strictly by their HF names, the same inputs,
 //! outputs within 1e-4 (float32 on CPU; the script measured its own reimplementation at 1.2e-6).
 
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic, missing_docs)]
+
 use std::path::{Path, PathBuf};
 
 use p2pt_engine::model::dinov2::{Dinov2, Dinov2Config};

@@ -1,5 +1,6 @@
 //! `p2pt bench render`: throughput of the 3D view on this machine's adapter (software Vulkan on
 //! a GPU-less machine), for a full scene against a baseline measured in the same run.
+//! `p2pt bench world-model`: the world model's latency and training throughput.
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -24,6 +25,29 @@ use crate::scene3d::{Layers, SceneBuilder, linear};
 pub enum BenchCommand {
     /// Offscreen rendering of the full work-cell scene vs an empty one (grid only).
     Render(RenderBenchArgs),
+    /// World-model inference latency at batch 1 (model alone, tiny encoders, both) and training
+    /// throughput; compare with `scripts/bench_world_model_torch.py` (PyTorch eager, same model).
+    WorldModel(WorldModelBenchArgs),
+}
+
+/// Arguments of `p2pt bench world-model`.
+#[derive(Debug, Args)]
+pub struct WorldModelBenchArgs {
+    /// Model size: tiny, small, base or large.
+    #[arg(long, default_value = "tiny")]
+    pub config: String,
+    /// Repetitions per timing.
+    #[arg(long, default_value_t = 200)]
+    pub iterations: usize,
+    /// Batch of the training-step timing.
+    #[arg(long, default_value_t = 64)]
+    pub batch: usize,
+    /// Frame size of the encoder timing, WIDTHxHEIGHT.
+    #[arg(long, default_value = "320x240")]
+    pub size: String,
+    /// JSON on stdout.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// Arguments of `p2pt bench render`.
@@ -75,7 +99,34 @@ pub struct RenderBench {
 pub fn run(cmd: BenchCommand) -> Result<(), Failure> {
     match cmd {
         BenchCommand::Render(args) => render(args),
+        BenchCommand::WorldModel(args) => world_model(args),
     }
+}
+
+fn world_model(args: WorldModelBenchArgs) -> Result<(), Failure> {
+    use p2pt_engine::model::{bench, world::WorldModelConfig};
+    let config = WorldModelConfig::preset(&args.config).map_err(bad_input)?;
+    let [w, h] = super::render::parse_size(&args.size).map_err(|e| bad_input(anyhow!(e)))?;
+    let r = bench::bench(&config, args.iterations, args.batch, [w as usize, h as usize]).map_err(other)?;
+    if args.json {
+        return print_json(&r);
+    }
+    println!(
+        "world model '{}' ({} parameters), CPU, {} libtorch threads, {} runs each",
+        r.config.name, r.parameters, r.threads, r.iterations
+    );
+    let row = |name: &str, t: &p2pt_engine::model::bench::Timing| {
+        println!("  {name:<34} p50 {:8.2} ms   p99 {:8.2} ms", t.p50_ms, t.p99_ms);
+    };
+    row("world model, batch 1 (features)", &r.world_model);
+    row(&format!("tiny encoders, one {w}x{h} frame"), &r.encoders);
+    row("encoders + world model, batch 1", &r.end_to_end);
+    row(&format!("training step, batch {}", r.train_batch), &r.train_step);
+    println!(
+        "  training throughput                {:.0} samples/s",
+        r.train_samples_per_s
+    );
+    Ok(())
 }
 
 fn render(args: RenderBenchArgs) -> Result<(), Failure> {

@@ -171,9 +171,81 @@ pub struct PipelineArgs {
     /// Seed of everything.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Training steps of the tiny world model on the tracked clips (0: no world model).
+    #[arg(long, default_value_t = 300)]
+    pub wm_steps: usize,
     /// Print JSON.
     #[arg(long)]
     pub json: bool,
+}
+
+/// Stage 1 in the demo: a tiny world model trained briefly on the tracked clips (accepted and
+/// unreviewed ones; the simulator's ground truth is never read for training), evaluated on the
+/// clips its split held out.
+#[derive(Debug, Serialize)]
+struct DemoWorld {
+    train: p2pt_engine::model::train::TrainReport,
+    eval: Option<p2pt_engine::model::eval::EvalReport>,
+    skipped_eval: Option<String>,
+}
+
+fn demo_world_model(
+    tracked: &std::path::Path,
+    out: &std::path::Path,
+    steps: usize,
+    seed: u64,
+    quiet: bool,
+) -> Result<DemoWorld, String> {
+    use p2pt_engine::model::{data::Selection, encoder::EncoderSpec, eval::evaluate_files, train};
+    let config = p2pt_engine::model::world::WorldModelConfig::preset("tiny").map_err(|e| e.to_string())?;
+    let request = train::RunRequest {
+        data: tracked.to_owned(),
+        out: out.to_owned(),
+        config,
+        train: train::TrainConfig {
+            steps,
+            seed,
+            val_fraction: 0.25,
+            warmup_steps: (steps / 10).max(1),
+            val_every: steps.max(1),
+            checkpoint_every: steps.max(1),
+            selection: Selection {
+                include_unreviewed: true,
+            },
+            ..train::TrainConfig::default()
+        },
+        image_encoders: vec![EncoderSpec::Tiny],
+        text_encoder: EncoderSpec::Tiny,
+        grid: 4,
+        device: p2pt_engine::external::tch::Device::Cpu,
+        resume: false,
+    };
+    struct Quiet;
+    impl train::TrainObserver for Quiet {
+        fn scalars(&self, _: &train::Scalars) {}
+    }
+    let progress = super::progress::TerminalProgress::new(quiet);
+    let report = train::train(&request, &progress, &Quiet).map_err(|e| e.to_string())?;
+    let held_out: Vec<PathBuf> = report.info.val_clips.iter().map(|f| tracked.join(f)).collect();
+    let (eval, skipped_eval) = if held_out.is_empty() {
+        (None, Some("no clip fell in the held-out split".to_owned()))
+    } else {
+        match evaluate_files(
+            out,
+            &held_out,
+            tracked,
+            p2pt_engine::external::tch::Device::Cpu,
+            &progress,
+        ) {
+            Ok(e) => (Some(e), None),
+            Err(e) => (None, Some(e.to_string())),
+        }
+    };
+    Ok(DemoWorld {
+        train: report,
+        eval,
+        skipped_eval,
+    })
 }
 
 /// Runs the end-to-end demo.
@@ -223,6 +295,15 @@ pub fn run_pipeline(args: PipelineArgs, quiet: bool) -> Result<(), Failure> {
     let (tracked, _) = super::pipeline::pipeline_report(&tracking, quiet || args.json)?;
     let tracked_clips: Vec<_> = tracked.clips().collect();
     let (categories, all) = p2pt_engine::perception::pipeline::category_table(&tracked_clips).map_err(other)?;
+    let world = (args.wm_steps > 0).then(|| {
+        demo_world_model(
+            &out.join("tracked"),
+            &out.join("world_model"),
+            args.wm_steps,
+            args.seed,
+            quiet || args.json,
+        )
+    });
     let eval = super::sim::EvalArgs {
         policy: "expert".into(),
         task: "all".into(),
@@ -246,8 +327,14 @@ pub fn run_pipeline(args: PipelineArgs, quiet: bool) -> Result<(), Failure> {
             tracking: &'a p2pt_engine::perception::pipeline::PipelineReport,
             tracking_categories: &'a [p2pt_engine::perception::pipeline::CategoryRow],
             tracking_total: &'a p2pt_engine::perception::pipeline::CategoryRow,
+            world_model: serde_json::Value,
             eval: &'a p2pt_engine::sim::eval::EvalReport,
         }
+        let world_model = match &world {
+            None => serde_json::Value::Null,
+            Some(Ok(w)) => serde_json::to_value(w).map_err(other)?,
+            Some(Err(reason)) => serde_json::json!({ "skipped": reason }),
+        };
         return print_json(&Out {
             folder: &out,
             robot_demos: &robot_files,
@@ -255,6 +342,7 @@ pub fn run_pipeline(args: PipelineArgs, quiet: bool) -> Result<(), Failure> {
             tracking: &tracked,
             tracking_categories: &categories,
             tracking_total: &all,
+            world_model,
             eval: &report,
         });
     }
@@ -282,6 +370,25 @@ pub fn run_pipeline(args: PipelineArgs, quiet: bool) -> Result<(), Failure> {
     );
     for failure in &tracked.failed {
         println!("  tracking failed: {}", failure.error);
+    }
+    match &world {
+        None => {}
+        Some(Err(reason)) => println!("\n  world model: not trained ({reason})"),
+        Some(Ok(w)) => {
+            println!(
+                "\n  world model (tiny, {} steps, {:.0} s, seed {}) trained on {} tracked clips in {}",
+                w.train.info.step,
+                w.train.info.wall_s,
+                args.seed,
+                w.train.info.train_clips.len(),
+                out.join("world_model").display()
+            );
+            match (&w.eval, &w.skipped_eval) {
+                (Some(e), _) => super::train::print_eval(e),
+                (None, Some(reason)) => println!("  not evaluated: {reason}"),
+                (None, None) => {}
+            }
+        }
     }
     println!("\n  expert evaluation ({} trials per task):\n", args.trials);
     print!("{}", report.table());

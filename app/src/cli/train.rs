@@ -60,6 +60,10 @@ pub struct WorldModelArgs {
     /// Frames between horizon steps.
     #[arg(long)]
     pub stride: Option<i64>,
+    /// Poses the model sees: 1 = the current pose only (the paper); 2 (default) adds the
+    /// difference from the previous one (the velocity).
+    #[arg(long)]
+    pub history: Option<i64>,
     /// Image encoders, comma-separated: tiny, dinov2:<dir>, siglip:<dir> (the paper: both).
     #[arg(long, default_value = "tiny")]
     pub image_encoders: String,
@@ -139,7 +143,7 @@ impl TrainObserver for Observer {
                 let _ = rec.log("val/pose_loss", &rerun::Scalars::single(v));
             }
         }
-        if !self.quiet && (s.step % self.every == 0 || s.val_pose_loss.is_some()) {
+        if !self.quiet && (s.step.is_multiple_of(self.every) || s.val_pose_loss.is_some()) {
             let val = s
                 .val_pose_loss
                 .map(|v| format!("  val pose {v:.4e}"))
@@ -159,6 +163,9 @@ fn run_world_model(args: WorldModelArgs, quiet: bool) -> Result<(), Failure> {
     }
     if let Some(s) = args.stride {
         config.stride = s;
+    }
+    if let Some(h) = args.history {
+        config.history = h;
     }
     let mut tc = TrainConfig {
         seed: args.seed,

@@ -10,6 +10,7 @@ use std::time::{Duration, Instant};
 
 use p2pt_engine::episode::dataset::Dataset;
 use p2pt_engine::episode::{EpisodeMeta, Record, Source};
+use p2pt_engine::model::train::{RunRequest, Scalars, TrainConfig, TrainObserver, TrainReport};
 use p2pt_engine::perception::mesh::MeshSource;
 use p2pt_engine::perception::pipeline::{self, PipelineConfig, PipelineReport, RunOptions};
 use p2pt_engine::progress::Progress;
@@ -116,6 +117,11 @@ pub enum Outcome {
     Recording(Box<OpenedRecording>),
     /// Clips tracked by the pixels-to-poses pipeline into the folder.
     Tracked(Box<PipelineReport>, PathBuf),
+    /// A world model trained into the run folder (`None`: stopped; its checkpoint is saved).
+    Trained(Option<Box<TrainReport>>, PathBuf),
+    /// World-model predictions for every frame of the episode: (time, frame, future poses), and
+    /// the time between predicted steps (s).
+    Predicted(PathBuf, Vec<(f64, String, Vec<p2pt_engine::pose::Pose>)>, f64),
     /// It failed (the message names the file or value).
     Failed(String),
 }
@@ -340,6 +346,86 @@ pub fn track_clips(input: PathBuf, out: PathBuf) -> impl FnOnce(&JobProgress) ->
         };
         match pipeline::run(&[input], &options, &config, &library, &out, progress) {
             Ok(report) => Outcome::Tracked(Box::new(report), out),
+            Err(e) => Outcome::Failed(e.to_string()),
+        }
+    }
+}
+
+/// Receives a training run's scalars for the app's live plot.
+struct PlotFeed {
+    scalars: Arc<Mutex<Vec<Scalars>>>,
+    ctx: egui::Context,
+}
+
+impl TrainObserver for PlotFeed {
+    fn scalars(&self, s: &Scalars) {
+        if let Ok(mut all) = self.scalars.lock() {
+            all.push(*s);
+        }
+        self.ctx.request_repaint();
+    }
+}
+
+/// Trains the tiny world model on the tracked clips of `data` into `run` for `steps` steps
+/// (`p2pt train world-model`'s engine call), continuing the run when it has a checkpoint; every
+/// step's scalars go to `scalars`. Cancel stops it after saving a checkpoint.
+pub fn train_world_model(
+    data: PathBuf,
+    run: PathBuf,
+    steps: usize,
+    include_unreviewed: bool,
+    scalars: Arc<Mutex<Vec<Scalars>>>,
+    ctx: egui::Context,
+) -> impl FnOnce(&JobProgress) -> Outcome + Send + 'static {
+    move |progress| {
+        let config = match p2pt_engine::model::world::WorldModelConfig::preset("tiny") {
+            Ok(c) => c,
+            Err(e) => return Outcome::Failed(e.to_string()),
+        };
+        let resume = p2pt_engine::model::train::checkpoint_path(&run).is_file();
+        let request = RunRequest {
+            data,
+            out: run.clone(),
+            config,
+            train: TrainConfig {
+                steps,
+                selection: p2pt_engine::model::data::Selection { include_unreviewed },
+                ..TrainConfig::default()
+            },
+            image_encoders: vec![p2pt_engine::model::encoder::EncoderSpec::Tiny],
+            text_encoder: p2pt_engine::model::encoder::EncoderSpec::Tiny,
+            grid: 4,
+            device: p2pt_engine::external::tch::Device::Cpu,
+            resume,
+        };
+        let feed = PlotFeed { scalars, ctx };
+        match p2pt_engine::model::train::train(&request, progress, &feed) {
+            Ok(report) => Outcome::Trained(Some(Box::new(report)), run),
+            Err(p2pt_engine::model::ModelError::Cancelled) => Outcome::Trained(None, run),
+            Err(e) => Outcome::Failed(e.to_string()),
+        }
+    }
+}
+
+/// The world model of `run` on every frame of `episode` (from its tracked poses).
+pub fn predict_world_model(run: PathBuf, episode: PathBuf) -> impl FnOnce(&JobProgress) -> Outcome + Send + 'static {
+    move |progress| {
+        progress.begin("load the world model", 2);
+        let runner =
+            match p2pt_engine::model::predict::WorldModelRunner::load(&run, p2pt_engine::external::tch::Device::Cpu) {
+                Ok(r) => r,
+                Err(e) => return Outcome::Failed(e.to_string()),
+            };
+        progress.advance(1);
+        match runner.predict_clip(&episode) {
+            Ok(predictions) => {
+                let frame_dt = match predictions.as_slice() {
+                    [a, b, ..] => b.0 - a.0,
+                    _ => 1.0 / 30.0,
+                };
+                let dt = runner.info.config.stride as f64 * frame_dt;
+                Outcome::Predicted(episode, predictions, dt)
+            }
             Err(e) => Outcome::Failed(e.to_string()),
         }
     }

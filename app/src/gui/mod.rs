@@ -85,6 +85,12 @@ pub struct Settings {
     pub eval_trials: usize,
     /// Runner: policy (`expert` or `replay:<folder>`).
     pub policy: String,
+    /// World model: the run folder trained into and predicted with.
+    pub world_model_run: String,
+    /// World model: training steps.
+    pub world_model_steps: usize,
+    /// World model: also train on clips nobody has reviewed.
+    pub world_model_unreviewed: bool,
 }
 
 impl Default for Settings {
@@ -102,6 +108,9 @@ impl Default for Settings {
             collect_episodes: 4,
             eval_trials: 5,
             policy: "expert".into(),
+            world_model_run: "recordings/train/world_model".into(),
+            world_model_steps: 1500,
+            world_model_unreviewed: true,
         }
     }
 }
@@ -186,6 +195,10 @@ pub enum PlotTab {
     Joints,
     /// Executed actions and the current chunk.
     Actions,
+    /// The world model's predicted horizon at the playhead: error per step ahead.
+    Prediction,
+    /// The world model's training curves.
+    Training,
 }
 
 /// A screenshot in flight.
@@ -225,6 +238,10 @@ pub struct Workstation {
     browser_filter: browser::BrowserFilter,
     /// Where `--frames` leaves its figures for [`run`] to print after the window closes.
     figures: Arc<std::sync::Mutex<Option<String>>>,
+    /// The scalars of the world-model training shown (live while its job runs).
+    training: Arc<std::sync::Mutex<Vec<p2pt_engine::model::train::Scalars>>>,
+    /// Time between the predicted horizon's steps (s).
+    prediction_dt: f64,
 }
 
 /// Runs the app (blocks until the window closes).
@@ -334,6 +351,8 @@ impl Workstation {
             has_wgpu,
             browser_filter: browser::BrowserFilter::default(),
             figures,
+            training: Arc::default(),
+            prediction_dt: 1.0 / 30.0,
         };
         for path in &args.open {
             app.open(ctx, path);
@@ -485,6 +504,49 @@ impl Workstation {
                         self.open_in_rerun(&path);
                     }
                 }
+                Outcome::Trained(report, run) => match report {
+                    Some(r) => {
+                        let val = r
+                            .last
+                            .and_then(|s| s.val_pose_loss)
+                            .map(|v| format!(", validation pose loss {v:.4}"))
+                            .unwrap_or_default();
+                        self.say(
+                            format!(
+                                "world model trained to step {} in {:.0} s on {} clips{val}, into {}",
+                                r.info.step,
+                                r.info.wall_s,
+                                r.info.train_clips.len(),
+                                run.display()
+                            ),
+                            false,
+                        );
+                    }
+                    None => self.say(
+                        format!(
+                            "training stopped; its checkpoint is in {} (Train resumes it)",
+                            run.display()
+                        ),
+                        false,
+                    ),
+                },
+                Outcome::Predicted(episode, predictions, dt) => match self.episode.as_mut() {
+                    Some(opened) if opened.playback.path == episode => {
+                        let n = predictions.len();
+                        opened.playback.predicted_horizons.0 = predictions
+                            .into_iter()
+                            .map(|(t, frame, poses)| (t, (frame, poses)))
+                            .collect();
+                        opened.playback.predicted_horizons.sort();
+                        self.prediction_dt = dt;
+                        self.plot_tab = PlotTab::Prediction;
+                        self.say(
+                            format!("world-model predictions for {n} frames ({seconds:.1} s)"),
+                            false,
+                        );
+                    }
+                    _ => self.say("the predictions are for an episode no longer open", true),
+                },
                 Outcome::Tracked(report, out) => {
                     self.say(
                         format!(

@@ -235,9 +235,45 @@ impl Workstation {
                     ui.selectable_value(&mut self.plot_tab, PlotTab::Quality, "QC");
                     ui.selectable_value(&mut self.plot_tab, PlotTab::Joints, "Joints");
                     ui.selectable_value(&mut self.plot_tab, PlotTab::Actions, "Actions");
+                    ui.selectable_value(&mut self.plot_tab, PlotTab::Prediction, "Prediction")
+                        .on_hover_text("error of the world model's predicted poses at the playhead, per step ahead");
+                    ui.selectable_value(&mut self.plot_tab, PlotTab::Training, "Training")
+                        .on_hover_text("the world model's training curves");
                 });
                 let time = self.time;
                 let tab = self.plot_tab;
+                if tab == PlotTab::Training {
+                    let scalars = self.training.lock().map(|s| s.clone()).unwrap_or_default();
+                    if scalars.is_empty() {
+                        ui.label("no training yet: train a world model in the runner");
+                        return;
+                    }
+                    let series = |f: &dyn Fn(&p2pt_engine::model::train::Scalars) -> Option<f64>| -> Vec<[f64; 2]> {
+                        scalars
+                            .iter()
+                            .filter_map(|s| f(s).map(|v| [s.step as f64, v.max(1e-12).log10()]))
+                            .collect()
+                    };
+                    Plot::new("training")
+                        .legend(egui_plot::Legend::default())
+                        .allow_scroll(false)
+                        .x_axis_label("step")
+                        .y_axis_label("log10 loss")
+                        .show(ui, |plot| {
+                            plot.line(Line::new("loss", PlotPoints::from(series(&|s| Some(s.loss)))));
+                            plot.line(Line::new("pose loss", PlotPoints::from(series(&|s| Some(s.pose_loss)))));
+                            plot.line(Line::new(
+                                "frame loss",
+                                PlotPoints::from(series(&|s| Some(s.frame_loss))),
+                            ));
+                            plot.line(Line::new(
+                                "validation pose loss",
+                                PlotPoints::from(series(&|s| s.val_pose_loss)),
+                            ));
+                        });
+                    return;
+                }
+                let dt = self.prediction_dt;
                 let Some((playback, _)) = self.shown() else {
                     ui.label("no episode");
                     return;
@@ -318,11 +354,49 @@ impl Workstation {
                             }
                         }
                     }
+                    PlotTab::Prediction => {
+                        let Some(horizon) = playback.predicted_at(time) else {
+                            ui.label(
+                                "no predicted poses here: Predict future poses in the runner's World model section",
+                            );
+                            return;
+                        };
+                        // Scored against the ground truth when the episode has it, else the tracked poses.
+                        let has_truth = !playback.tool_ground_truth.is_empty();
+                        let target = |t: f64| {
+                            if has_truth {
+                                playback.ground_truth_world_from_tool(t)
+                            } else {
+                                playback.world_from_tool(t).map(|(p, _)| p)
+                            }
+                        };
+                        let now = playback.world_from_tool(time).map(|(p, _)| p);
+                        let mut model = Vec::new();
+                        let mut constant = Vec::new();
+                        for (k, pose) in horizon.iter().enumerate() {
+                            let ahead = (k + 1) as f64 * dt;
+                            if let Some(t) = target(time + ahead) {
+                                model.push([ahead, pose.translation_distance(&t) * 100.0]);
+                                if let Some(n) = now {
+                                    constant.push([ahead, n.translation_distance(&t) * 100.0]);
+                                }
+                            }
+                        }
+                        let against = if has_truth { "ground truth" } else { "tracked poses" };
+                        lines.push((format!("world model: error (cm) vs {against}, s ahead"), model, None));
+                        lines.push((
+                            "constant pose (cm)".into(),
+                            constant,
+                            Some(Color32::from_rgb(150, 150, 150)),
+                        ));
+                    }
+                    PlotTab::Training => {}
                 }
                 if lines.is_empty() {
                     ui.label("nothing recorded for this plot");
                     return;
                 }
+                let per_step = tab == PlotTab::Prediction;
                 Plot::new(("plot", tab as u8))
                     .legend(egui_plot::Legend::default())
                     .allow_scroll(false)
@@ -334,7 +408,9 @@ impl Workstation {
                             }
                             plot.line(line);
                         }
-                        plot.vline(VLine::new("now", time).color(Color32::WHITE));
+                        if !per_step {
+                            plot.vline(VLine::new("now", time).color(Color32::WHITE));
+                        }
                     });
             });
     }

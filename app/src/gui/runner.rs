@@ -132,6 +132,91 @@ impl Workstation {
         if let Some(report) = &self.last_report {
             ui.label(egui::RichText::new(report).monospace().size(10.0));
         }
+        ui.separator();
+        self.world_model_ui(ui);
+    }
+
+    /// Stage 1: train the tiny world model on the open folder of tracked clips (live curves in
+    /// the Training plot; Cancel stops it with its checkpoint saved, Train again resumes), and
+    /// predict the open episode's future tool poses with it (drawn in the 3D view and camera
+    /// panels, their error per step in the Prediction plot).
+    fn world_model_ui(&mut self, ui: &mut egui::Ui) {
+        ui.heading("World model");
+        ui.horizontal(|ui| {
+            ui.label("run folder");
+            ui.text_edit_singleline(&mut self.settings.world_model_run);
+        });
+        let run = PathBuf::from(&self.settings.world_model_run);
+        let has_checkpoint = p2pt_engine::model::train::checkpoint_path(&run).is_file();
+        ui.horizontal(|ui| {
+            ui.label("steps");
+            ui.add(egui::DragValue::new(&mut self.settings.world_model_steps).range(1..=1_000_000));
+            ui.checkbox(&mut self.settings.world_model_unreviewed, "use unreviewed clips");
+        });
+        let training = self.jobs.iter().any(|j| j.name.starts_with("train world model"));
+        match self.dataset.as_ref().map(|d| d.dataset.root.clone()) {
+            Some(root) if !training => {
+                let label = if has_checkpoint {
+                    "Resume training"
+                } else {
+                    "Train on this folder"
+                };
+                if ui
+                    .button(label)
+                    .on_hover_text("the tiny config on the tracked poses of the open folder (never the ground truth)")
+                    .clicked()
+                {
+                    if let Ok(mut s) = self.training.lock() {
+                        s.clear();
+                    }
+                    let job = jobs::train_world_model(
+                        root,
+                        run.clone(),
+                        self.settings.world_model_steps,
+                        self.settings.world_model_unreviewed,
+                        self.training.clone(),
+                        ui.ctx().clone(),
+                    );
+                    self.jobs.push(Job::spawn(ui.ctx(), "train world model".into(), job));
+                    self.plot_tab = super::PlotTab::Training;
+                }
+            }
+            Some(_) => {
+                ui.label("training: Cancel in Jobs stops it and keeps its checkpoint");
+            }
+            None => {
+                ui.label("open a folder of tracked clips to train on it");
+            }
+        }
+        if let Ok(s) = self.training.lock()
+            && let Some(last) = s.last()
+        {
+            ui.label(format!(
+                "step {}  loss {:.4}  {:.0} samples/s",
+                last.step, last.loss, last.samples_per_s
+            ));
+        }
+        let episode = self.episode.as_ref().map(|e| e.playback.path.clone());
+        match episode {
+            Some(path) if p2pt_engine::model::train::model_path(&run).is_file() => {
+                let clicked = ui
+                    .button("Predict future poses")
+                    .on_hover_text("the world model on every frame of this episode, from its tracked poses")
+                    .clicked();
+                if clicked {
+                    let name = format!(
+                        "predict {}",
+                        path.file_name().map(|n| n.to_string_lossy()).unwrap_or_default()
+                    );
+                    let job = jobs::predict_world_model(run, path);
+                    self.jobs.push(Job::spawn(ui.ctx(), name, job));
+                }
+            }
+            Some(_) => {
+                ui.label("no trained model in the run folder yet");
+            }
+            None => {}
+        }
     }
 
     /// Starts collecting `settings.collect_episodes` expert demonstrations of `task` (seeds from

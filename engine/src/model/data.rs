@@ -183,8 +183,10 @@ pub fn select(root: &Path, selection: &Selection) -> Result<Selected, ModelError
         return Err(ModelError::Data {
             path: root.to_owned(),
             message: format!(
-                "no usable clips: {} accepted or allowed, {} rejected, {} unreviewed (review them, or pass --include-unreviewed)",
-                0, out.rejected, out.unreviewed
+                "no usable clips: {} rejected, {} not reviewed yet (review them, or pass --include-unreviewed), {} unreadable",
+                out.rejected,
+                out.unreviewed,
+                out.unreadable.len()
             ),
         });
     }

@@ -268,10 +268,10 @@ impl Dinov2 {
         for l in &self.layers {
             let h = x.apply(&l.norm1);
             let a = self_attention(&h, &l.query, &l.key, &l.value, heads, None).apply(&l.dense);
-            x = x + a * &l.scale1;
+            x += a * &l.scale1;
             let h = x.apply(&l.norm2).apply(&l.fc1);
             let h = activation(&h, &self.config.hidden_act).apply(&l.fc2);
-            x = x + h * &l.scale2;
+            x += h * &l.scale2;
         }
         let x = x.apply(&self.norm);
         let pooled = x.select(1, 0);

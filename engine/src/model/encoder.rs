@@ -166,7 +166,7 @@ pub fn image_encoder(spec: &EncoderSpec, grid: i64, device: Device) -> Result<Bo
                 grid,
                 mean: [0.485, 0.456, 0.406],
                 std: [0.229, 0.224, 0.225],
-                model: Vit::Dinov2(model),
+                model: Vit::Dinov2(Box::new(model)),
                 _vs: vs,
                 device,
             }))
@@ -189,7 +189,7 @@ pub fn image_encoder(spec: &EncoderSpec, grid: i64, device: Device) -> Result<Bo
                 grid,
                 mean: [0.5; 3],
                 std: [0.5; 3],
-                model: Vit::Siglip(model),
+                model: Vit::Siglip(Box::new(model)),
                 _vs: vs,
                 device,
             }))
@@ -272,8 +272,8 @@ pub const TINY_SEED: i64 = 20_240_617;
 
 #[derive(Debug)]
 enum Vit {
-    Dinov2(Dinov2),
-    Siglip(SiglipVision),
+    Dinov2(Box<Dinov2>),
+    Siglip(Box<SiglipVision>),
 }
 
 /// DINOv2 or SigLIP as an [`ImageEncoder`].
@@ -316,7 +316,7 @@ impl VitEncoder {
             grid,
             mean: [0.485, 0.456, 0.406],
             std: [0.229, 0.224, 0.225],
-            model: Vit::Dinov2(model),
+            model: Vit::Dinov2(Box::new(model)),
             _vs: vs,
             device,
         })

@@ -71,11 +71,26 @@ pub struct EvalReport {
     pub per_category: BTreeMap<String, [f64; 3]>,
 }
 
-fn errors(pred: &Pose, truth: &Pose, points: &[Point3<f64>]) -> Errors {
+/// The tool's surface points and its symmetry transforms (identity first).
+struct ToolShape {
+    points: Vec<Point3<f64>>,
+    symmetries: Vec<Pose>,
+}
+
+/// Errors symmetry-aware: the translation and rotation errors are measured against the
+/// symmetric equivalent of the truth nearest the prediction in rotation (a screwdriver's spin
+/// is no error); ADD-S is symmetry-aware by itself.
+fn errors(pred: &Pose, truth: &Pose, tool: &ToolShape) -> Errors {
+    let nearest = tool
+        .symmetries
+        .iter()
+        .map(|s| *truth * *s)
+        .min_by(|a, b| pred.rotation_distance_deg(a).total_cmp(&pred.rotation_distance_deg(b)))
+        .unwrap_or(*truth);
     Errors {
-        translation_cm: pred.translation_distance(truth) * 100.0,
-        rotation_deg: pred.rotation_distance_deg(truth),
-        add_s_cm: crate::metrics::add_s(pred, truth, points).unwrap_or(f64::NAN) * 100.0,
+        translation_cm: pred.translation_distance(&nearest) * 100.0,
+        rotation_deg: pred.rotation_distance_deg(&nearest),
+        add_s_cm: crate::metrics::add_s(pred, truth, &tool.points).unwrap_or(f64::NAN) * 100.0,
     }
 }
 
@@ -101,7 +116,8 @@ pub fn constant_velocity(before: &Pose, now: &Pose, k: f64) -> Pose {
     Pose::from_parts(now.translation() + v * k, spin * now.rotation())
 }
 
-/// Evaluates the run folder (or checkpoint) `run` on the clips of `data`.
+/// Evaluates the run folder (or checkpoint) `run` on the clips of the folder `data` that
+/// `selection` admits.
 pub fn evaluate(
     run: &Path,
     data: &Path,
@@ -109,23 +125,44 @@ pub fn evaluate(
     device: Device,
     progress: &dyn Progress,
 ) -> Result<EvalReport, ModelError> {
-    let (trained, info) = load(run, device)?;
     let selected = select(data, selection)?;
+    evaluate_files(run, &selected.files, data, device, progress)
+}
+
+/// Evaluates `run` on the tracked episodes `files` (`data` names them in the report).
+pub fn evaluate_files(
+    run: &Path,
+    files: &[PathBuf],
+    data: &Path,
+    device: Device,
+    progress: &dyn Progress,
+) -> Result<EvalReport, ModelError> {
+    let (trained, info) = load(run, device)?;
+    if files.is_empty() {
+        return Err(ModelError::Data {
+            path: data.to_owned(),
+            message: "no clips to evaluate on".into(),
+        });
+    }
     let encoders = build_encoders(&info.image_encoders, &info.text_encoder, info.grid, Device::Cpu)?;
     let cfg = &trained.model.config;
-    let (prepared, _) = prepare(&selected.files, &encoders, cfg, Some(&trained.normalization), progress)?;
+    let (prepared, _) = prepare(files, &encoders, cfg, Some(&trained.normalization), progress)?;
     let overlap = prepared
         .clips
         .iter()
         .filter(|c| info.train_clips.contains(&c.file))
         .count();
     let library = ToolLibrary::builtin();
-    let mut points: BTreeMap<ToolCategory, Vec<Point3<f64>>> = BTreeMap::new();
+    let mut points: BTreeMap<ToolCategory, ToolShape> = BTreeMap::new();
     for clip in &prepared.clips {
         if let Some(tool) = library.get(clip.category) {
-            points
-                .entry(clip.category)
-                .or_insert_with(|| tool.mesh.sample_surface(500, 0));
+            points.entry(clip.category).or_insert_with(|| ToolShape {
+                points: tool.mesh.sample_surface(500, 0),
+                symmetries: tool
+                    .symmetry
+                    .transformations(5f64.to_radians())
+                    .unwrap_or_else(|_| vec![Pose::identity()]),
+            });
         }
     }
     // Windows with a previous frame (so the velocity baseline has one), all three scored on them.

@@ -1,6 +1,7 @@
 //! Learned models (libtorch through `tch`): the frozen foundation encoders, the Stage-1
 //! object-centric world model, and the training machinery they share.
 //!
+//! - [`bench`]: inference latency and training throughput on this machine.
 //! - [`store`]: strict loading of HuggingFace `safetensors` by parameter name, and checkpoints
 //!   (weights + config + normalization + data hash in one safetensors file).
 //! - [`dinov2`], [`siglip`], [`t5`]: native implementations of the paper's frozen encoders,
@@ -9,14 +10,16 @@
 //!   a run uses ([`encoder::EncoderSpec`]) and the built-in `tiny` encoders that need no download.
 //! - [`features`]: frozen features computed once per frame and cached beside the dataset.
 //! - [`world`]: the world model (fusion tokens, autoregressive horizon queries, pose and frame
-//!   heads); [`data`]: its dataset of tracked clips; [`train`] and [`eval`]: training and
+//!   heads); [`predict`]: running a trained one (`pose_latents`, `predict_poses`); [`data`]: its dataset of tracked clips; [`train`] and [`eval`]: training and
 //!   future-pose evaluation against the constant-pose and constant-velocity baselines.
 
+pub mod bench;
 pub mod data;
 pub mod dinov2;
 pub mod encoder;
 pub mod eval;
 pub mod features;
+pub mod predict;
 pub mod siglip;
 pub mod store;
 pub mod t5;

@@ -202,9 +202,9 @@ impl SiglipVision {
         let heads = self.config.num_attention_heads;
         for l in &self.layers {
             let h = x.apply(&l.norm1);
-            x = x + self_attention(&h, &l.q, &l.k, &l.v, heads, None).apply(&l.out);
+            x += self_attention(&h, &l.q, &l.k, &l.v, heads, None).apply(&l.out);
             let h = x.apply(&l.norm2).apply(&l.fc1);
-            x = x + activation(&h, &self.config.hidden_act).apply(&l.fc2);
+            x += activation(&h, &self.config.hidden_act).apply(&l.fc2);
         }
         let x = x.apply(&self.post_norm);
         let pooled = match &self.head {

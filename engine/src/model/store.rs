@@ -53,8 +53,11 @@ fn kind_of(dtype: Dtype) -> Option<Kind> {
     })
 }
 
+/// Tensors by name.
+pub type NamedTensors = BTreeMap<String, Tensor>;
+
 /// Reads a safetensors file into named tensors (on the CPU), with its metadata.
-pub fn read_tensors(path: &Path) -> Result<(BTreeMap<String, Tensor>, HashMap<String, String>), ModelError> {
+pub fn read_tensors(path: &Path) -> Result<(NamedTensors, HashMap<String, String>), ModelError> {
     let bytes = std::fs::read(path).map_err(ModelError::io(path))?;
     let parsed =
         SafeTensors::deserialize(&bytes).map_err(|e| weights_error(path, format!("not a safetensors file: {e:?}")))?;
@@ -256,7 +259,7 @@ mod tests {
         let mut other = store(4);
         tch::no_grad(|| {
             for (_, v) in other.variables() {
-                v.shallow_clone().fill_(9.0);
+                let _ = v.shallow_clone().fill_(9.0);
             }
         });
         load_strict(&mut other, &path, &LoadOptions::default()).unwrap();

@@ -324,14 +324,14 @@ impl T5Encoder {
                 .transpose(1, 2)
                 .contiguous()
                 .view([b, len, heads * dk]);
-            x = x + a.apply(&block.o);
+            x += a.apply(&block.o);
             let h = self.rms_norm(&x, &block.norm2);
             let f = if self.gated {
                 activation(&h.apply(&block.wi[0]), self.act) * h.apply(&block.wi[1])
             } else {
                 activation(&h.apply(&block.wi[0]), self.act)
             };
-            x = x + f.apply(&block.wo);
+            x += f.apply(&block.wo);
         }
         self.rms_norm(&x, &self.final_norm)
     }

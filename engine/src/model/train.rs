@@ -17,7 +17,7 @@ use super::data::{Selection, TrackedClip, is_validation, select};
 use super::encoder::{EncoderSpec, image_encoder, text_encoder};
 use super::features::{Encoders, episode_features};
 use super::store::{LoadOptions, load_tensors_strict, metadata_json, read_tensors, write_tensors};
-use super::world::{InputShape, Normalization, WorldInput, WorldModel, WorldModelConfig, parameter_count};
+use super::world::{InputShape, Normalization, WorldInput, WorldModel, WorldModelConfig, parameter_count, pose_input};
 use crate::progress::Progress;
 
 /// Format tag of world-model checkpoints.
@@ -266,14 +266,15 @@ pub fn prepare(
     let text = Tensor::stack(&texts.iter().map(|t| pad(t, 2)).collect::<Vec<_>>(), 0);
     let text_mask = Tensor::stack(&masks.iter().map(|t| pad(t, 1)).collect::<Vec<_>>(), 0);
     let span = (config.steps() * config.stride) as usize;
+    let past = ((config.history - 1) * config.stride) as usize;
     let mut offsets = Vec::with_capacity(clips.len());
     let mut windows = Vec::new();
     let mut offset = 0;
     for (c, clip) in clips.iter().enumerate() {
         offsets.push(offset);
         offset += clip.len();
-        for t in 0..clip.len().saturating_sub(span) {
-            if !clip.lost[t..=t + span].iter().any(|&l| l) {
+        for t in past..clip.len().saturating_sub(span) {
+            if !clip.lost[t - past..=t + span].iter().any(|&l| l) {
                 windows.push((c, t));
             }
         }
@@ -345,7 +346,14 @@ impl Prepared {
         }
         let idx = |v: &[i64]| Tensor::from_slice(v);
         let b = windows.len() as i64;
-        let mut pose = self.pose.index_select(0, &idx(&now));
+        let current = self.pose.index_select(0, &idx(&now));
+        let earlier: Vec<Tensor> = (1..config.history)
+            .map(|j| {
+                let back: Vec<i64> = now.iter().map(|&g| g - j * config.stride).collect();
+                self.pose.index_select(0, &idx(&back))
+            })
+            .collect();
+        let mut pose = pose_input(&current, &earlier);
         if let Some((rng, cfg)) = rng_cfg.as_mut()
             && cfg.pose_noise > 0.0
         {
@@ -356,7 +364,7 @@ impl Prepared {
                     ((-2.0 * u.ln()).sqrt() * (2.0 * std::f64::consts::PI * v).cos() * cfg.pose_noise) as f32
                 })
                 .collect();
-            pose = pose + Tensor::from_slice(&noise).view([b, 16]);
+            pose += Tensor::from_slice(&noise).view([b, -1]);
         }
         let clip_idx = idx(&clip_of);
         let future = idx(&future);
@@ -439,6 +447,12 @@ pub struct RunInfo {
     pub parameters: i64,
     /// Wall time spent training so far (s).
     pub wall_s: f64,
+    /// Lowest validation pose loss so far; `model.safetensors` holds the weights of that step.
+    #[serde(default)]
+    pub best_val_pose_loss: Option<f64>,
+    /// The step of those weights (without a validation split: the last saved step).
+    #[serde(default)]
+    pub best_step: usize,
 }
 
 /// What [`train`] reports at the end.
@@ -456,6 +470,9 @@ pub struct TrainReport {
     pub windows: (usize, usize),
     /// Rejected and unreviewed clips left out.
     pub left_out: (usize, usize),
+    /// The constant pose's pose loss on the validation windows (what the model's validation
+    /// loss is to be compared with).
+    pub val_constant_pose_loss: f64,
 }
 
 /// Where a run is and what it needs.
@@ -486,7 +503,8 @@ pub fn checkpoint_path(run: &Path) -> PathBuf {
     run.join("checkpoint.safetensors")
 }
 
-/// The inference weights of a run folder (EMA weights when EMA is on).
+/// The inference weights of a run folder (EMA weights when EMA is on), from the step with the
+/// lowest validation pose loss.
 pub fn model_path(run: &Path) -> PathBuf {
     run.join("model.safetensors")
 }
@@ -636,6 +654,19 @@ fn data_hash(files: &[PathBuf]) -> Result<String, ModelError> {
     Ok(format!("{:08x}", hasher.finalize()))
 }
 
+/// The constant-pose prediction's pose loss over (at most 512 of) `windows`: the level a model
+/// must get below to predict anything.
+fn constant_pose_loss(data: &Prepared, windows: &[usize], config: &WorldModelConfig) -> f64 {
+    if windows.is_empty() {
+        return f64::NAN;
+    }
+    let step = (windows.len() / 512).max(1);
+    let chosen: Vec<usize> = windows.iter().step_by(step).copied().collect();
+    let batch = data.batch(&chosen, config, None, Device::Cpu);
+    let current = batch.input.pose.narrow(1, 0, 16).unsqueeze(1).expand_as(&batch.poses);
+    current.mse_loss(&batch.poses, tch::Reduction::Mean).double_value(&[])
+}
+
 /// Validation pose loss over (at most 512 of) `windows`.
 fn validate(model: &WorldModel, data: &Prepared, windows: &[usize], config: &WorldModelConfig, device: Device) -> f64 {
     if windows.is_empty() {
@@ -753,6 +784,8 @@ pub fn train(
         step: 0,
         parameters: parameter_count(&vs),
         wall_s: 0.0,
+        best_val_pose_loss: None,
+        best_step: 0,
     };
     let mut resumed_from = 0;
     if let Some((tensors, old, _)) = resumed {
@@ -773,6 +806,8 @@ pub fn train(
         resumed_from = old.step;
         info.step = old.step;
         info.wall_s = old.wall_s;
+        info.best_val_pose_loss = old.best_val_pose_loss;
+        info.best_step = old.best_step;
     }
     std::fs::create_dir_all(&request.out).map_err(ModelError::io(&request.out))?;
     let csv_path = request.out.join("scalars.csv");
@@ -789,7 +824,7 @@ pub fn train(
         )
         .map_err(ModelError::io(&csv_path))?;
     }
-    let save = |info: &RunInfo, opt: &AdamW, vs: &nn::VarStore| -> Result<(), ModelError> {
+    let metadata = |info: &RunInfo| {
         let mut meta = BTreeMap::new();
         meta.insert("format".to_owned(), FORMAT.to_owned());
         meta.insert("run".to_owned(), serde_json::to_string(info).unwrap_or_default());
@@ -797,15 +832,24 @@ pub fn train(
             "normalization".to_owned(),
             serde_json::to_string(&normalization).unwrap_or_default(),
         );
+        meta
+    };
+    // The checkpoint to resume from; the inference weights are written apart, when the
+    // validation loss is the best so far (or at every save without a validation split).
+    let save = |info: &RunInfo, opt: &AdamW, vs: &nn::VarStore, inference: bool| -> Result<(), ModelError> {
+        let meta = metadata(info);
         let mut all: Vec<(String, Tensor)> = vs.variables().into_iter().collect();
         all.extend(opt.state());
         all.sort_by(|a, b| a.0.cmp(&b.0));
         write_tensors(&checkpoint_path(&request.out), &all, &meta)?;
-        write_tensors(&model_path(&request.out), &opt.inference(), &meta)?;
+        if inference || !model_path(&request.out).is_file() {
+            write_tensors(&model_path(&request.out), &opt.inference(), &meta)?;
+        }
         let json = serde_json::to_string_pretty(info).unwrap_or_default();
         crate::outputs::write_atomic(&request.out.join("run.json"), json.as_bytes())?;
         Ok(())
     };
+    let mut best_val = info.best_val_pose_loss.unwrap_or(f64::INFINITY);
     let mut rng = ChaCha8Rng::seed_from_u64(tc.seed ^ (resumed_from as u64).wrapping_mul(0x9E37_79B9));
     let start = Instant::now();
     let wall_before = info.wall_s;
@@ -815,7 +859,7 @@ pub fn train(
         if progress.cancelled() {
             info.step = step;
             info.wall_s = wall_before + start.elapsed().as_secs_f64();
-            save(&info, &opt, &vs)?;
+            save(&info, &opt, &vs, val_w.is_empty())?;
             progress.end();
             return Err(ModelError::Cancelled);
         }
@@ -869,16 +913,25 @@ pub fn train(
         observer.scalars(&scalars);
         last = Some(scalars);
         progress.advance(1);
-        if done % tc.checkpoint_every.max(1) == 0 || done == tc.steps {
+        let improved = match val {
+            Some(v) if v < best_val => {
+                best_val = v;
+                info.best_val_pose_loss = Some(v);
+                info.best_step = done;
+                true
+            }
+            _ => false,
+        };
+        if improved || done % tc.checkpoint_every.max(1) == 0 || done == tc.steps {
             info.step = done;
             info.wall_s = wall_before + start.elapsed().as_secs_f64();
-            save(&info, &opt, &vs)?;
+            save(&info, &opt, &vs, improved || val_w.is_empty())?;
         }
     }
     progress.end();
     if resumed_from >= tc.steps {
         info.step = resumed_from;
-        save(&info, &opt, &vs)?;
+        save(&info, &opt, &vs, false)?;
     }
     Ok(TrainReport {
         run: request.out.clone(),
@@ -887,6 +940,7 @@ pub fn train(
         resumed_from,
         windows: (train_w.len(), val_w.len()),
         left_out: (selected.rejected, selected.unreviewed),
+        val_constant_pose_loss: constant_pose_loss(&data, &val_w, cfg),
     })
 }
 

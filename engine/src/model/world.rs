@@ -12,7 +12,9 @@
 //!
 //! Heads: `D_pose` decodes each pose latent to the normalized 16-vector as a change from the
 //! current pose (so an untrained model starts at the constant-pose prediction), decoded to a
-//! rigid pose by the SO(3) projection when used. `D_frame` predicts the *frozen feature* of the
+//! rigid pose by the SO(3) projection when used. With a pose history (`history ≥ 2`) the change
+//! also has a learned term along the last motion, `k·g_k·(p_t − p_{t−s})` per step k (g starts
+//! at 0): how far the tool carries on is learned per step, the transformer adds the rest. `D_frame` predicts the *frozen feature* of the
 //! future frame (the image encoders' pooled tokens), not its pixels: it is what the cache holds,
 //! it is what the paper's frame head supervises the latents with, and it costs a few hundred
 //! numbers instead of an image per step. Loss `L_pose + λ·L_frame` (λ = 0.01), each a mean over
@@ -23,6 +25,10 @@ use tch::nn;
 use tch::{Kind, Tensor};
 
 use super::ModelError;
+
+fn one() -> i64 {
+    1
+}
 
 /// Size of a world model.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -44,6 +50,11 @@ pub struct WorldModelConfig {
     pub horizon: i64,
     /// Frames between horizon steps (1: every frame at the clip's rate).
     pub stride: i64,
+    /// Poses the model sees: 1 = the current pose only (the paper's input); `n` > 1 adds the
+    /// differences from the poses `stride`, …, `(n − 1)·stride` frames earlier, which carry the
+    /// tool's velocity (a single frame does not show it).
+    #[serde(default = "one")]
+    pub history: i64,
     /// Weight λ of the frame loss.
     pub frame_weight: f64,
     /// Dropout in attention outputs and MLPs while training.
@@ -76,8 +87,9 @@ impl WorldModelConfig {
             fusion_tokens: 4,
             horizon: 16,
             stride: 1,
+            history: 2,
             frame_weight: 0.01,
-            dropout: if name == "tiny" { 0.0 } else { 0.1 },
+            dropout: 0.1,
         })
     }
 
@@ -106,6 +118,13 @@ impl WorldModelConfig {
         }
         if self.stride < 1 {
             return bad("stride", self.stride.to_string(), "must be at least 1");
+        }
+        if !(1..=16).contains(&self.history) {
+            return bad(
+                "history",
+                self.history.to_string(),
+                "must be 1 (current pose only) to 16",
+            );
         }
         if !(0.0..1.0).contains(&self.dropout) {
             return bad("dropout", self.dropout.to_string(), "must be in [0, 1)");
@@ -187,7 +206,8 @@ pub struct WorldInput {
     pub text: Tensor,
     /// `[B, L]` text mask (1 = token).
     pub text_mask: Tensor,
-    /// `[B, 16]` normalized current pose.
+    /// `[B, 16·history]`: the normalized current pose, then its differences from the earlier
+    /// poses ([`pose_input`]).
     pub pose: Tensor,
 }
 
@@ -221,6 +241,7 @@ pub struct WorldModel {
     norm: nn::LayerNorm,
     pose_head: nn::Sequential,
     frame_head: nn::Sequential,
+    velocity_gain: Option<Tensor>,
 }
 
 impl WorldModel {
@@ -234,7 +255,7 @@ impl WorldModel {
         let image_proj = lin(p / "image_proj", shape.image_width, d);
         let text_proj = lin(p / "text_proj", shape.text_width, d);
         let pose_proj = nn::seq()
-            .add(lin(p / "pose_proj" / 0, 16, d))
+            .add(lin(p / "pose_proj" / 0, 16 * config.history, d))
             .add_fn(|x| x.gelu("tanh"))
             .add(lin(p / "pose_proj" / 2, d, d));
         let modality = p.var("modality", &[3, d], small);
@@ -270,7 +291,11 @@ impl WorldModel {
             .add(lin(p / "frame_head" / 0, d, d))
             .add_fn(|x| x.gelu("tanh"))
             .add(lin(p / "frame_head" / 2, d, shape.image_width));
+        // With a pose history: per step k a learned gain g_k on the last motion, p_t + k·g_k·(p_t − p_{t−s}),
+        // under the transformer's correction; zero at the start (the constant pose).
+        let velocity_gain = (config.history >= 2).then(|| p.var("velocity_gain", &[steps], nn::Init::Const(0.0)));
         Ok(Self {
+            velocity_gain,
             config,
             shape,
             image_proj,
@@ -357,16 +382,22 @@ impl WorldModel {
             let (q, k, v) = (h.get(0), h.get(1), h.get(2));
             let a = Tensor::scaled_dot_product_attention(&q, &k, &v, Some(&mask), 0.0, false, None, false);
             let a = a.transpose(1, 2).contiguous().view([b, s, d]).apply(&block.out);
-            x = x + a.dropout(dropout, train);
+            x += a.dropout(dropout, train);
             let h = x.apply(&block.norm2).apply(&block.fc1).gelu("tanh").apply(&block.fc2);
-            x = x + h.dropout(dropout, train);
+            x += h.dropout(dropout, train);
         }
         let x = x.apply(&self.norm);
         let context = s - 2 * steps;
         let queries = x.narrow(1, context, 2 * steps).view([b, steps, 2, d]);
         let pose_latents = queries.select(2, 0);
         let vis_latents = queries.select(2, 1);
-        let poses = input.pose.unsqueeze(1) + pose_latents.apply(&self.pose_head);
+        let current = input.pose.narrow(1, 0, 16);
+        let mut poses = current.unsqueeze(1) + pose_latents.apply(&self.pose_head);
+        if let Some(gain) = &self.velocity_gain {
+            let k = Tensor::arange_start(1, steps + 1, (Kind::Float, device));
+            let motion = input.pose.narrow(1, 16, 16).unsqueeze(1);
+            poses += (k * gain).view([1, steps, 1]) * motion;
+        }
         let frames = vis_latents.apply(&self.frame_head);
         WorldOutput {
             pose_latents,
@@ -383,6 +414,14 @@ impl WorldModel {
         let total = &pose + &frame * self.config.frame_weight;
         (total, pose, frame)
     }
+}
+
+/// The pose input from normalized poses: `current [B, 16]` and `earlier`, the poses `stride`,
+/// `2·stride`, … frames before (each `[B, 16]`, nearest first) → `[B, 16·(1 + earlier.len())]`.
+pub fn pose_input(current: &Tensor, earlier: &[Tensor]) -> Tensor {
+    let mut parts = vec![current.shallow_clone()];
+    parts.extend(earlier.iter().map(|e| current - e));
+    Tensor::cat(&parts, 1)
 }
 
 /// Parameters of a store (all of them).

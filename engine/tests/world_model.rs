@@ -1,0 +1,301 @@
+//! The Stage-1 world model: shapes, learning, checkpoints, resume, evaluation and bad input.
+
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic, missing_docs)]
+
+use std::path::Path;
+
+use p2pt_engine::episode::writer::{EpisodeWriter, WriterOptions};
+use p2pt_engine::episode::{EpisodeMeta, ImageFormat, Intrinsics, Record, Source};
+use p2pt_engine::model::data::Selection;
+use p2pt_engine::model::encoder::EncoderSpec;
+use p2pt_engine::model::eval::evaluate;
+use p2pt_engine::model::store::read_metadata;
+use p2pt_engine::model::train::{RunRequest, Scalars, TrainConfig, TrainObserver, load, model_path, train};
+use p2pt_engine::model::world::{InputShape, WorldInput, WorldModel, WorldModelConfig};
+use p2pt_engine::pose::Pose;
+use p2pt_engine::progress::NoProgress;
+use p2pt_engine::tool::ToolCategory;
+use tch::nn::OptimizerConfig;
+use tch::{Device, Kind, Tensor, nn};
+
+fn small_config() -> WorldModelConfig {
+    WorldModelConfig {
+        name: "test".into(),
+        width: 32,
+        layers: 1,
+        heads: 2,
+        mlp_ratio: 2.0,
+        fusion_tokens: 2,
+        horizon: 4,
+        stride: 2,
+        history: 2,
+        frame_weight: 0.01,
+        dropout: 0.0,
+    }
+}
+
+fn input(b: i64) -> WorldInput {
+    WorldInput {
+        image: Tensor::randn([b, 5, 8], (Kind::Float, Device::Cpu)),
+        text: Tensor::randn([b, 3, 6], (Kind::Float, Device::Cpu)),
+        text_mask: Tensor::from_slice(&[1i64, 1, 0]).view([1, 3]).repeat([b, 1]),
+        pose: Tensor::randn([b, 32], (Kind::Float, Device::Cpu)),
+    }
+}
+
+const SHAPE: InputShape = InputShape {
+    image_tokens: 5,
+    image_width: 8,
+    text_width: 6,
+};
+
+#[test]
+fn shapes_and_the_untrained_prediction_is_the_current_pose() {
+    tch::manual_seed(0);
+    let vs = nn::VarStore::new(Device::Cpu);
+    let model = WorldModel::new(&vs.root(), small_config(), SHAPE).unwrap();
+    let x = input(3);
+    let out = model.forward(&x, false);
+    assert_eq!(out.pose_latents.size(), [3, 3, 32]);
+    assert_eq!(out.poses.size(), [3, 3, 16]);
+    assert_eq!(out.frames.size(), [3, 3, 8]);
+    let current = x.pose.narrow(1, 0, 16).unsqueeze(1).expand([3, 3, 16], false);
+    assert!(out.poses.allclose(&current, 0.0, 1e-6, false));
+    // The padded text token does not change anything.
+    let mut y = input(3);
+    y.image = x.image.shallow_clone();
+    y.pose = x.pose.shallow_clone();
+    y.text_mask = x.text_mask.shallow_clone();
+    y.text = x.text.shallow_clone();
+    let _ = y.text.narrow(1, 2, 1).fill_(100.0);
+    let out_y = model.forward(&y, false);
+    assert!(out.frames.allclose(&out_y.frames, 1e-5, 1e-5, false));
+}
+
+#[test]
+fn a_small_batch_overfits() {
+    tch::manual_seed(1);
+    let vs = nn::VarStore::new(Device::Cpu);
+    let model = WorldModel::new(&vs.root(), small_config(), SHAPE).unwrap();
+    let mut opt = nn::Adam::default().build(&vs, 3e-3).unwrap();
+    let x = input(8);
+    let poses = Tensor::randn([8, 3, 16], (Kind::Float, Device::Cpu));
+    let frames = Tensor::randn([8, 3, 8], (Kind::Float, Device::Cpu));
+    let first = model
+        .loss(&model.forward(&x, true), &poses, &frames)
+        .1
+        .double_value(&[]);
+    let mut last = first;
+    for _ in 0..300 {
+        let (loss, pose, _) = model.loss(&model.forward(&x, true), &poses, &frames);
+        opt.backward_step(&loss);
+        last = pose.double_value(&[]);
+    }
+    assert!(last < first / 10.0, "pose loss {first:.4} -> {last:.4}");
+}
+
+/// A clip whose tool circles at a constant rate: where it goes next follows from where it is.
+/// The tracked pose carries jitter (as a tracker's does); the ground truth does not.
+fn write_clip(path: &Path, phase: f64, frames: usize, tracked: bool) {
+    let mut meta = EpisodeMeta::new("stir", ToolCategory::Spoon, "stir with the spoon", Source::Human, 30.0);
+    meta.seed = Some(7);
+    let writer = EpisodeWriter::create(path, &meta, WriterOptions::default()).unwrap();
+    let intrinsics = Intrinsics::d435(32, 24);
+    writer
+        .write(Record::Calibration {
+            t: 0.0,
+            camera: "main".into(),
+            intrinsics,
+        })
+        .unwrap();
+    for k in 0..frames {
+        let t = k as f64 / 30.0;
+        let a = phase + 2.5 * t;
+        let truth = Pose::from_xyz_rpy([0.5 + 0.15 * a.cos(), 0.15 * a.sin(), 0.1], [0.0, 0.0, a]);
+        let jitter = 0.002 * ((k * 7919) % 13) as f64 / 13.0;
+        let seen = Pose::from_xyz_rpy(
+            [truth.translation().x + jitter, truth.translation().y, 0.1],
+            [0.0, 0.0, a],
+        );
+        let level = ((a.sin() * 0.5 + 0.5) * 255.0) as u8;
+        let img = image::RgbImage::from_pixel(32, 24, image::Rgb([level, 80, 255 - level]));
+        let mut png = Vec::new();
+        img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+            .unwrap();
+        writer
+            .write(Record::Image {
+                t,
+                camera: "main".into(),
+                format: ImageFormat::Png,
+                data: png,
+            })
+            .unwrap();
+        if tracked {
+            writer
+                .write(Record::ToolPose {
+                    t,
+                    frame: "world".into(),
+                    frame_from_tool: seen,
+                    ground_truth: false,
+                })
+                .unwrap();
+        }
+        writer
+            .write(Record::ToolPose {
+                t,
+                frame: "world".into(),
+                frame_from_tool: truth,
+                ground_truth: true,
+            })
+            .unwrap();
+    }
+    writer.finish().unwrap();
+}
+
+struct Count(std::sync::atomic::AtomicUsize);
+impl TrainObserver for Count {
+    fn scalars(&self, _: &Scalars) {
+        self.0.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    }
+}
+
+fn accept_all(dir: &Path) {
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let name = entry.unwrap().file_name().to_string_lossy().into_owned();
+        if name.ends_with(".mcap") {
+            p2pt_engine::episode::dataset::set_verification(
+                dir,
+                &name,
+                p2pt_engine::episode::Verification::Accepted,
+                "",
+            )
+            .unwrap();
+        }
+    }
+}
+
+/// A run of the small config with the tiny encoders.
+fn request(data: &Path, out: &Path, train: TrainConfig) -> RunRequest {
+    RunRequest {
+        data: data.to_owned(),
+        out: out.to_owned(),
+        config: small_config(),
+        train,
+        image_encoders: vec![EncoderSpec::Tiny],
+        text_encoder: EncoderSpec::Tiny,
+        grid: 2,
+        device: Device::Cpu,
+        resume: false,
+    }
+}
+
+#[test]
+fn trains_resumes_round_trips_and_beats_the_constant_pose_on_held_out_clips() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (data, held_out, run) = (
+        tmp.path().join("data"),
+        tmp.path().join("held_out"),
+        tmp.path().join("run"),
+    );
+    std::fs::create_dir_all(&data).unwrap();
+    std::fs::create_dir_all(&held_out).unwrap();
+    for i in 0..6 {
+        write_clip(&data.join(format!("c{i}.mcap")), i as f64, 60, true);
+    }
+    for i in 0..2 {
+        write_clip(&held_out.join(format!("h{i}.mcap")), 0.5 + 2.0 * i as f64, 60, true);
+    }
+    accept_all(&data);
+    accept_all(&held_out);
+    let mut request = request(
+        &data,
+        &run,
+        TrainConfig {
+            steps: 120,
+            batch_size: 32,
+            lr: 2e-3,
+            warmup_steps: 10,
+            val_every: 40,
+            checkpoint_every: 60,
+            val_fraction: 0.0,
+            ..TrainConfig::default()
+        },
+    );
+    let count = Count(Default::default());
+    let report = train(&request, &NoProgress, &count).unwrap();
+    assert_eq!(report.info.step, 120);
+    assert_eq!(count.0.load(std::sync::atomic::Ordering::Relaxed), 120);
+    let csv = std::fs::read_to_string(run.join("scalars.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 121);
+    // The feature cache exists and is reused.
+    assert!(data.join(".features").is_dir());
+
+    // Resume: continues from step 120 to 160, appending to the scalars.
+    request.train.steps = 160;
+    request.resume = true;
+    let resumed = train(&request, &NoProgress, &count).unwrap();
+    assert_eq!(resumed.resumed_from, 120);
+    assert_eq!(resumed.info.step, 160);
+    assert_eq!(
+        std::fs::read_to_string(run.join("scalars.csv"))
+            .unwrap()
+            .lines()
+            .count(),
+        161
+    );
+
+    // Round trip: the checkpoint carries config and normalization.
+    let (trained, info) = load(&run, Device::Cpu).unwrap();
+    assert_eq!(info.config, small_config());
+    let meta = read_metadata(&model_path(&run)).unwrap();
+    let saved: p2pt_engine::model::world::Normalization = serde_json::from_str(&meta["normalization"]).unwrap();
+    assert_eq!(saved, trained.normalization);
+    assert_eq!(saved.pose_mean.len(), 16);
+
+    let eval = evaluate(&run, &held_out, &Selection::default(), Device::Cpu, &NoProgress).unwrap();
+    assert_eq!(eval.overlap_with_training, 0);
+    assert_eq!(eval.against, "ground truth");
+    assert_eq!(eval.steps.len(), 3);
+    let last = eval.steps.last().unwrap();
+    assert!(
+        last.model.add_s_cm < last.constant_pose.add_s_cm,
+        "model {:.2} cm vs constant pose {:.2} cm",
+        last.model.add_s_cm,
+        last.constant_pose.add_s_cm
+    );
+
+    // A corrupt checkpoint is refused naming the file.
+    let bytes = std::fs::read(model_path(&run)).unwrap();
+    std::fs::write(model_path(&run), &bytes[..bytes.len() / 3]).unwrap();
+    let err = load(&run, Device::Cpu).unwrap_err().to_string();
+    assert!(err.contains("model.safetensors"), "{err}");
+}
+
+#[test]
+fn untracked_clips_and_empty_folders_are_refused_with_the_reason() {
+    let tmp = tempfile::tempdir().unwrap();
+    write_clip(&tmp.path().join("raw.mcap"), 0.0, 10, false);
+    accept_all(tmp.path());
+    let request = request(
+        tmp.path(),
+        &tmp.path().join("run"),
+        TrainConfig {
+            steps: 1,
+            ..TrainConfig::default()
+        },
+    );
+    let err = train(&request, &NoProgress, &Count(Default::default()))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("raw.mcap") && err.contains("p2pt pipeline run"), "{err}");
+
+    let empty = tempfile::tempdir().unwrap();
+    let request = RunRequest {
+        data: empty.path().to_owned(),
+        ..request
+    };
+    let err = train(&request, &NoProgress, &Count(Default::default()))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("no usable clips"), "{err}");
+}
