@@ -195,6 +195,69 @@ fn bad_input_exits_with_2() {
         &["robot", "demo", "--config", config.to_str().unwrap()],
         "speed_of_light",
     );
+    // World model: a missing data folder, an unknown config, a run without a model, a corrupt
+    // checkpoint; nothing is left behind in the run folder the command would have made.
+    let run = dir.path().join("wm_run");
+    bad_input(
+        &[
+            "train",
+            "world-model",
+            "--data",
+            "/nonexistent/tracked",
+            "-o",
+            run.to_str().unwrap(),
+        ],
+        "/nonexistent/tracked",
+    );
+    bad_input(
+        &[
+            "train",
+            "world-model",
+            "--data",
+            dir.path().to_str().unwrap(),
+            "--config",
+            "huge",
+            "-o",
+            run.to_str().unwrap(),
+        ],
+        "huge",
+    );
+    bad_input(
+        &[
+            "train",
+            "world-model",
+            "--data",
+            dir.path().to_str().unwrap(),
+            "-o",
+            run.to_str().unwrap(),
+        ],
+        "no usable clips",
+    );
+    assert!(!run.exists(), "a failed run left {}", run.display());
+    bad_input(
+        &[
+            "eval",
+            "world-model",
+            "--run",
+            run.to_str().unwrap(),
+            "--data",
+            dir.path().to_str().unwrap(),
+        ],
+        "model.safetensors",
+    );
+    std::fs::create_dir_all(&run).unwrap();
+    std::fs::write(run.join("model.safetensors"), b"\x02\x00\x00\x00\x00\x00\x00\x00{}").unwrap();
+    bad_input(
+        &[
+            "eval",
+            "world-model",
+            "--run",
+            run.to_str().unwrap(),
+            "--data",
+            dir.path().to_str().unwrap(),
+        ],
+        "not a world-model checkpoint",
+    );
     // Clap's own usage errors are 2 as well.
     let out = p2pt().args(["robot", "frobnicate"]).output().unwrap();
     assert_eq!(out.status.code(), Some(2));

@@ -157,6 +157,12 @@ impl TrainObserver for Observer {
 }
 
 fn run_world_model(args: WorldModelArgs, quiet: bool) -> Result<(), Failure> {
+    if !args.data.is_dir() {
+        return Err(bad_input(anyhow::anyhow!(
+            "{}: not a folder of episodes",
+            args.data.display()
+        )));
+    }
     let mut config = WorldModelConfig::preset(&args.config).map_err(model_failure)?;
     if let Some(h) = args.horizon {
         config.horizon = h;
@@ -184,6 +190,7 @@ fn run_world_model(args: WorldModelArgs, quiet: bool) -> Result<(), Failure> {
     if let Some(lr) = args.lr {
         tc.lr = lr;
     }
+    let fresh = args.out.as_ref().is_none_or(|d| !d.exists());
     let out = match &args.out {
         Some(dir) => {
             if !args.resume && checkpoint_path(dir).exists() {
@@ -220,7 +227,17 @@ fn run_world_model(args: WorldModelArgs, quiet: bool) -> Result<(), Failure> {
         quiet: quiet || args.json,
     };
     let progress = TerminalProgress::new(quiet || args.json);
-    let report = train(&request, &progress, &observer).map_err(model_failure)?;
+    let report = match train(&request, &progress, &observer) {
+        Ok(r) => r,
+        Err(e) => {
+            // A run that never got to a checkpoint leaves nothing behind in a folder it made.
+            drop(observer);
+            if fresh && !checkpoint_path(&out).exists() {
+                let _ = std::fs::remove_dir_all(&out);
+            }
+            return Err(model_failure(e));
+        }
+    };
     if let Some(rec) = &observer.rec {
         let _ = rec.flush_blocking();
     }

@@ -715,6 +715,34 @@ mod tests {
     }
 
     #[test]
+    fn world_model_jobs_say_what_is_wrong() {
+        let ctx = egui::Context::default();
+        let empty = std::env::temp_dir().join(format!("p2pt-wm-empty-{}", std::process::id()));
+        std::fs::create_dir_all(&empty).unwrap();
+        let scalars = Arc::new(Mutex::new(Vec::new()));
+        let job = Job::spawn(
+            &ctx,
+            "train world model".into(),
+            train_world_model(empty.clone(), empty.join("run"), 5, true, scalars.clone(), ctx.clone()),
+        );
+        let Outcome::Failed(message) = wait_for(&job) else {
+            panic!("training on an empty folder did not fail");
+        };
+        assert!(message.contains("no usable clips"), "{message}");
+        assert!(scalars.lock().unwrap().is_empty());
+        let job = Job::spawn(
+            &ctx,
+            "predict".into(),
+            predict_world_model(empty.join("no-run"), empty.join("clip.mcap")),
+        );
+        let Outcome::Failed(message) = wait_for(&job) else {
+            panic!("predicting without a model did not fail");
+        };
+        assert!(message.contains("model.safetensors"), "{message}");
+        let _ = std::fs::remove_dir_all(empty);
+    }
+
+    #[test]
     fn qc_flags_follow_the_values() {
         assert_eq!(qc_flag(&[]), QcFlag::None);
         assert_eq!(qc_flag(&[("success".into(), 1.0)]), QcFlag::Pass);

@@ -125,6 +125,8 @@ pub fn evaluate(
     device: Device,
     progress: &dyn Progress,
 ) -> Result<EvalReport, ModelError> {
+    // The model first: a wrong --run is named before the data is looked at.
+    super::train::check_checkpoint(&super::train::resolve_model(run))?;
     let selected = select(data, selection)?;
     evaluate_files(run, &selected.files, data, device, progress)
 }

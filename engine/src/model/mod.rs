@@ -94,7 +94,13 @@ impl ModelError {
 
     /// Whether the user's input (a file, an argument) is the cause rather than the machine.
     pub fn is_bad_input(&self) -> bool {
-        matches!(self, Self::Weights { .. } | Self::Config { .. } | Self::Data { .. })
+        match self {
+            Self::Weights { .. } | Self::Config { .. } | Self::Data { .. } => true,
+            Self::Io { source, .. } => source.kind() == std::io::ErrorKind::NotFound,
+            Self::Episode(e) => !matches!(e, crate::episode::EpisodeError::Io { .. }),
+            Self::Perception(e) => e.is_bad_input(),
+            _ => false,
+        }
     }
 }
 

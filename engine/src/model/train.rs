@@ -944,11 +944,36 @@ pub fn train(
     })
 }
 
+/// The inference weights a run argument names: the file itself when it is a `.safetensors`,
+/// else the run folder's `model.safetensors`.
+pub fn resolve_model(run: &Path) -> PathBuf {
+    if run.extension().is_some_and(|e| e == "safetensors") {
+        run.to_owned()
+    } else {
+        model_path(run)
+    }
+}
+
+/// Refuses a file that is not a world-model checkpoint (by its metadata), naming it.
+pub fn check_checkpoint(path: &Path) -> Result<(), ModelError> {
+    let meta = super::store::read_metadata(path)?;
+    if meta.get("format").map(String::as_str) != Some(FORMAT) {
+        return Err(ModelError::Weights {
+            path: path.to_owned(),
+            message: format!(
+                "not a world-model checkpoint (format {:?}, expected {FORMAT})",
+                meta.get("format")
+            ),
+        });
+    }
+    Ok(())
+}
+
 /// Loads a run's inference weights (`model.safetensors`) with its config, normalization and
 /// encoder specs; a file that is not such a checkpoint, or does not match its own config, is an
 /// error naming it.
 pub fn load(run: &Path, device: Device) -> Result<(Trained, RunInfo), ModelError> {
-    let path = if run.is_dir() { model_path(run) } else { run.to_owned() };
+    let path = resolve_model(run);
     let (tensors, meta) = read_tensors(&path)?;
     if meta.get("format").map(String::as_str) != Some(FORMAT) {
         return Err(ModelError::Weights {
