@@ -2,7 +2,7 @@
 
 The same architecture as engine/src/model/world.rs (tiny config: width 128, 3 pre-norm blocks,
 4 heads, MLP ratio 4, 4 fusion tokens, horizon 16 -> 15 pose + 15 visual queries with the
-block-causal mask), the same input shapes as the tiny encoders give (17 image tokens of width
+block-causal mask, pose history 2 with the per-step motion gain), the same input shapes as the tiny encoders give (17 image tokens of width
 64, the instruction's 29 byte tokens of width 64, the 16-number pose), the same batch and
 optimizer (AdamW). It times the model alone at batch 1 (no grad) and one training step at
 batch 64, p50/p99 over the same number of runs, and prints JSON.
@@ -43,12 +43,13 @@ class Block(nn.Module):
 
 
 class WorldModel(nn.Module):
-    def __init__(self, d=128, layers=3, heads=4, ratio=4.0, fusion=4, horizon=16, img_w=64, txt_w=64):
+    def __init__(self, d=128, layers=3, heads=4, ratio=4.0, fusion=4, horizon=16, img_w=64, txt_w=64, history=2):
         super().__init__()
-        self.d, self.steps, self.fusion_n = d, horizon - 1, fusion
+        self.d, self.steps, self.fusion_n, self.history = d, horizon - 1, fusion, history
         self.image_proj = nn.Linear(img_w, d)
         self.text_proj = nn.Linear(txt_w, d)
-        self.pose_proj = nn.Sequential(nn.Linear(16, d), nn.GELU(approximate="tanh"), nn.Linear(d, d))
+        self.pose_proj = nn.Sequential(nn.Linear(16 * history, d), nn.GELU(approximate="tanh"), nn.Linear(d, d))
+        self.velocity_gain = nn.Parameter(torch.zeros(self.steps)) if history >= 2 else None
         self.modality = nn.Parameter(torch.randn(3, d) * 0.02)
         self.fusion = nn.Parameter(torch.randn(fusion, d) * 0.02)
         self.pose_q = nn.Parameter(torch.randn(1, d) * 0.02)
@@ -87,7 +88,11 @@ class WorldModel(nn.Module):
             x = blk(x, mask)
         x = self.norm(x)
         q = x[:, -2 * self.steps:].reshape(b, self.steps, 2, self.d)
-        return pose[:, None] + self.pose_head(q[:, :, 0]), self.frame_head(q[:, :, 1])
+        poses = pose[:, None, :16] + self.pose_head(q[:, :, 0])
+        if self.velocity_gain is not None:
+            k = torch.arange(1, self.steps + 1, dtype=torch.float32)
+            poses = poses + (k * self.velocity_gain)[None, :, None] * pose[:, None, 16:32]
+        return poses, self.frame_head(q[:, :, 1])
 
 
 def percentiles(samples):
@@ -116,7 +121,8 @@ def main():
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     m = WorldModel()
-    one = (torch.randn(1, 17, 64), torch.randn(1, 29, 64), torch.ones(1, 29, dtype=torch.long), torch.randn(1, 16))
+    h = m.history
+    one = (torch.randn(1, 17, 64), torch.randn(1, 29, 64), torch.ones(1, 29, dtype=torch.long), torch.randn(1, 16 * h))
     m.eval()
 
     def infer():
@@ -126,7 +132,7 @@ def main():
     latency = timed(infer, args.iterations)
     m.train()
     b = args.batch
-    batch = (torch.randn(b, 17, 64), torch.randn(b, 29, 64), torch.ones(b, 29, dtype=torch.long), torch.randn(b, 16))
+    batch = (torch.randn(b, 17, 64), torch.randn(b, 29, 64), torch.ones(b, 29, dtype=torch.long), torch.randn(b, 16 * h))
     poses, frames = torch.randn(b, 15, 16), torch.randn(b, 15, 64)
     opt = torch.optim.AdamW(m.parameters(), lr=1e-4)
 

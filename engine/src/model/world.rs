@@ -382,9 +382,9 @@ impl WorldModel {
             let (q, k, v) = (h.get(0), h.get(1), h.get(2));
             let a = Tensor::scaled_dot_product_attention(&q, &k, &v, Some(&mask), 0.0, false, None, false);
             let a = a.transpose(1, 2).contiguous().view([b, s, d]).apply(&block.out);
-            x += a.dropout(dropout, train);
+            x = &x + a.dropout(dropout, train);
             let h = x.apply(&block.norm2).apply(&block.fc1).gelu("tanh").apply(&block.fc2);
-            x += h.dropout(dropout, train);
+            x = &x + h.dropout(dropout, train);
         }
         let x = x.apply(&self.norm);
         let context = s - 2 * steps;
@@ -396,7 +396,7 @@ impl WorldModel {
         if let Some(gain) = &self.velocity_gain {
             let k = Tensor::arange_start(1, steps + 1, (Kind::Float, device));
             let motion = input.pose.narrow(1, 16, 16).unsqueeze(1);
-            poses += (k * gain).view([1, steps, 1]) * motion;
+            poses = &poses + (k * gain).view([1, steps, 1]) * motion;
         }
         let frames = vis_latents.apply(&self.frame_head);
         WorldOutput {
