@@ -273,7 +273,7 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(
-            err.contains("a.weight") && err.contains("[4, 3]") && err.contains("[5, 3]"),
+            err.contains("key a.bias") && err.contains("[4]") && err.contains("[5]"),
             "{err}"
         );
 
