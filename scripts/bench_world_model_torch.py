@@ -49,7 +49,7 @@ class WorldModel(nn.Module):
         self.image_proj = nn.Linear(img_w, d)
         self.text_proj = nn.Linear(txt_w, d)
         self.pose_proj = nn.Sequential(nn.Linear(16 * history, d), nn.GELU(approximate="tanh"), nn.Linear(d, d))
-        self.velocity_gain = nn.Parameter(torch.zeros(self.steps)) if history >= 2 else None
+        self.velocity_gain = nn.Parameter(torch.zeros(self.steps, 16)) if history >= 2 else None
         self.modality = nn.Parameter(torch.randn(3, d) * 0.02)
         self.fusion = nn.Parameter(torch.randn(fusion, d) * 0.02)
         self.pose_q = nn.Parameter(torch.randn(1, d) * 0.02)
@@ -91,7 +91,7 @@ class WorldModel(nn.Module):
         poses = pose[:, None, :16] + self.pose_head(q[:, :, 0])
         if self.velocity_gain is not None:
             k = torch.arange(1, self.steps + 1, dtype=torch.float32)
-            poses = poses + (k * self.velocity_gain)[None, :, None] * pose[:, None, 16:32]
+            poses = poses + (k[:, None] * self.velocity_gain * 10.0)[None] * pose[:, None, 16:32]
         return poses, self.frame_head(q[:, :, 1])
 
 

@@ -13,8 +13,8 @@
 //! Heads: `D_pose` decodes each pose latent to the normalized 16-vector as a change from the
 //! current pose (so an untrained model starts at the constant-pose prediction), decoded to a
 //! rigid pose by the SO(3) projection when used. With a pose history (`history ≥ 2`) the change
-//! also has a learned term along the last motion, `k·g_k·(p_t − p_{t−s})` per step k (g starts
-//! at 0): how far the tool carries on is learned per step, the transformer adds the rest. `D_frame` predicts the *frozen feature* of the
+//! also has a learned term along the last motion, `k·g_k ⊙ (p_t − p_{t−s})` per step k and pose
+//! entry (g starts at 0): how far the tool carries on is learned per step, the transformer adds the rest. `D_frame` predicts the *frozen feature* of the
 //! future frame (the image encoders' pooled tokens), not its pixels: it is what the cache holds,
 //! it is what the paper's frame head supervises the latents with, and it costs a few hundred
 //! numbers instead of an image per step. Loss `L_pose + λ·L_frame` (λ = 0.01), each a mean over
@@ -29,6 +29,11 @@ use super::ModelError;
 fn one() -> i64 {
     1
 }
+
+/// The motion gains are stored divided by this: their updates are that many times larger than
+/// the other parameters' (a per-parameter learning-rate multiplier; the gains are 15 numbers of
+/// order 1 that the optimizer would otherwise move by at most `lr` per step).
+pub const VELOCITY_GAIN_SCALE: f64 = 10.0;
 
 /// Size of a world model.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -291,9 +296,11 @@ impl WorldModel {
             .add(lin(p / "frame_head" / 0, d, d))
             .add_fn(|x| x.gelu("tanh"))
             .add(lin(p / "frame_head" / 2, d, shape.image_width));
-        // With a pose history: per step k a learned gain g_k on the last motion, p_t + k·g_k·(p_t − p_{t−s}),
-        // under the transformer's correction; zero at the start (the constant pose).
-        let velocity_gain = (config.history >= 2).then(|| p.var("velocity_gain", &[steps], nn::Init::Const(0.0)));
+        // With a pose history: per step k and pose entry a learned gain g_k on the last motion,
+        // p_t + k·g_k ⊙ (p_t − p_{t−s}), under the transformer's correction; zero at the start
+        // (the constant pose). Per entry, because translation carries on while the rotation
+        // entries' differences are mostly tracking noise.
+        let velocity_gain = (config.history >= 2).then(|| p.var("velocity_gain", &[steps, 16], nn::Init::Const(0.0)));
         Ok(Self {
             velocity_gain,
             config,
@@ -396,7 +403,7 @@ impl WorldModel {
         if let Some(gain) = &self.velocity_gain {
             let k = Tensor::arange_start(1, steps + 1, (Kind::Float, device));
             let motion = input.pose.narrow(1, 16, 16).unsqueeze(1);
-            poses = &poses + (k * gain).view([1, steps, 1]) * motion;
+            poses = &poses + (k.view([steps, 1]) * gain * VELOCITY_GAIN_SCALE).unsqueeze(0) * motion;
         }
         let frames = vis_latents.apply(&self.frame_head);
         WorldOutput {
