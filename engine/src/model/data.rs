@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 use super::ModelError;
 use crate::episode::dataset::Dataset;
 use crate::episode::{EpisodeReader, Record, Verification};
+use crate::perception::clip::at_time;
 use crate::pose::Pose;
 use crate::tool::ToolCategory;
 
@@ -92,10 +93,10 @@ impl TrackedClip {
             ));
         }
         times.sort_by(f64::total_cmp);
-        let near = |list: &[(f64, Pose)], t: f64| list.iter().find(|(s, _)| (s - t).abs() < 5e-4).map(|(_, p)| *p);
         let mut poses = Vec::with_capacity(times.len());
         for &t in &times {
-            let pose = near(&tracked, t).ok_or_else(|| bad(format!("no /tool/pose at the image of t = {t:.3} s")))?;
+            let pose =
+                at_time(&tracked, t).ok_or_else(|| bad(format!("no /tool/pose at the image of t = {t:.3} s")))?;
             poses.push(pose);
         }
         let lost = times
@@ -105,7 +106,7 @@ impl TrackedClip {
         let truth = if truth.is_empty() {
             Vec::new()
         } else {
-            times.iter().map(|&t| near(&truth, t)).collect()
+            times.iter().map(|&t| at_time(&truth, t)).collect()
         };
         let meta = reader.meta();
         Ok(Self {

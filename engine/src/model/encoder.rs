@@ -159,17 +159,8 @@ pub fn image_encoder(spec: &EncoderSpec, grid: i64, device: Device) -> Result<Bo
             load_strict(&mut vs, &weights, &LoadOptions::default())?;
             vs.freeze();
             let side = 224 / model.config.patch_size * model.config.patch_size;
-            Ok(Box::new(VitEncoder {
-                key: format!("dinov2-{}", file_fingerprint(&weights)?),
-                width: model.config.hidden_size,
-                side,
-                grid,
-                mean: [0.485, 0.456, 0.406],
-                std: [0.229, 0.224, 0.225],
-                model: Vit::Dinov2(Box::new(model)),
-                _vs: vs,
-                device,
-            }))
+            let key = format!("dinov2-{}", file_fingerprint(&weights)?);
+            Ok(Box::new(VitEncoder::dinov2(key, model, side, grid, vs, device)))
         }
         EncoderSpec::Siglip(dir) => {
             let config = SiglipVisionConfig::load(&need(dir, "config.json")?)?;
@@ -309,17 +300,23 @@ impl VitEncoder {
         let vs = nn::VarStore::new(device);
         tch::manual_seed(TINY_SEED);
         let model = Dinov2::new(&vs.root(), config);
-        Ok(Self {
-            key: format!("tiny-dinov2-d64x2-seed{TINY_SEED}"),
-            width: 64,
-            side: 112,
+        let key = format!("tiny-dinov2-d64x2-seed{TINY_SEED}");
+        Ok(Self::dinov2(key, model, 112, grid, vs, device))
+    }
+
+    /// A DINOv2 backbone as an encoder of `side × side` frames (ImageNet normalization).
+    fn dinov2(key: String, model: Dinov2, side: i64, grid: i64, vs: nn::VarStore, device: Device) -> Self {
+        Self {
+            key,
+            width: model.config.hidden_size,
+            side,
             grid,
             mean: [0.485, 0.456, 0.406],
             std: [0.229, 0.224, 0.225],
             model: Vit::Dinov2(Box::new(model)),
             _vs: vs,
             device,
-        })
+        }
     }
 
     /// Frames resized (bilinear, whole field of view) to `side × side` and normalized.

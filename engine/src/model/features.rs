@@ -89,8 +89,8 @@ pub fn cache_path(episode: &Path, key: &str) -> PathBuf {
 
 /// The features of `episode` (camera `camera`, instruction `instruction`): read from the cache
 /// when it holds this key and this version of the file, else computed (decoding every frame)
-/// and cached. `frame_times` are the image times the caller indexes by; the cache must have as
-/// many frames.
+/// and cached. `frames` is the number of image frames the caller indexes by; a cache entry with
+/// another count is not used.
 pub fn episode_features(
     encoders: &Encoders,
     episode: &Path,

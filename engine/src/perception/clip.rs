@@ -259,6 +259,6 @@ fn latest(poses: &[(f64, Pose)], t: f64) -> Option<Pose> {
 }
 
 /// The pose recorded at `t` (within half a millisecond).
-fn at_time(poses: &[(f64, Pose)], t: f64) -> Option<Pose> {
+pub(crate) fn at_time(poses: &[(f64, Pose)], t: f64) -> Option<Pose> {
     poses.iter().find(|(s, _)| (s - t).abs() < 5e-4).map(|(_, p)| *p)
 }
