@@ -53,6 +53,8 @@ fn every_subcommand_has_help() {
         &["info"],
         &["recover"],
         &["verify"],
+        &["train", "policy"],
+        &["bench", "policy"],
     ];
     for cmd in commands {
         let mut args = cmd.to_vec();
@@ -473,6 +475,98 @@ fn sim_collect_human_and_eval_write_what_they_report() {
         "--json",
     ]);
     assert_eq!(out["policy"], "replay", "{out}");
+
+    // Stage 2 on the same demos: the current-pose variant (no world model) with the oracle
+    // pose, a few steps; then evaluated and driven by the real-time executor.
+    let trained = json(&[
+        "train",
+        "policy",
+        "--data",
+        &d("robot"),
+        "--variant",
+        "current-pose",
+        "--pose-source",
+        "oracle",
+        "--steps",
+        "4",
+        "--batch-size",
+        "4",
+        "--chunk",
+        "16",
+        "--val-every",
+        "2",
+        "-o",
+        &d("policy"),
+        "--json",
+    ]);
+    assert_eq!(trained["info"]["step"], 4, "{trained}");
+    assert_eq!(trained["info"]["pose_source"], "oracle", "{trained}");
+    assert!(dir.path().join("policy/model.safetensors").is_file());
+    assert!(dir.path().join("policy/train.rrd").is_file());
+    let out = json(&[
+        "eval",
+        "--policy",
+        &d("policy"),
+        "--task",
+        "knife",
+        "--trials",
+        "1",
+        "--save",
+        "0",
+        "--max-seconds",
+        "2",
+        "-o",
+        &d("eval_policy"),
+        "--json",
+    ]);
+    let name = out["policy"].as_str().unwrap();
+    assert!(name.contains("current-pose") && name.contains("oracle"), "{out}");
+    let bench = json(&["bench", "policy", "--run", &d("policy"), "--steps", "20", "--json"]);
+    assert_eq!(bench["policy"]["steps"], 20, "{bench}");
+    assert!(bench["policy"]["plans"].as_u64().unwrap() >= 2, "{bench}");
+    assert_eq!(bench["baseline_hold"]["steps"], 20, "{bench}");
+    // The P2P-T variant needs the world model; a world-model run is not a policy.
+    bad_input(
+        &[
+            "train",
+            "policy",
+            "--data",
+            &d("robot"),
+            "--pose-source",
+            "oracle",
+            "-o",
+            &d("p2"),
+        ],
+        "--world-model",
+    );
+    assert!(!dir.path().join("p2").exists());
+    bad_input(
+        &[
+            "train",
+            "policy",
+            "--data",
+            &d("robot"),
+            "--variant",
+            "rdt",
+            "-o",
+            &d("p2"),
+        ],
+        "rdt",
+    );
+    // Robot demos have no tracked poses until the pipeline ran on them: the error says so.
+    bad_input(
+        &[
+            "train",
+            "policy",
+            "--data",
+            &d("robot"),
+            "--variant",
+            "current-pose",
+            "-o",
+            &d("p2"),
+        ],
+        "pipeline run",
+    );
 
     // Bad input names what is wrong.
     bad_input(&["sim", "collect", "--task", "plough", "-o", &d("x")], "plough");

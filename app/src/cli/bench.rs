@@ -28,6 +28,33 @@ pub enum BenchCommand {
     /// World-model inference latency at batch 1 (model alone, tiny encoders, both) and training
     /// throughput; compare with `scripts/bench_world_model_torch.py` (PyTorch eager, same model).
     WorldModel(WorldModelBenchArgs),
+    /// A trained policy driving the simulator through the real-time receding-horizon executor:
+    /// plan latency (tracker pose → world model → DPM-Solver++ chunk), achieved action rate and
+    /// missed deadlines, against the same loop with a planner that returns at once.
+    Policy(PolicyBenchArgs),
+}
+
+/// Arguments of `p2pt bench policy`.
+#[derive(Debug, Args)]
+pub struct PolicyBenchArgs {
+    /// A `p2pt train policy` run folder.
+    #[arg(long)]
+    pub run: PathBuf,
+    /// Control steps.
+    #[arg(long, default_value_t = 1000)]
+    pub steps: usize,
+    /// Task to run in.
+    #[arg(long, default_value = "hammer")]
+    pub task: String,
+    /// Steps between plans.
+    #[arg(long, default_value_t = 16)]
+    pub replan_every: usize,
+    /// Seed of the task instance.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// JSON on stdout.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// Arguments of `p2pt bench world-model`.
@@ -100,7 +127,123 @@ pub fn run(cmd: BenchCommand) -> Result<(), Failure> {
     match cmd {
         BenchCommand::Render(args) => render(args),
         BenchCommand::WorldModel(args) => world_model(args),
+        BenchCommand::Policy(args) => policy(args),
     }
+}
+
+fn policy(args: PolicyBenchArgs) -> Result<(), Failure> {
+    use p2pt_engine::model::executor::{ExecutorConfig, ExecutorReport, HoldPlanner, SimTarget, run_executor};
+    use p2pt_engine::model::policy::load_policy;
+    use p2pt_engine::model::run_policy::DiffusionPolicy;
+    use p2pt_engine::sim::task::TaskInstance;
+    use p2pt_engine::sim::world::World;
+    let task: TaskKind = args.task.parse().map_err(bad_input)?;
+    if args.steps == 0 {
+        return Err(bad_input(anyhow!("--steps must be at least 1")));
+    }
+    let trained = load_policy(&args.run, tch_cpu()).map_err(bad_input)?;
+    let name = format!(
+        "{} ({}, {} parameters)",
+        args.run.display(),
+        trained.info.config.conditioning.name(),
+        trained.info.parameters
+    );
+    let chunk = trained.info.config.chunk as usize;
+    let policy = DiffusionPolicy::new(trained, args.replan_every.min(chunk)).map_err(bad_input)?;
+    let assets = SimAssets::load().map_err(other)?;
+    let thresholds = Thresholds::shipped().map_err(other)?;
+    let sim = SimConfig {
+        cameras: default_cameras(320, 240),
+        ..SimConfig::default()
+    };
+    let config = ExecutorConfig {
+        control_hz: sim.control_hz,
+        replan_every: args.replan_every,
+        ..ExecutorConfig::default()
+    };
+    let world = |assets: &std::sync::Arc<SimAssets>| -> Result<World, Failure> {
+        let tool = assets.tool(task.tool()).map_err(other)?;
+        let instance = TaskInstance::generate(task, args.seed, tool, &thresholds).map_err(other)?;
+        World::new(assets.clone(), sim.clone(), instance, p2pt_engine::sim::expert::HOME).map_err(other)
+    };
+    // The baseline first: the same loop, world and rendering with a planner that holds the
+    // joints (what the executor and the simulator cost without a network).
+    let mut w = world(&assets)?;
+    let baseline: ExecutorReport = run_executor(
+        HoldPlanner { chunk },
+        &mut SimTarget { world: &mut w },
+        &config,
+        args.steps,
+        &mut |_| {},
+    )
+    .map_err(other)?;
+    let mut w = world(&assets)?;
+    let report: ExecutorReport = run_executor(
+        policy,
+        &mut SimTarget { world: &mut w },
+        &config,
+        args.steps,
+        &mut |_| {},
+    )
+    .map_err(other)?;
+    if args.json {
+        #[derive(Serialize)]
+        struct Out<'a> {
+            policy: &'a ExecutorReport,
+            baseline_hold: &'a ExecutorReport,
+        }
+        return print_json(&Out {
+            policy: &report,
+            baseline_hold: &baseline,
+        });
+    }
+    println!(
+        "policy {name}: {} steps at {:.0} Hz, a plan every {} steps (chunk {chunk}), {} libtorch threads",
+        report.steps,
+        config.control_hz,
+        config.replan_every,
+        tch_threads()
+    );
+    println!(
+        "  plan latency        p50 {:7.1} ms   p99 {:7.1} ms   max {:7.1} ms   ({} plans, arrived at most {} steps after their observation)",
+        report.plan_latency.p50_ms,
+        report.plan_latency.p99_ms,
+        report.plan_latency.max_ms,
+        report.plans,
+        report.plan_delay_steps_max
+    );
+    println!(
+        "  control tick work   p50 {:7.1} ms   p99 {:7.1} ms   (physics step, and rendering the views on replanning ticks)",
+        report.tick_work.p50_ms, report.tick_work.p99_ms
+    );
+    println!(
+        "  achieved rate {:.2} Hz over {:.1} s; missed deadlines {} ({} late ticks, {} starved ticks)",
+        report.achieved_hz, report.wall_s, report.missed_deadlines, report.late_ticks, report.starved_ticks
+    );
+    println!(
+        "  baseline (hold planner, same loop): plan p50 {:.2} ms, tick work p50 {:.1} ms / p99 {:.1} ms, {:.2} Hz, missed deadlines {}",
+        baseline.plan_latency.p50_ms,
+        baseline.tick_work.p50_ms,
+        baseline.tick_work.p99_ms,
+        baseline.achieved_hz,
+        baseline.missed_deadlines
+    );
+    println!(
+        "  the policy's plans take {:.0}x the control period at p99 ({:.1} ms of {:.1} ms); its chunk covers {} steps",
+        report.plan_latency.p99_ms / (1e3 / config.control_hz),
+        report.plan_latency.p99_ms,
+        1e3 / config.control_hz,
+        chunk
+    );
+    Ok(())
+}
+
+fn tch_cpu() -> p2pt_engine::external::tch::Device {
+    p2pt_engine::external::tch::Device::Cpu
+}
+
+fn tch_threads() -> i32 {
+    p2pt_engine::external::tch::get_num_threads()
 }
 
 fn world_model(args: WorldModelBenchArgs) -> Result<(), Failure> {

@@ -13,6 +13,7 @@ mod robot;
 mod sim;
 mod tools;
 mod train;
+mod train_policy;
 
 use clap::{Parser, Subcommand};
 
@@ -63,7 +64,7 @@ pub enum Command {
     /// automatic accept / review / reject), and its accuracy on clips with ground truth.
     #[command(subcommand)]
     Pipeline(pipeline::PipelineCommand),
-    /// Train the learned models: `world-model` (Stage 1).
+    /// Train the learned models: `world-model` (Stage 1) and `policy` (Stage 2).
     #[command(subcommand)]
     Train(train::TrainCommand),
     /// Evaluate a policy in the simulator on the six tasks (like the paper's Table I), or a

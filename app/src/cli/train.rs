@@ -21,6 +21,9 @@ pub enum TrainCommand {
     /// Stage 1: the object-centric world model on tracked human clips (`/tool/pose` from
     /// `p2pt pipeline run`; the simulator's ground truth is never read for training).
     WorldModel(WorldModelArgs),
+    /// Stage 2: the pose-aware diffusion policy on robot demonstrations, conditioned on the
+    /// frozen world model's pose latents (or a baseline variant).
+    Policy(super::train_policy::PolicyArgs),
 }
 
 /// Arguments of `train world-model`.
@@ -112,6 +115,7 @@ fn model_failure(e: ModelError) -> Failure {
 pub fn run(cmd: TrainCommand, quiet: bool) -> Result<(), Failure> {
     match cmd {
         TrainCommand::WorldModel(args) => run_world_model(args, quiet),
+        TrainCommand::Policy(args) => super::train_policy::run(args, quiet),
     }
 }
 

@@ -1,6 +1,6 @@
 //! Frozen features, computed once per frame and cached beside the dataset.
 //!
-//! `<dataset>/.features/<key>/<episode stem>.safetensors` holds `image [T, N, D]` (the image
+//! `<dataset>/.features/<key>/<episode stem>.<camera>.safetensors` holds `image [T, N, D]` (the image
 //! encoders' tokens, concatenated along the token axis when there are several), `text [L, Dt]`
 //! and `text_mask [L]`, and in its metadata the cache key and the episode's fingerprint (length
 //! and CRC-32 of the file). The key names every encoder and its weights' fingerprint, so a
@@ -77,14 +77,16 @@ pub struct EpisodeFeatures {
     pub computed: bool,
 }
 
-/// The cache file of `episode` under `key`.
-pub fn cache_path(episode: &Path, key: &str) -> PathBuf {
+/// The cache file of `episode`'s camera `camera` under `key`.
+pub fn cache_path(episode: &Path, key: &str, camera: &str) -> PathBuf {
     let dir = episode.parent().unwrap_or(Path::new("."));
     let stem = episode
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_default();
-    dir.join(".features").join(key).join(format!("{stem}.safetensors"))
+    dir.join(".features")
+        .join(key)
+        .join(format!("{stem}.{camera}.safetensors"))
 }
 
 /// The features of `episode` (camera `camera`, instruction `instruction`): read from the cache
@@ -99,7 +101,7 @@ pub fn episode_features(
     frames: usize,
 ) -> Result<EpisodeFeatures, ModelError> {
     let key = encoders.key();
-    let path = cache_path(episode, &key);
+    let path = cache_path(episode, &key, camera);
     let fingerprint = file_fingerprint(episode)?;
     if path.is_file()
         && let Ok((mut tensors, meta)) = read_tensors(&path)

@@ -12,14 +12,23 @@
 //! - [`world`]: the world model (fusion tokens, autoregressive horizon queries, pose and frame
 //!   heads); [`predict`]: running a trained one (`pose_latents`, `predict_poses`); [`data`]: its dataset of tracked clips; [`train`] and [`eval`]: training and
 //!   future-pose evaluation against the constant-pose and constant-velocity baselines.
+//! - [`diffusion`]: the Stage-2 noise schedule and samplers (DDPM, DPM-Solver++) behind the
+//!   [`diffusion::Scheduler`] trait; [`expert`]: the RDT-style action expert with pose tokens.
 
 pub mod bench;
 pub mod data;
+pub mod diffusion;
 pub mod dinov2;
 pub mod encoder;
 pub mod eval;
+pub mod executor;
+pub mod expert;
 pub mod features;
+pub(crate) mod optim;
+pub mod policy;
+pub mod policy_data;
 pub mod predict;
+pub mod run_policy;
 pub mod siglip;
 pub mod store;
 pub mod t5;

@@ -70,8 +70,10 @@ impl WorldModelRunner {
         })
     }
 
-    /// `poses[i]`: sample i's current pose then its earlier ones (nearest first).
-    fn run(
+    /// Forward pass on a batch of cached features: `image [B, N, D]`, `text [B, L, Dt]`,
+    /// `text_mask [B, L]`; `poses[i]` is sample i's current pose then its earlier ones
+    /// (nearest first).
+    pub fn predict_features(
         &self,
         image: Tensor,
         text: Tensor,
@@ -125,7 +127,7 @@ impl WorldModelRunner {
         let (text, mask) = self.encoders.text.encode(&[observation.instruction])?;
         let mut history = vec![*observation.pose];
         history.extend_from_slice(observation.earlier);
-        self.run(image, text, mask, &[history])?
+        self.predict_features(image, text, mask, &[history])?
             .pop()
             .ok_or_else(|| ModelError::Data {
                 path: "observation".into(),
@@ -159,7 +161,7 @@ impl WorldModelRunner {
             let poses: Vec<Vec<Pose>> = (start..start + n)
                 .map(|t| (0..history).map(|j| clip.poses[t.saturating_sub(j * stride)]).collect())
                 .collect();
-            let predictions = self.run(image, text, mask, &poses)?;
+            let predictions = self.predict_features(image, text, mask, &poses)?;
             for (i, p) in predictions.into_iter().enumerate() {
                 out.push((clip.times[start + i], clip.frame.clone(), p.poses));
             }

@@ -16,7 +16,8 @@ use super::ModelError;
 use super::data::{Selection, TrackedClip, is_validation, select};
 use super::encoder::{EncoderSpec, image_encoder, text_encoder};
 use super::features::{Encoders, episode_features};
-use super::store::{LoadOptions, load_tensors_strict, metadata_json, read_tensors, write_tensors};
+use super::optim::AdamW;
+use super::store::{LoadOptions, load_tensors_strict, metadata_json, read_tensors};
 use super::world::{InputShape, Normalization, WorldInput, WorldModel, WorldModelConfig, parameter_count, pose_input};
 use crate::progress::Progress;
 
@@ -49,7 +50,8 @@ pub struct TrainConfig {
     pub val_every: usize,
     /// Steps between checkpoints.
     pub checkpoint_every: usize,
-    /// Augmentation: standard deviation of the noise added to the normalized input pose.
+    /// Augmentation: standard deviation of the noise added to the normalized current pose (the
+    /// same offset to the whole history, so the motion it shows stays exact).
     pub pose_noise: f64,
     /// Augmentation: probability that the image features come from a neighbouring frame.
     pub frame_jitter: f64,
@@ -357,14 +359,24 @@ impl Prepared {
         if let Some((rng, cfg)) = rng_cfg.as_mut()
             && cfg.pose_noise > 0.0
         {
-            let noise: Vec<f32> = (0..pose.numel())
+            // One offset for the whole pose history: the current pose moves, the differences
+            // from the earlier poses (the motion) stay exact. Noise on the differences would
+            // be as large as one frame's motion and teach the model to distrust it.
+            let noise: Vec<f32> = (0..b * 16)
                 .map(|_| {
                     let u: f64 = rng.random::<f64>().max(1e-12);
                     let v: f64 = rng.random();
                     ((-2.0 * u.ln()).sqrt() * (2.0 * std::f64::consts::PI * v).cos() * cfg.pose_noise) as f32
                 })
                 .collect();
-            pose += Tensor::from_slice(&noise).view([b, -1]);
+            let offset = Tensor::from_slice(&noise).view([b, 16]);
+            let rest = pose.size()[1] - 16;
+            let offset = if rest > 0 {
+                Tensor::cat(&[offset, Tensor::zeros([b, rest], (Kind::Float, Device::Cpu))], 1)
+            } else {
+                offset
+            };
+            pose += offset;
         }
         let clip_idx = idx(&clip_of);
         let future = idx(&future);
@@ -509,151 +521,6 @@ pub fn model_path(run: &Path) -> PathBuf {
     run.join("model.safetensors")
 }
 
-/// AdamW state: first and second moments per parameter.
-struct AdamW {
-    names: Vec<String>,
-    params: Vec<Tensor>,
-    m: Vec<Tensor>,
-    v: Vec<Tensor>,
-    ema: Option<(f64, Vec<Tensor>)>,
-}
-
-impl AdamW {
-    fn new(vs: &nn::VarStore, ema: Option<f64>) -> Self {
-        let mut vars: Vec<(String, Tensor)> = vs.variables().into_iter().collect();
-        vars.sort_by(|a, b| a.0.cmp(&b.0));
-        let names = vars.iter().map(|(n, _)| n.clone()).collect();
-        let params: Vec<Tensor> = vars.into_iter().map(|(_, t)| t).collect();
-        let m = params.iter().map(Tensor::zeros_like).collect();
-        let v = params.iter().map(Tensor::zeros_like).collect();
-        let ema = ema.map(|d| (d, params.iter().map(|p| p.detach().copy()).collect()));
-        Self {
-            names,
-            params,
-            m,
-            v,
-            ema,
-        }
-    }
-
-    /// Clips the gradients to `max_norm` and returns the norm before clipping.
-    fn clip(&self, max_norm: f64) -> f64 {
-        let grads: Vec<Tensor> = self.params.iter().map(Tensor::grad).filter(Tensor::defined).collect();
-        let total: f64 = grads
-            .iter()
-            .map(|g| g.pow_tensor_scalar(2).sum(Kind::Double).double_value(&[]))
-            .sum();
-        let norm = total.sqrt();
-        if norm > max_norm && norm.is_finite() {
-            let scale = max_norm / (norm + 1e-6);
-            tch::no_grad(|| {
-                for g in &grads {
-                    let _ = g.shallow_clone().g_mul_scalar_(scale);
-                }
-            });
-        }
-        norm
-    }
-
-    fn step(&mut self, step: usize, lr: f64, weight_decay: f64) {
-        let (b1, b2, eps) = (0.9f64, 0.999f64, 1e-8);
-        let t = (step + 1) as f64;
-        let (c1, c2) = (1.0 - b1.powf(t), 1.0 - b2.powf(t));
-        tch::no_grad(|| {
-            for ((p, m), v) in self.params.iter().zip(&mut self.m).zip(&mut self.v) {
-                let g = p.grad();
-                if !g.defined() {
-                    continue;
-                }
-                let mut p = p.shallow_clone();
-                // Decoupled weight decay on matrices only (not biases, norms, embeddings of one row).
-                if p.dim() >= 2 {
-                    let _ = p.g_mul_scalar_(1.0 - lr * weight_decay);
-                }
-                let _ = m.g_mul_scalar_(b1).g_add_(&(&g * (1.0 - b1)));
-                let _ = v.g_mul_scalar_(b2).g_add_(&(&g * &g * (1.0 - b2)));
-                let update = (&*m / c1) / ((&*v / c2).sqrt() + eps);
-                let _ = p.g_sub_(&(update * lr));
-            }
-            if let Some((decay, shadow)) = &mut self.ema {
-                for (s, p) in shadow.iter_mut().zip(&self.params) {
-                    let _ = s.g_mul_scalar_(*decay).g_add_(&(p * (1.0 - *decay)));
-                }
-            }
-        });
-    }
-
-    fn zero_grad(&mut self) {
-        for p in &mut self.params {
-            p.zero_grad();
-        }
-    }
-
-    fn state(&self) -> Vec<(String, Tensor)> {
-        let mut out = Vec::new();
-        for (i, name) in self.names.iter().enumerate() {
-            out.push((format!("optim.m.{name}"), self.m[i].shallow_clone()));
-            out.push((format!("optim.v.{name}"), self.v[i].shallow_clone()));
-            if let Some((_, shadow)) = &self.ema {
-                out.push((format!("ema.{name}"), shadow[i].shallow_clone()));
-            }
-        }
-        out
-    }
-
-    fn restore(&mut self, state: &BTreeMap<String, Tensor>, origin: &Path) -> Result<(), ModelError> {
-        for (i, name) in self.names.iter().enumerate() {
-            let get = |key: String| {
-                state.get(&key).ok_or_else(|| ModelError::Weights {
-                    path: origin.to_owned(),
-                    message: format!("missing key {key}: the checkpoint cannot resume this run"),
-                })
-            };
-            tch::no_grad(|| -> Result<(), ModelError> {
-                self.m[i].f_copy_(get(format!("optim.m.{name}"))?)?;
-                self.v[i].f_copy_(get(format!("optim.v.{name}"))?)?;
-                if let Some((_, shadow)) = &mut self.ema {
-                    shadow[i].f_copy_(get(format!("ema.{name}"))?)?;
-                }
-                Ok(())
-            })?;
-        }
-        Ok(())
-    }
-
-    /// Inference weights: the EMA shadow when on, else the parameters.
-    fn inference(&self) -> Vec<(String, Tensor)> {
-        match &self.ema {
-            Some((_, shadow)) => self
-                .names
-                .iter()
-                .cloned()
-                .zip(shadow.iter().map(Tensor::shallow_clone))
-                .collect(),
-            None => self
-                .names
-                .iter()
-                .cloned()
-                .zip(self.params.iter().map(Tensor::shallow_clone))
-                .collect(),
-        }
-    }
-}
-
-fn data_hash(files: &[PathBuf]) -> Result<String, ModelError> {
-    let mut hasher = crc32fast::Hasher::new();
-    for f in files {
-        hasher.update(
-            f.file_name()
-                .map(|n| n.to_string_lossy().into_owned())
-                .unwrap_or_default()
-                .as_bytes(),
-        );
-        hasher.update(super::encoder::file_fingerprint(f)?.as_bytes());
-    }
-    Ok(format!("{:08x}", hasher.finalize()))
-}
-
 /// The constant-pose prediction's pose loss over (at most 512 of) `windows`: the level a model
 /// must get below to predict anything.
 fn constant_pose_loss(data: &Prepared, windows: &[usize], config: &WorldModelConfig) -> f64 {
@@ -778,7 +645,7 @@ pub fn train(
         features_key: encoders.key(),
         train: tc.clone(),
         data: request.data.clone(),
-        data_hash: data_hash(&selected.files)?,
+        data_hash: super::optim::data_hash(&selected.files)?,
         train_clips: names(&train_w),
         val_clips: names(&val_w),
         step: 0,
@@ -796,11 +663,7 @@ pub fn train(
                 info.data_hash
             );
         }
-        let weights: BTreeMap<String, Tensor> = tensors
-            .iter()
-            .filter(|(k, _)| !k.starts_with("optim.") && !k.starts_with("ema."))
-            .map(|(k, v)| (k.clone(), v.shallow_clone()))
-            .collect();
+        let weights = super::optim::weights_only(&tensors);
         load_tensors_strict(&mut vs, &checkpoint, weights, &LoadOptions::default())?;
         opt.restore(&tensors, &checkpoint)?;
         resumed_from = old.step;
@@ -810,20 +673,11 @@ pub fn train(
         info.best_step = old.best_step;
     }
     std::fs::create_dir_all(&request.out).map_err(ModelError::io(&request.out))?;
-    let csv_path = request.out.join("scalars.csv");
-    let mut csv = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(&csv_path)
-        .map_err(ModelError::io(&csv_path))?;
-    if resumed_from == 0 {
-        csv.set_len(0).map_err(ModelError::io(&csv_path))?;
-        writeln!(
-            csv,
-            "step,loss,pose_loss,frame_loss,lr,grad_norm,samples_per_s,val_pose_loss"
-        )
-        .map_err(ModelError::io(&csv_path))?;
-    }
+    let (mut csv, csv_path) = super::optim::scalars_csv(
+        &request.out,
+        "step,loss,pose_loss,frame_loss,lr,grad_norm,samples_per_s,val_pose_loss",
+        resumed_from,
+    )?;
     let metadata = |info: &RunInfo| {
         let mut meta = BTreeMap::new();
         meta.insert("format".to_owned(), FORMAT.to_owned());
@@ -837,17 +691,8 @@ pub fn train(
     // The checkpoint to resume from; the inference weights are written apart, when the
     // validation loss is the best so far (or at every save without a validation split).
     let save = |info: &RunInfo, opt: &AdamW, vs: &nn::VarStore, inference: bool| -> Result<(), ModelError> {
-        let meta = metadata(info);
-        let mut all: Vec<(String, Tensor)> = vs.variables().into_iter().collect();
-        all.extend(opt.state());
-        all.sort_by(|a, b| a.0.cmp(&b.0));
-        write_tensors(&checkpoint_path(&request.out), &all, &meta)?;
-        if inference || !model_path(&request.out).is_file() {
-            write_tensors(&model_path(&request.out), &opt.inference(), &meta)?;
-        }
         let json = serde_json::to_string_pretty(info).unwrap_or_default();
-        crate::outputs::write_atomic(&request.out.join("run.json"), json.as_bytes())?;
-        Ok(())
+        super::optim::save_run(&request.out, vs, opt, &metadata(info), inference, &json)
     };
     let mut best_val = info.best_val_pose_loss.unwrap_or(f64::INFINITY);
     let mut rng = ChaCha8Rng::seed_from_u64(tc.seed ^ (resumed_from as u64).wrapping_mul(0x9E37_79B9));

@@ -12,9 +12,12 @@
 //!
 //! Heads: `D_pose` decodes each pose latent to the normalized 16-vector as a change from the
 //! current pose (so an untrained model starts at the constant-pose prediction), decoded to a
-//! rigid pose by the SO(3) projection when used. With a pose history (`history ≥ 2`) the change
-//! also has a learned term along the last motion, `k·g_k ⊙ (p_t − p_{t−s})` per step k and pose
-//! entry (g starts at 0): how far the tool carries on is learned per step, the transformer adds the rest. `D_frame` predicts the *frozen feature* of the
+//! rigid pose by the SO(3) projection when used. With a pose history (`history = n ≥ 2`) the
+//! change also has a learned linear term over the past motion,
+//! `k · Σ_j g_{k,j} ⊙ (p_t − p_{t−j·s})` for j = 1 … n − 1, per step k and pose entry (g starts
+//! at 0): how far the tool carries on, and how the earlier poses smooth out the tracker's noise
+//! in that motion, is learned per step; the transformer adds the rest. `D_frame` predicts the
+//! *frozen feature* of the
 //! future frame (the image encoders' pooled tokens), not its pixels: it is what the cache holds,
 //! it is what the paper's frame head supervises the latents with, and it costs a few hundred
 //! numbers instead of an image per step. Loss `L_pose + λ·L_frame` (λ = 0.01), each a mean over
@@ -31,7 +34,7 @@ fn one() -> i64 {
 }
 
 /// The motion gains are stored divided by this: their updates are that many times larger than
-/// the other parameters' (a per-parameter learning-rate multiplier; the gains are 15 numbers of
+/// the other parameters' (a per-parameter learning-rate multiplier; the gains are numbers of
 /// order 1 that the optimizer would otherwise move by at most `lr` per step).
 pub const VELOCITY_GAIN_SCALE: f64 = 10.0;
 
@@ -296,11 +299,19 @@ impl WorldModel {
             .add(lin(p / "frame_head" / 0, d, d))
             .add_fn(|x| x.gelu("tanh"))
             .add(lin(p / "frame_head" / 2, d, shape.image_width));
-        // With a pose history: per step k and pose entry a learned gain g_k on the last motion,
-        // p_t + k·g_k ⊙ (p_t − p_{t−s}), under the transformer's correction; zero at the start
-        // (the constant pose). Per entry, because translation carries on while the rotation
-        // entries' differences are mostly tracking noise.
-        let velocity_gain = (config.history >= 2).then(|| p.var("velocity_gain", &[steps, 16], nn::Init::Const(0.0)));
+        // With a pose history: per step k, earlier pose j and pose entry a learned gain g_{k,j}
+        // on the motion since that pose, p_t + k·Σ_j g_{k,j} ⊙ (p_t − p_{t−j·s}), under the
+        // transformer's correction; zero at the start (the constant pose). Per entry, because
+        // translation carries on while the rotation entries' differences are mostly tracking
+        // noise; over several earlier poses, because one difference carries all of the
+        // tracker's noise. Stored `[steps, 16·(n − 1)]` (earlier pose major).
+        let velocity_gain = (config.history >= 2).then(|| {
+            p.var(
+                "velocity_gain",
+                &[steps, 16 * (config.history - 1)],
+                nn::Init::Const(0.0),
+            )
+        });
         Ok(Self {
             velocity_gain,
             config,
@@ -402,8 +413,12 @@ impl WorldModel {
         let mut poses = current.unsqueeze(1) + pose_latents.apply(&self.pose_head);
         if let Some(gain) = &self.velocity_gain {
             let k = Tensor::arange_start(1, steps + 1, (Kind::Float, device));
-            let motion = input.pose.narrow(1, 16, 16).unsqueeze(1);
-            poses = &poses + (k.view([steps, 1]) * gain * VELOCITY_GAIN_SCALE).unsqueeze(0) * motion;
+            let earlier = self.config.history - 1;
+            let motion = input.pose.narrow(1, 16, 16 * earlier).unsqueeze(1); // [B, 1, 16·(n−1)]
+            let carried = ((k.view([steps, 1]) * gain * VELOCITY_GAIN_SCALE).unsqueeze(0) * motion)
+                .view([b, steps, earlier, 16])
+                .sum_dim_intlist(2, false, Kind::Float);
+            poses = &poses + carried;
         }
         let frames = vis_latents.apply(&self.frame_head);
         WorldOutput {

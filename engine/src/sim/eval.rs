@@ -119,6 +119,7 @@ pub fn rollout_observed(
     while steps < max_steps {
         let step_started = Instant::now();
         let state = world.state();
+        policy.observe(&state);
         let status = world.status();
         let rendered = if render { world.render()? } else { Vec::new() };
         let mut new_chunk = None;

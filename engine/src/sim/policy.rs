@@ -51,6 +51,9 @@ pub trait Policy: Send {
     fn reset(&mut self, instance: &TaskInstance) -> Result<(), SimError>;
     /// The next chunk.
     fn act(&mut self, observation: &Observation<'_>) -> Result<ActionChunk, SimError>;
+    /// Sees the state at every control step, before [`Policy::act`] when a chunk is due (a
+    /// policy that keeps a history of the tool's poses records it here).
+    fn observe(&mut self, _state: &RobotState) {}
     /// Whether observations need rendered images (rendering costs time).
     fn wants_images(&self) -> bool {
         false
@@ -286,6 +289,8 @@ pub enum PolicySpec {
     Expert,
     /// Nearest-demonstration replay from a folder of episodes.
     Replay(PathBuf),
+    /// A trained Stage-2 policy (`p2pt train policy` run folder).
+    Learned(PathBuf),
 }
 
 impl std::str::FromStr for PolicySpec {
@@ -295,9 +300,16 @@ impl std::str::FromStr for PolicySpec {
         match s.split_once(':') {
             None if s == "expert" => Ok(PolicySpec::Expert),
             Some(("replay", dir)) if !dir.is_empty() => Ok(PolicySpec::Replay(PathBuf::from(dir))),
+            Some(("run", dir)) if !dir.is_empty() => Ok(PolicySpec::Learned(PathBuf::from(dir))),
+            // A path to a run folder: a trained policy.
+            None if Path::new(s).join("model.safetensors").is_file() || s.ends_with(".safetensors") => {
+                Ok(PolicySpec::Learned(PathBuf::from(s)))
+            }
             _ => Err(SimError::Policy {
                 policy: s.to_owned(),
-                message: "unknown policy; use 'expert' or 'replay:<folder of episodes>'".into(),
+                message:
+                    "unknown policy; use 'expert', 'replay:<folder of episodes>', or a `p2pt train policy` run folder"
+                        .into(),
             }),
         }
     }
@@ -309,6 +321,15 @@ impl PolicySpec {
         Ok(match self {
             PolicySpec::Expert => PolicyFactory::Expert(assets.clone(), control_hz),
             PolicySpec::Replay(dir) => PolicyFactory::Replay(Arc::new(ReplayPolicy::load(dir)?.demos)),
+            PolicySpec::Learned(run) => {
+                let execute = LEARNED_EXECUTE;
+                let name =
+                    crate::model::run_policy::LearnedPolicy::check(run, execute).map_err(|e| SimError::Policy {
+                        policy: run.display().to_string(),
+                        message: e.to_string(),
+                    })?;
+                PolicyFactory::Learned(run.clone(), execute, name)
+            }
         })
     }
 }
@@ -320,7 +341,14 @@ pub enum PolicyFactory {
     Expert(Arc<SimAssets>, f64),
     /// Replay policies sharing the loaded demonstrations.
     Replay(Arc<Vec<Demo>>),
+    /// Learned policies of a run folder, each executing this many actions per chunk (and the
+    /// policy's name).
+    Learned(PathBuf, usize, String),
 }
+
+/// Actions of each 64-step chunk a learned policy executes before it plans again (RDT's
+/// receding horizon).
+pub const LEARNED_EXECUTE: usize = 16;
 
 impl PolicyFactory {
     /// A new policy.
@@ -332,6 +360,9 @@ impl PolicyFactory {
                 current: None,
                 cursor: 0,
             }),
+            PolicyFactory::Learned(run, execute, name) => {
+                Box::new(crate::model::run_policy::LearnedPolicy::new(run, *execute, name))
+            }
         }
     }
 }

@@ -633,7 +633,7 @@ fn spoon_props(base: Point3<f64>) -> Result<Props, SimError> {
 }
 
 /// The success test's state, readable at any time.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct TaskStatus {
     /// Whether the task has succeeded.
     pub success: bool,
