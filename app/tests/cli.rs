@@ -606,11 +606,26 @@ fn demo_collects_evaluates_and_writes_recordings() {
         "1",
         "--wm-steps",
         "20",
+        "--policy-steps",
+        "5",
         "--out",
         dir.path().to_str().unwrap(),
         "--json",
     ]);
     assert_eq!(out["robot_demos"].as_array().unwrap().len(), 6, "{out}");
+    // Stage 2 on the robot demonstrations with the frozen world model, evaluated on every task;
+    // or skipped, with the reason, when no world model could be trained.
+    match out["policy"].get("info") {
+        Some(info) => {
+            assert_eq!(info["step"], 5, "{out}");
+            assert_eq!(info["pose_source"], "oracle", "{out}");
+            assert_eq!(out["policy_eval"]["tasks"].as_array().map(Vec::len), Some(6), "{out}");
+        }
+        None => assert!(
+            out["policy"]["skipped"].as_str().is_some_and(|s| !s.is_empty()),
+            "{out}"
+        ),
+    }
     // Stage 1 on the tracked clips: trained for the steps asked, or skipped with the reason
     // (e.g. every clip rejected by the tracker's QC).
     let world = &out["world_model"];

@@ -380,19 +380,42 @@ fn policy_trains_resumes_round_trips_and_refuses_what_it_cannot_use() {
     let err = train_policy(&other, &NoProgress, &Quiet).unwrap_err().to_string();
     assert!(err.contains("another config or variant"), "{err}");
 
-    // Round trip: the normalization is the training episodes' and the weights load strictly;
-    // two loads sample the same chunk from the same noise.
+    // Round trip: the normalization is the training episodes' (not the validation ones') and
+    // the weights load strictly; two loads give the same clean-chunk estimate for one input.
     let loaded = load_policy(&run, Device::Cpu).unwrap();
-    let files: Vec<_> = (0..4)
-        .map(|i| RobotEpisode::read(&data.join(format!("hammer_{i:06}.mcap")), PoseSource::Tracked).unwrap())
+    let train_files: Vec<_> = loaded
+        .info
+        .train_episodes
+        .iter()
+        .map(|f| RobotEpisode::read(&data.join(f), PoseSource::Tracked).unwrap())
         .collect();
-    assert_eq!(loaded.normalization, PolicyNormalization::of(&files));
+    assert!(
+        train_files.len() < 4,
+        "the split holds episodes out: {:?}",
+        loaded.info.val_episodes
+    );
+    assert_eq!(loaded.normalization, PolicyNormalization::of(&train_files));
     assert_eq!(loaded.info.pose_source, PoseSource::Tracked);
     let twice = load_policy(&run, Device::Cpu).unwrap();
     for (name, t) in loaded.vs.variables() {
         let u = &twice.vs.variables()[&name];
         assert!(t.equal(u), "{name} differs between two loads");
     }
+    let shape = loaded.info.shape;
+    let f = (Kind::Float, Device::Cpu);
+    let probe = || ExpertInput {
+        noisy_actions: Tensor::ones([1, 8, 7], f),
+        timesteps: Tensor::from_slice(&[500i64]),
+        frequency: Tensor::from_slice(&[30.0f32]),
+        state: Tensor::zeros([1, 7], f),
+        pose: Some(Tensor::ones([1, shape.pose_tokens, shape.latent_width], f)),
+        image: Tensor::ones([1, 4, shape.image_width], f),
+        text: Tensor::ones([1, 3, shape.text_width], f),
+        text_mask: Tensor::ones([1, 3], (Kind::Int64, Device::Cpu)),
+    };
+    let a = loaded.expert.forward(&probe()).unwrap();
+    let b = twice.expert.forward(&probe()).unwrap();
+    assert!(a.equal(&b) && a.abs().sum(Kind::Float).double_value(&[]) > 0.0);
 
     // A world-model checkpoint is not a policy.
     let err = load_policy(&wm_run, Device::Cpu).unwrap_err().to_string();

@@ -174,6 +174,13 @@ pub struct PipelineArgs {
     /// Training steps of the tiny world model on the tracked clips (0: no world model).
     #[arg(long, default_value_t = 300)]
     pub wm_steps: usize,
+    /// Training steps of the tiny P2P-T policy on the robot demonstrations (0: no policy; it
+    /// needs the world model).
+    #[arg(long, default_value_t = 300)]
+    pub policy_steps: usize,
+    /// Evaluation trials per task of the trained policy.
+    #[arg(long, default_value_t = 1)]
+    pub policy_trials: usize,
     /// Print JSON.
     #[arg(long)]
     pub json: bool,
@@ -248,6 +255,54 @@ fn demo_world_model(
     })
 }
 
+/// Stage 2 in the demo: the tiny P2P-T policy trained briefly on the robot demonstrations with
+/// the demo's frozen world model. The robot demonstrations are not tracked in the demo, so the
+/// tool pose it reads is the simulator's (the run is labelled oracle).
+fn demo_policy(
+    robot: &std::path::Path,
+    world_model: &std::path::Path,
+    out: &std::path::Path,
+    steps: usize,
+    seed: u64,
+    quiet: bool,
+) -> Result<p2pt_engine::model::policy::PolicyTrainReport, String> {
+    use p2pt_engine::model::{data::Selection, encoder::EncoderSpec, expert, policy, policy_data, train};
+    let config =
+        expert::ExpertConfig::preset("tiny", expert::PoseConditioning::LatentTokens).map_err(|e| e.to_string())?;
+    let request = policy::PolicyRequest {
+        data: robot.to_owned(),
+        out: out.to_owned(),
+        config,
+        train: train::TrainConfig {
+            steps,
+            seed,
+            batch_size: 32,
+            lr: 3e-4,
+            pose_noise: 0.0,
+            val_fraction: 0.0,
+            warmup_steps: (steps / 10).max(1),
+            val_every: steps.max(1),
+            checkpoint_every: steps.max(1),
+            selection: Selection::default(),
+            ..train::TrainConfig::default()
+        },
+        diffusion: policy::DiffusionConfig::default(),
+        world_model: Some(world_model.to_owned()),
+        image_encoders: vec![EncoderSpec::Tiny],
+        text_encoder: EncoderSpec::Tiny,
+        grid: 4,
+        pose_source: policy_data::PoseSource::Oracle,
+        device: p2pt_engine::external::tch::Device::Cpu,
+        resume: false,
+    };
+    struct Quiet;
+    impl policy::PolicyObserver for Quiet {
+        fn scalars(&self, _: &policy::PolicyScalars) {}
+    }
+    let progress = super::progress::TerminalProgress::new(quiet);
+    policy::train_policy(&request, &progress, &Quiet).map_err(|e| e.to_string())
+}
+
 /// Runs the end-to-end demo.
 pub fn run_pipeline(args: PipelineArgs, quiet: bool) -> Result<(), Failure> {
     use p2pt_engine::sim::TaskKind;
@@ -304,6 +359,37 @@ pub fn run_pipeline(args: PipelineArgs, quiet: bool) -> Result<(), Failure> {
             quiet || args.json,
         )
     });
+    let policy = match &world {
+        Some(Ok(_)) if args.policy_steps > 0 => Some(demo_policy(
+            &out.join("robot"),
+            &out.join("world_model"),
+            &out.join("policy"),
+            args.policy_steps,
+            args.seed,
+            quiet || args.json,
+        )),
+        _ if args.policy_steps > 0 => Some(Err("no world model was trained".to_owned())),
+        _ => None,
+    };
+    let policy_eval = match &policy {
+        Some(Ok(_)) => {
+            let eval = super::sim::EvalArgs {
+                policy: out.join("policy").display().to_string(),
+                task: "all".into(),
+                trials: args.policy_trials.max(1),
+                seed: args.seed + 1000,
+                out: Some(out.join("eval_policy")),
+                overwrite: false,
+                save: 1,
+                thresholds: None,
+                max_seconds: 20.0,
+                json: true,
+                what: None,
+            };
+            Some(super::sim::eval_report(&eval, quiet || args.json)?.0)
+        }
+        _ => None,
+    };
     let eval = super::sim::EvalArgs {
         policy: "expert".into(),
         task: "all".into(),
@@ -328,8 +414,15 @@ pub fn run_pipeline(args: PipelineArgs, quiet: bool) -> Result<(), Failure> {
             tracking_categories: &'a [p2pt_engine::perception::pipeline::CategoryRow],
             tracking_total: &'a p2pt_engine::perception::pipeline::CategoryRow,
             world_model: serde_json::Value,
+            policy: serde_json::Value,
+            policy_eval: Option<&'a p2pt_engine::sim::eval::EvalReport>,
             eval: &'a p2pt_engine::sim::eval::EvalReport,
         }
+        let policy = match &policy {
+            None => serde_json::Value::Null,
+            Some(Ok(p)) => serde_json::to_value(p).map_err(other)?,
+            Some(Err(reason)) => serde_json::json!({ "skipped": reason }),
+        };
         let world_model = match &world {
             None => serde_json::Value::Null,
             Some(Ok(w)) => serde_json::to_value(w).map_err(other)?,
@@ -343,6 +436,8 @@ pub fn run_pipeline(args: PipelineArgs, quiet: bool) -> Result<(), Failure> {
             tracking_categories: &categories,
             tracking_total: &all,
             world_model,
+            policy,
+            policy_eval: policy_eval.as_ref(),
             eval: &report,
         });
     }
@@ -387,6 +482,28 @@ pub fn run_pipeline(args: PipelineArgs, quiet: bool) -> Result<(), Failure> {
                 (Some(e), _) => super::train::print_eval(e),
                 (None, Some(reason)) => println!("  not evaluated: {reason}"),
                 (None, None) => {}
+            }
+        }
+    }
+    match (&policy, &policy_eval) {
+        (None, _) => {}
+        (Some(Err(reason)), _) => println!("\n  policy: not trained ({reason})"),
+        (Some(Ok(p)), e) => {
+            println!(
+                "\n  P2P-T policy (tiny, {} trainable parameters, {} steps, {:.0} s, seed {}) trained on {} robot demonstrations in {}; tool pose: the simulator's (ORACLE: the demo does not track the robot demonstrations)",
+                p.info.parameters,
+                p.info.step,
+                p.info.wall_s,
+                args.seed,
+                p.info.train_episodes.len(),
+                out.join("policy").display()
+            );
+            if let Some(e) = e {
+                println!(
+                    "  its evaluation ({} trial(s) per task, 20 s each at most):\n",
+                    args.policy_trials.max(1)
+                );
+                print!("{}", e.table());
             }
         }
     }

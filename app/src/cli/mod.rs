@@ -44,8 +44,9 @@ pub enum Command {
     #[command(subcommand)]
     Tools(tools::ToolsCommand),
     /// The end-to-end demo on built-in defaults: expert robot demonstrations and synthetic
-    /// human clips are collected, the expert is evaluated on all six tasks, and the table and
-    /// recordings (.mcap + .rrd) are written.
+    /// human clips are collected, the human clips tracked (pixels to poses), a tiny world model
+    /// and a tiny P2P-T policy trained, the policy and the expert evaluated on all six tasks,
+    /// and the tables and recordings (.mcap + .rrd) written.
     Demo(demo::PipelineArgs),
     /// Check the installation: assets, libtorch (runs a tiny training loop), threads.
     Doctor(doctor::DoctorArgs),

@@ -115,13 +115,16 @@ pub trait Scheduler: Send {
     }
 }
 
-/// Timesteps spaced evenly over `0 … T−1` (diffusers' `linspace` spacing), noisiest first.
+/// Timesteps spaced evenly over `0 … T−1` (diffusers' `linspace` spacing, numpy's rounding of
+/// halves to even), noisiest first; at most `T` of them, none repeated.
 pub fn linspace_timesteps(train_steps: usize, inference_steps: usize) -> Vec<usize> {
-    let n = inference_steps.max(1);
-    let last = (train_steps - 1) as f64;
-    (0..n)
-        .map(|i| (last * (n - i) as f64 / n as f64).round() as usize)
-        .collect()
+    let n = inference_steps.clamp(1, train_steps.max(1));
+    let last = train_steps.saturating_sub(1) as f64;
+    let mut out: Vec<usize> = (0..n)
+        .map(|i| (last * (n - i) as f64 / n as f64).round_ties_even() as usize)
+        .collect();
+    out.dedup();
+    out
 }
 
 /// Second-order multistep DPM-Solver++ with data prediction.
@@ -180,7 +183,7 @@ impl Scheduler for DpmSolverPp {
         let first = x * (sigma_t / sigma_s) - x0 * (alpha_t * phi);
         // Second order once a previous estimate exists (the first step is first order).
         match self.history.as_slice() {
-            [(m1, lambda_1), (m0, _)] if index >= 1 => {
+            [(m1, lambda_1), (m0, _)] if index >= 1 && (lambda_s - lambda_1).abs() > 1e-12 => {
                 let r0 = (lambda_s - lambda_1) / h;
                 let d1 = (m0 - m1) * (1.0 / r0);
                 first - d1 * (0.5 * alpha_t * phi)
@@ -266,6 +269,16 @@ mod tests {
     fn linspace_matches_diffusers_for_five_steps() {
         // diffusers: np.linspace(0, 999, 6).round()[::-1][:-1]
         assert_eq!(linspace_timesteps(1000, 5), vec![999, 799, 599, 400, 200]);
+    }
+
+    #[test]
+    fn timesteps_never_repeat_and_round_halves_to_even() {
+        // numpy: np.linspace(0, 999, 7).round() has 166.5 → 166.
+        assert_eq!(linspace_timesteps(1000, 6), vec![999, 832, 666, 500, 333, 166]);
+        // More steps than timesteps: every timestep at most once (rounding merges one pair).
+        let all = linspace_timesteps(1000, 5000);
+        assert!((990..=1000).contains(&all.len()), "{}", all.len());
+        assert!(all.windows(2).all(|w| w[1] < w[0]));
     }
 
     #[test]

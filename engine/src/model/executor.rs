@@ -179,7 +179,7 @@ pub struct ExecutorReport {
     pub late_ticks: usize,
     /// Ticks at which the chunk had run dry (the last target was held).
     pub starved_ticks: usize,
-    /// Missed deadlines: late or starved ticks.
+    /// Missed deadlines: ticks that were late, starved or both (each counted once).
     pub missed_deadlines: usize,
     /// Plan latency: observation sent → chunk back (ms).
     pub plan_latency: Latency,
@@ -197,6 +197,8 @@ pub struct ExecutorReport {
 
 struct Request {
     step: usize,
+    /// The states since the previous request (the planner's pose history), oldest first.
+    recent: Vec<RobotState>,
     state: RobotState,
     images: Vec<(String, Frame)>,
     instruction: String,
@@ -287,7 +289,9 @@ pub fn run_executor(
                 while let Ok(newer) = requests.try_recv() {
                     r = newer;
                 }
-                policy.observe(&r.state);
+                for s in &r.recent {
+                    policy.observe(s);
+                }
                 let observation = Observation {
                     robot: &r.state,
                     instruction: &r.instruction,
@@ -308,10 +312,11 @@ pub fn run_executor(
             }
         })
         .map_err(|e| error(format!("cannot start the planner thread: {e}")))?;
-    let request = |target: &mut dyn ControlTarget, step: usize| -> Result<Request, SimError> {
+    let request = |target: &mut dyn ControlTarget, step: usize, recent: Vec<RobotState>| -> Result<Request, SimError> {
         let state = target.state();
         Ok(Request {
             step,
+            recent,
             images: target.images()?,
             instruction: target.instruction(),
             status: target.status(),
@@ -332,7 +337,10 @@ pub fn run_executor(
     };
     // The first plan, before the clock starts.
     to_planner
-        .send(request(target, 0)?)
+        .send({
+            let first = vec![target.state()];
+            request(target, 0, first)?
+        })
         .map_err(|_| error("the planner stopped".into()))?;
     let first = replies
         .recv()
@@ -341,49 +349,63 @@ pub fn run_executor(
     let mut last = chunk.first().copied().ok_or_else(|| error("empty chunk".into()))?;
     let mut late = 0;
     let mut starved = 0;
+    let mut missed = 0;
     let mut work = Vec::with_capacity(steps);
     let start = Instant::now();
     let mut outstanding = false;
+    let mut recent = Vec::new();
     for step in 0..steps {
         let due = start + period * step as u32;
+        let mut missed_here = false;
         if config.real_time {
             let now = Instant::now();
             if now < due {
                 std::thread::sleep(due - now);
             } else if now - due > period / 2 {
                 late += 1;
+                missed_here = true;
             }
         }
         let tick = Instant::now();
-        while let Ok(reply) = replies.try_recv() {
-            outstanding = false;
-            let (new, new_start) = receive(reply, step)?;
-            chunk = merge_chunks(&chunk, chunk_start, &new, new_start, step, config.blend);
-            chunk_start = step;
+        loop {
+            match replies.try_recv() {
+                Ok(reply) => {
+                    outstanding = false;
+                    let (new, new_start) = receive(reply, step)?;
+                    chunk = merge_chunks(&chunk, chunk_start, &new, new_start, step, config.blend);
+                    chunk_start = step;
+                }
+                Err(mpsc::TryRecvError::Empty) => break,
+                Err(mpsc::TryRecvError::Disconnected) => {
+                    return Err(error("the planner thread stopped (it panicked?)".into()));
+                }
+            }
         }
         let action = match chunk.get(step - chunk_start) {
             Some(a) => *a,
             None => {
                 starved += 1;
+                missed_here = true;
                 last
             }
         };
+        missed += usize::from(missed_here);
         target.apply(&action)?;
         last = action;
+        recent.push(target.state());
         if (step + 1) % config.replan_every == 0 && step + 1 < steps && !outstanding {
             to_planner
-                .send(request(target, step + 1)?)
+                .send(request(target, step + 1, std::mem::take(&mut recent))?)
                 .map_err(|_| error("the planner stopped".into()))?;
             outstanding = true;
         }
         work.push(tick.elapsed().as_secs_f64());
-        // Without a clock, wait for an outstanding plan at the point its chunk would run dry,
-        // so that a test sees the same schedule whatever the machine's speed.
-        if !config.real_time
-            && outstanding
-            && step + 1 - chunk_start >= chunk.len().saturating_sub(1)
-            && let Ok(reply) = replies.recv()
-        {
+        // Without a clock, wait for an outstanding plan when the next step would find the chunk
+        // dry, so that a test sees the same schedule whatever the machine's speed.
+        if !config.real_time && outstanding && step + 1 - chunk_start >= chunk.len() {
+            let reply = replies
+                .recv()
+                .map_err(|_| error("the planner thread stopped (it panicked?)".into()))?;
             outstanding = false;
             let (new, new_start) = receive(reply, step + 1)?;
             chunk = merge_chunks(&chunk, chunk_start, &new, new_start, step + 1, config.blend);
@@ -392,7 +414,9 @@ pub fn run_executor(
     }
     let wall_s = start.elapsed().as_secs_f64();
     drop(to_planner);
-    let _ = planner.join();
+    if planner.join().is_err() {
+        return Err(error("the planner thread panicked".into()));
+    }
     let status = target.status();
     Ok(ExecutorReport {
         config: config.clone(),
@@ -400,7 +424,7 @@ pub fn run_executor(
         plans,
         late_ticks: late,
         starved_ticks: starved,
-        missed_deadlines: late + starved,
+        missed_deadlines: missed,
         plan_latency: Latency::of(&latencies),
         plan_delay_steps_max: delay_max,
         tick_work: Latency::of(&work),

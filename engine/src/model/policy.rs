@@ -65,12 +65,12 @@ impl DiffusionConfig {
 
     /// The inference sampler.
     pub fn sampler(&self) -> Result<DpmSolverPp, ModelError> {
-        if self.inference_steps < 1 {
+        if self.inference_steps < 1 || self.inference_steps > self.train_timesteps {
             return Err(ModelError::Config {
                 origin: "diffusion config".into(),
                 field: "inference_steps".into(),
-                value: "0".into(),
-                reason: "must be at least 1".into(),
+                value: self.inference_steps.to_string(),
+                reason: format!("must be 1 to the {} training timesteps", self.train_timesteps),
             });
         }
         Ok(DpmSolverPp::new(self.schedule()?, self.inference_steps))
@@ -423,6 +423,20 @@ pub fn train_policy(
                 reason: "the run was started with another config or variant; resume with the same one".into(),
             });
         }
+        let wm_now = if uses_wm { request.world_model.clone() } else { None };
+        let changed = [
+            ("diffusion", info.diffusion != *diffusion),
+            ("pose_source", info.pose_source != request.pose_source),
+            ("world_model", info.world_model != wm_now),
+        ];
+        if let Some((field, _)) = changed.iter().find(|(_, c)| *c) {
+            return Err(ModelError::Config {
+                origin: checkpoint.display().to_string(),
+                field: (*field).into(),
+                value: "changed".into(),
+                reason: "the run was started with another setting; resume with the same one".into(),
+            });
+        }
         Some((tensors, info, normalization))
     } else {
         None
@@ -433,6 +447,7 @@ pub fn train_policy(
         &encoders,
         if uses_wm { world_model.as_ref() } else { None },
         resumed.as_ref().map(|(_, _, n)| n),
+        &|file| !is_validation(file, tc.val_fraction, tc.seed),
         progress,
     )?;
     let (mut train_s, mut val_s) = (Vec::new(), Vec::new());
@@ -552,8 +567,12 @@ pub fn train_policy(
             batch.pose = &batch.pose + batch.pose.randn_like() * tc.pose_noise;
         }
         let b = chosen.len() as i64;
-        let timesteps = Tensor::randint(steps_t, [b], (Kind::Int64, device));
-        let noise = batch.actions.randn_like();
+        // Timesteps and noise from the run's own generator (reseeded on resume), not libtorch's.
+        let ts: Vec<i64> = (0..b).map(|_| rng.random_range(0..steps_t)).collect();
+        let timesteps = Tensor::from_slice(&ts).to_device(device);
+        let noise = Tensor::from_slice(&gaussian(&mut rng, batch.actions.numel()))
+            .view(batch.actions.size().as_slice())
+            .to_device(device);
         let noisy = schedule.add_noise(&batch.actions, &noise, &timesteps);
         let x0 = expert.forward(&expert_input(&batch, noisy, timesteps, cfg.conditioning))?;
         let loss = x0.mse_loss(&batch.actions, tch::Reduction::Mean);

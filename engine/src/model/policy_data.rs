@@ -153,6 +153,9 @@ impl RobotEpisode {
                 _ => {}
             }
         }
+        if times.is_empty() {
+            return Err(bad(format!("/camera/{first}/image has no frames")));
+        }
         let channel = |name: &str, empty: bool| {
             if empty {
                 Err(bad(format!("no {name}: not a robot demonstration")))
@@ -378,13 +381,15 @@ pub struct PolicyData {
 }
 
 /// Reads `files`, their features for every camera (cached), and with a world model its pose
-/// latents; normalizes with `normalization` (a resumed run's) or the data's own statistics.
+/// latents; normalizes with `normalization` (a resumed run's) or the statistics of the episodes
+/// whose file name `for_statistics` accepts (the training split).
 pub fn prepare_policy_data(
     files: &[PathBuf],
     source: PoseSource,
     encoders: &Encoders,
     world_model: Option<&WorldModelRunner>,
     normalization: Option<&PolicyNormalization>,
+    for_statistics: &dyn Fn(&str) -> bool,
     progress: &dyn Progress,
 ) -> Result<PolicyData, ModelError> {
     let mut episodes = Vec::with_capacity(files.len());
@@ -406,9 +411,15 @@ pub fn prepare_policy_data(
             });
         }
     }
-    let normalization = normalization
-        .cloned()
-        .unwrap_or_else(|| PolicyNormalization::of(&episodes));
+    let normalization = match normalization {
+        Some(n) => n.clone(),
+        None => {
+            let chosen: Vec<RobotEpisode> = episodes.iter().filter(|e| for_statistics(&e.file)).cloned().collect();
+            // With no episode chosen the run fails later, naming the split; statistics of all
+            // of them keep the tensors well-formed until then.
+            PolicyNormalization::of(if chosen.is_empty() { &episodes } else { &chosen })
+        }
+    };
     let mut image = Vec::new();
     let mut text = Vec::new();
     let mut masks = Vec::new();

@@ -64,7 +64,8 @@ impl std::fmt::Debug for DiffusionPolicy {
 }
 
 impl DiffusionPolicy {
-    /// Wraps a trained policy; each chunk's first `execute` actions run before the next plan.
+    /// Wraps a trained policy; each chunk's first `execute` actions (at most the chunk) run
+    /// before the next plan.
     pub fn new(trained: TrainedPolicy, execute: usize) -> Result<Self, ModelError> {
         if trained.info.pose_source == PoseSource::Tracked {
             tracing::warn!(
@@ -72,15 +73,8 @@ impl DiffusionPolicy {
             );
         }
         let scheduler = Box::new(trained.info.diffusion.sampler()?);
-        let chunk = trained.info.config.chunk as usize;
-        if execute == 0 || execute > chunk {
-            return Err(ModelError::Config {
-                origin: "--execute".into(),
-                field: "execute".into(),
-                value: execute.to_string(),
-                reason: format!("must be 1 to the chunk length {chunk}"),
-            });
-        }
+        // Never more than a chunk, never none.
+        let execute = execute.clamp(1, (trained.info.config.chunk as usize).max(1));
         Ok(Self {
             trained,
             scheduler,
@@ -150,12 +144,16 @@ impl DiffusionPolicy {
         let latents = match (&self.trained.world_model, info.config.conditioning.uses_world_model()) {
             (Some(wm), true) => {
                 let stride = wm.info.config.stride as usize;
+                // As in training: a pose from before the episode's first is its first.
+                let oldest = self.poses.front().copied().unwrap_or(pose);
                 let history: Vec<Pose> = (0..wm.info.config.history as usize)
                     .map(|j| {
                         self.poses
-                            .get(self.poses.len().wrapping_sub(1 + j * stride))
+                            .len()
+                            .checked_sub(1 + j * stride)
+                            .and_then(|i| self.poses.get(i))
                             .copied()
-                            .unwrap_or(pose)
+                            .unwrap_or(oldest)
                     })
                     .collect();
                 let mut out = wm.predict_features(
@@ -248,7 +246,11 @@ impl Policy for DiffusionPolicy {
 
     fn observe(&mut self, state: &RobotState) {
         self.poses.push_back(state.tool);
-        if self.poses.len() > 64 {
+        // Keep what the world model's history reaches back to.
+        let keep = self.trained.world_model.as_ref().map_or(1, |w| {
+            (w.info.config.history.max(1) as usize - 1) * w.info.config.stride.max(1) as usize + 1
+        });
+        while self.poses.len() > keep {
             self.poses.pop_front();
         }
     }
