@@ -55,6 +55,8 @@ fn every_subcommand_has_help() {
         &["verify"],
         &["train", "policy"],
         &["bench", "policy"],
+        &["bench", "teleop"],
+        &["record"],
     ];
     for cmd in commands {
         let mut args = cmd.to_vec();
@@ -766,4 +768,86 @@ fn existing_outputs_are_refused_before_the_work_or_replaced_on_request() {
     assert!(human(&[]).status.success());
     refused(human(&[]), "--overwrite");
     assert!(human(&["--overwrite"]).status.success());
+}
+
+#[test]
+fn record_with_scripted_keys_keeps_re_records_and_refuses_bad_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("teleop");
+    let keys = dir.path().join("keys.txt");
+    // Up and forward from the start; the first take is discarded at 0.6 s ('b').
+    std::fs::write(
+        &keys,
+        "# t key\n0.0 r\n0.0 w\n0.4 r\n0.6 b\n1.0 space\n1.2 x_plus\n1.6 r\n",
+    )
+    .unwrap();
+    let (o, k) = (out.to_str().unwrap(), keys.to_str().unwrap());
+    let args = [
+        "record",
+        "--task",
+        "hammer",
+        "--episodes",
+        "2",
+        "--episode-s",
+        "1",
+        "--countdown-s",
+        "0.2",
+        "--reset-s",
+        "0.2",
+        "--no-images",
+        "--keys",
+        k,
+        "-o",
+        o,
+        "--json",
+    ];
+    let report = json(&args);
+    let episodes = report["episodes"].as_array().unwrap();
+    let kept: Vec<bool> = episodes.iter().map(|e| e["kept"].as_bool().unwrap()).collect();
+    assert_eq!(kept, [false, true, true], "{report}");
+    assert!(out.join("discarded/hammer_000000.mcap").is_file());
+    assert!(out.join("hammer_000001.mcap").is_file() && out.join("hammer_000002.mcap").is_file());
+    assert_eq!(episodes[1]["steps"].as_u64(), Some(30), "{report}");
+    assert!(
+        report["limited"].as_u64().unwrap() > 0,
+        "the acceleration limit shapes the first steps: {report}"
+    );
+    // `info` reads what was recorded; a second session numbers on.
+    let info = json(&["info", out.join("hammer_000001.mcap").to_str().unwrap(), "--json"]);
+    assert!(info.to_string().contains("teleoperated"), "{info}");
+    let again = json(&args);
+    let first = again["episodes"][0]["path"].as_str().unwrap();
+    assert!(first.ends_with("hammer_000003.mcap"), "{again}");
+
+    bad_input(
+        &["record", "--task", "hammer", "--driver", "ur", "--keys", k],
+        "only 'sim'",
+    );
+    bad_input(&["record", "--task", "hammer", "-o", o], "needs a terminal");
+    bad_input(&["record", "--task", "lathe", "--keys", k], "lathe");
+    let broken = dir.path().join("broken.txt");
+    std::fs::write(&broken, "0.0 w\nsoon q\n").unwrap();
+    bad_input(
+        &["record", "--task", "hammer", "--keys", broken.to_str().unwrap()],
+        "broken.txt line 2",
+    );
+    std::fs::write(&broken, "0.5 ?\n").unwrap();
+    bad_input(
+        &["record", "--task", "hammer", "--keys", broken.to_str().unwrap()],
+        "unknown key '?'",
+    );
+    let safety = dir.path().join("safety.toml");
+    std::fs::write(&safety, "watchdog_s = -1").unwrap();
+    bad_input(
+        &[
+            "record",
+            "--task",
+            "hammer",
+            "--keys",
+            k,
+            "--safety",
+            safety.to_str().unwrap(),
+        ],
+        "safety.toml",
+    );
 }

@@ -155,6 +155,11 @@ fn render_matches_the_golden_images_and_refuses_bad_input() {
 
 /// Runs the app under Xvfb for a few frames and returns its screenshot.
 fn app_screenshot(open: Option<&Path>, out: &Path) -> String {
+    app_screenshot_with(open, out, &[])
+}
+
+/// [`app_screenshot`] with more arguments for `p2pt app`.
+fn app_screenshot_with(open: Option<&Path>, out: &Path, extra: &[&str]) -> String {
     assert!(
         which("xvfb-run"),
         "xvfb-run is missing: scripts/setup.sh installs it (Debian packages xvfb, xauth)"
@@ -166,6 +171,11 @@ fn app_screenshot(open: Option<&Path>, out: &Path) -> String {
         .arg(out);
     if let Some(open) = open {
         cmd.arg("--open").arg(open);
+    }
+    cmd.args(extra);
+    // Relative default folders (recordings/…) land beside the screenshot, never in the repo.
+    if let Some(parent) = out.parent() {
+        cmd.current_dir(parent);
     }
     let output = cmd.output().unwrap();
     let stdout = String::from_utf8_lossy(&output.stdout).into_owned();
@@ -331,4 +341,42 @@ fn render_draws_a_rerun_recording_of_an_episode() {
         stderr.contains("no timeline 'nope'") && stderr.contains("frame"),
         "{stderr}"
     );
+}
+
+/// Pixels of the teleop panel's E-STOP button (white text on a (180, 20, 20) fill).
+fn estop_red(image: &image::RgbaImage, xs: std::ops::Range<u32>, ys: std::ops::Range<u32>) -> usize {
+    let mut n = 0;
+    for v in ys {
+        for u in xs.clone() {
+            let p = image.get_pixel(u, v);
+            if (p[0] as i32 - 180).abs() < 25 && p[1] < 60 && p[2] < 60 {
+                n += 1;
+            }
+        }
+    }
+    n
+}
+
+#[test]
+fn the_teleop_panel_under_xvfb_shows_the_connected_robot_and_its_controls() {
+    let dir = tempfile::tempdir().unwrap();
+    let shot = dir.path().join("teleop.png");
+    // The run's working directory is the temporary one: the default recording folder
+    // (recordings/teleop) lands there.
+    app_screenshot_with(None, &shot, &["--teleop", "hammer"]);
+    let image = image::open(&shot).unwrap().to_rgba8();
+    let (w, h) = image.dimensions();
+    let inspector = w - 300..w;
+    let red = estop_red(&image, inspector.clone(), 0..h);
+    assert!(red > 300, "no E-STOP button in the inspector ({red} red pixels)");
+    let robot = robot_blue(&image, 8..(w - 300) * 6 / 10 - 8, 30..h - 260);
+    assert!(
+        robot > 500,
+        "the 3D view shows no robot while teleop is connected ({robot} blue pixels)"
+    );
+    // Without --teleop the panel only offers to connect: no e-stop.
+    let idle = dir.path().join("idle.png");
+    app_screenshot(None, &idle);
+    let idle = image::open(&idle).unwrap().to_rgba8();
+    assert!(estop_red(&idle, inspector, 0..h) < 50);
 }

@@ -19,6 +19,8 @@
 //! - [`perception`]: pixels to poses — segment, mesh, track and QC a demonstration clip.
 //! - [`model`]: the frozen encoders (DINOv2, SigLIP, T5, and tiny built-in ones) and the
 //!   Stage-1 world model: training, checkpoints, evaluation against baselines.
+//! - [`teleop`]: drivers (the simulator; the UR10e's protocol next), the one safety layer every
+//!   command passes, keyboard teleop by differential IK, and the recording workflow.
 //! - [`outputs`]: run folders and overwrite checks, so every command can be run again.
 
 pub mod assets;
@@ -37,6 +39,7 @@ pub mod render;
 pub mod robot;
 pub mod sim;
 pub mod symmetry;
+pub mod teleop;
 pub mod tool;
 
 /// Re-exports of the crates whose types appear in this crate's API, so downstream code uses

@@ -32,6 +32,9 @@ pub enum BenchCommand {
     /// plan latency (tracker pose → world model → DPM-Solver++ chunk), achieved action rate and
     /// missed deadlines, against the same loop with a planner that returns at once.
     Policy(PolicyBenchArgs),
+    /// Teleop on the simulated robot: the watchdog's reaction, key press → joint target latency,
+    /// and recording two camera views at 30 Hz in real time against the same loop without them.
+    Teleop(super::record::TeleopBenchArgs),
 }
 
 /// Arguments of `p2pt bench policy`.
@@ -128,6 +131,7 @@ pub fn run(cmd: BenchCommand) -> Result<(), Failure> {
         BenchCommand::Render(args) => render(args),
         BenchCommand::WorldModel(args) => world_model(args),
         BenchCommand::Policy(args) => policy(args),
+        BenchCommand::Teleop(args) => super::record::bench(args),
     }
 }
 

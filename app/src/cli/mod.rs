@@ -8,6 +8,7 @@ mod log_rerun;
 mod output;
 mod pipeline;
 mod progress;
+mod record;
 mod render;
 mod robot;
 mod sim;
@@ -72,6 +73,9 @@ pub enum Command {
     /// trained world model on held-out clips (`eval world-model`).
     #[command(args_conflicts_with_subcommands = true)]
     Eval(sim::EvalArgs),
+    /// Teleoperate the robot from the terminal and record demonstrations (countdown, fixed or
+    /// open length, reset period, end early, re-record), every command through the safety layer.
+    Record(record::RecordArgs),
     /// Render an episode or a Rerun recording to PNG (or video) without a window or GPU.
     Render(render::RenderArgs),
     /// The desktop app: inspect, verify, collect and evaluate (`--screenshot` for CI).
@@ -117,6 +121,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         Command::Pipeline(cmd) => pipeline::run(cmd, cli.quiet),
         Command::Train(cmd) => train::run(cmd, cli.quiet),
         Command::Eval(args) => sim::run_eval(args, cli.quiet),
+        Command::Record(args) => record::run(args, cli.quiet),
         Command::Render(args) => render::run(args, cli.quiet),
         Command::App(args) => crate::gui::run(args),
         Command::Bench(cmd) => bench::run(cmd),

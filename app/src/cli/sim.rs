@@ -137,7 +137,7 @@ pub enum EvalWhat {
     WorldModel(super::train::EvalWorldModelArgs),
 }
 
-fn sim_error(e: SimError) -> Failure {
+pub(crate) fn sim_error(e: SimError) -> Failure {
     match e {
         SimError::Config { .. }
         | SimError::Thresholds { .. }
@@ -154,7 +154,7 @@ pub fn parse_size(text: &str) -> Result<(u32, u32), Failure> {
     Ok((w, h))
 }
 
-fn thresholds(path: Option<&Path>) -> Result<Thresholds, Failure> {
+pub(crate) fn thresholds(path: Option<&Path>) -> Result<Thresholds, Failure> {
     match path {
         // Whatever is wrong with the user's file is bad input, unreadable included.
         Some(p) => Thresholds::from_file(p).map_err(bad_input),

@@ -254,6 +254,7 @@ fn every_painted_text_has_a_glyph() {
         screenshot: None,
         size: "1600x900".into(),
         collect: None,
+        teleop: None,
     };
     let mut app = Workstation::with_settings(&ctx, Settings::default(), false, args, Arc::default());
     let input = || egui::RawInput {

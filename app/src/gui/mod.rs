@@ -13,6 +13,7 @@ mod glyphs;
 mod jobs;
 mod panels;
 mod runner;
+mod teleop;
 mod verification;
 mod view3d;
 
@@ -55,6 +56,10 @@ pub struct AppArgs {
     /// a worker thread at start-up: with `--frames`, the frame times are measured while a job runs.
     #[arg(long)]
     pub collect: Option<usize>,
+    /// Connect the teleop panel to the simulated UR10e for this task at start-up, the keyboard
+    /// armed (hammer, cup, brush, screwdriver, knife or spoon).
+    #[arg(long)]
+    pub teleop: Option<String>,
 }
 
 /// Settings kept between runs (eframe storage).
@@ -91,6 +96,18 @@ pub struct Settings {
     pub world_model_steps: usize,
     /// World model: also train on clips nobody has reviewed.
     pub world_model_unreviewed: bool,
+    /// Teleop: the recording folder.
+    pub teleop_dir: String,
+    /// Teleop: episodes to keep.
+    pub teleop_episodes: usize,
+    /// Teleop: episode length (s, 0 = open).
+    pub teleop_episode_s: f64,
+    /// Teleop: countdown (s).
+    pub teleop_countdown_s: f64,
+    /// Teleop: reset period (s).
+    pub teleop_reset_s: f64,
+    /// Teleop: record the camera views.
+    pub teleop_cameras: bool,
 }
 
 impl Default for Settings {
@@ -111,6 +128,12 @@ impl Default for Settings {
             world_model_run: "recordings/train/world_model".into(),
             world_model_steps: 1500,
             world_model_unreviewed: true,
+            teleop_dir: "recordings/teleop".into(),
+            teleop_episodes: 5,
+            teleop_episode_s: 30.0,
+            teleop_countdown_s: 3.0,
+            teleop_reset_s: 5.0,
+            teleop_cameras: true,
         }
     }
 }
@@ -214,6 +237,8 @@ pub struct Workstation {
     episode: Option<Opened>,
     dataset: Option<OpenedDataset>,
     live: Option<LiveRollout>,
+    /// The teleop session, while connected (and after, until the next one).
+    teleop: Option<teleop::LiveTeleop>,
     recording: Option<OpenedRecording>,
     jobs: Vec<Job>,
     orbit: OrbitCamera,
@@ -233,6 +258,8 @@ pub struct Workstation {
     /// Runner choices.
     runner_task: usize,
     live_seed: u64,
+    /// Teleop panel: the task chosen.
+    teleop_task: usize,
     textures: panels::Textures,
     has_wgpu: bool,
     browser_filter: browser::BrowserFilter,
@@ -330,6 +357,7 @@ impl Workstation {
             episode: None,
             dataset: None,
             live: None,
+            teleop: None,
             recording: None,
             jobs: Vec::new(),
             orbit: OrbitCamera::default(),
@@ -347,6 +375,7 @@ impl Workstation {
             last_report: None,
             runner_task: 0,
             live_seed: 0,
+            teleop_task: 0,
             textures: panels::Textures::default(),
             has_wgpu,
             browser_filter: browser::BrowserFilter::default(),
@@ -356,6 +385,18 @@ impl Workstation {
         };
         for path in &args.open {
             app.open(ctx, path);
+        }
+        if let Some(task) = &args.teleop {
+            match task.parse::<p2pt_engine::sim::TaskKind>() {
+                Ok(task) => {
+                    app.teleop_task = p2pt_engine::sim::TaskKind::ALL
+                        .iter()
+                        .position(|t| *t == task)
+                        .unwrap_or(0);
+                    app.connect_teleop(ctx);
+                }
+                Err(e) => app.say(format!("--teleop: {e}"), true),
+            }
         }
         if let Some(n) = args.collect {
             app.settings.collect_episodes = n.max(1);
@@ -421,6 +462,7 @@ impl Workstation {
 
     /// Takes finished jobs' outcomes.
     fn poll_jobs(&mut self, ctx: &egui::Context) {
+        self.poll_teleop(ctx);
         let mut finished = Vec::new();
         for (i, job) in self.jobs.iter().enumerate() {
             if let Some(outcome) = job.poll() {
@@ -612,7 +654,7 @@ impl Workstation {
         let now = Instant::now();
         let dt = self.last_tick.map(|l| (now - l).as_secs_f64()).unwrap_or(0.0);
         self.last_tick = Some(now);
-        if self.live.as_ref().is_some_and(|l| !l.ended) {
+        if self.live.as_ref().is_some_and(|l| !l.ended) || self.teleop.as_ref().is_some_and(|t| t.ended.is_none()) {
             return;
         }
         let Some((duration, _)) = self.span() else {
@@ -635,6 +677,7 @@ impl Workstation {
     /// Length (s) and frame rate of what is on screen: live rollout, episode or recording.
     fn span(&mut self) -> Option<(f64, f64)> {
         if self.live.is_none()
+            && self.teleop.as_ref().is_none_or(|t| t.ended.is_some())
             && let Some(r) = &self.recording
         {
             return Some((r.duration(), 30.0));
@@ -644,6 +687,11 @@ impl Workstation {
 
     /// The playback on screen: the live rollout when one runs, else the opened episode.
     fn shown(&mut self) -> Option<(&Playback, &mut SceneBuilder)> {
+        if let Some(t) = &mut self.teleop
+            && t.ended.is_none()
+        {
+            return Some((&t.playback, &mut t.builder));
+        }
         if let Some(live) = &mut self.live {
             return Some((&live.playback, &mut live.builder));
         }
@@ -739,6 +787,10 @@ impl Workstation {
         self.frame_limits(&ctx);
         if !self.jobs.is_empty() || self.live.is_some() {
             ctx.request_repaint_after(std::time::Duration::from_millis(100));
+        }
+        if self.teleop.as_ref().is_some_and(|t| t.ended.is_none()) {
+            // The keys the UI holds are the robot's heartbeat: keep the frames coming.
+            ctx.request_repaint_after(std::time::Duration::from_millis(20));
         }
     }
 }

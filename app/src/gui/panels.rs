@@ -53,7 +53,7 @@ impl Workstation {
         for path in dropped {
             self.open(ctx, &path);
         }
-        if ctx.egui_wants_keyboard_input() {
+        if self.teleop_input(ctx) || ctx.egui_wants_keyboard_input() {
             return;
         }
         let (duration, fps) = self.span().unwrap_or((0.0, 30.0));
@@ -429,12 +429,22 @@ impl Workstation {
             .default_size(300.0)
             .show(ui, |ui| {
                 egui::ScrollArea::vertical().show(ui, |ui| {
+                    // A connected teleop session is the operator's focus: its panel comes first.
+                    let teleop_first = self.teleop.as_ref().is_some_and(|t| t.ended.is_none());
+                    if teleop_first {
+                        self.teleop_ui(ui);
+                        ui.separator();
+                    }
                     self.episode_info_ui(ui);
                     ui.separator();
                     self.verification_ui(ui);
                     ui.separator();
                     self.runner_ui(ui);
                     ui.separator();
+                    if !teleop_first {
+                        self.teleop_ui(ui);
+                        ui.separator();
+                    }
                     self.jobs_ui(ui);
                 });
             });

@@ -13,7 +13,7 @@
 
 use std::f64::consts::{FRAC_PI_2, PI, TAU};
 
-use nalgebra::Vector3;
+use nalgebra::{Matrix6, Vector3};
 use serde::{Deserialize, Serialize};
 
 use super::ik::IkError;
@@ -150,6 +150,27 @@ impl UrIk {
     /// `base_from_tcp` at `q`.
     pub fn forward_kinematics(&self, q: &[f64; 6]) -> Pose {
         self.params.forward_kinematics(q) * self.tool0_from_tcp
+    }
+
+    /// The 6×6 geometric Jacobian of the TCP at `q` in the base frame: rows 0–2 the TCP's
+    /// linear velocity, rows 3–5 its angular velocity, one column per joint (from the DH frames:
+    /// joint `i` turns about the z axis of frame `i − 1`).
+    pub fn jacobian(&self, q: &[f64; 6]) -> Matrix6<f64> {
+        let mut frames = [Pose::identity(); 6];
+        let mut pose = Pose::identity();
+        for (i, frame) in frames.iter_mut().enumerate() {
+            *frame = pose;
+            pose = pose * self.params.dh_transform(i, q[i]);
+        }
+        let tcp = (pose * self.tool0_from_tcp).translation();
+        let mut jac = Matrix6::zeros();
+        for (i, frame) in frames.iter().enumerate() {
+            let axis = frame.transform_vector(&Vector3::z());
+            let linear = axis.cross(&(tcp - frame.translation()));
+            jac.fixed_view_mut::<3, 1>(0, i).copy_from(&linear);
+            jac.fixed_view_mut::<3, 1>(3, i).copy_from(&axis);
+        }
+        jac
     }
 
     /// All solutions (up to 8) for `base_from_tcp = target`, each joint within its limits and

@@ -11,7 +11,9 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::episode::{EpisodeMeta, EpisodeWriter, ImageFormat, Record, Source, Verification, WriterOptions};
+use crate::episode::{
+    EpisodeMeta, EpisodeWriter, ImageFormat, Record, Source, Verification, WriterOptions, WriterStats,
+};
 use crate::pose::Pose;
 use crate::progress::Progress;
 use crate::render::Frame;
@@ -73,7 +75,17 @@ impl EpisodeRecorder {
         meta.start_unix_ns = SIM_START_UNIX_NS;
         meta.verification = Verification::Accepted;
         meta.note = "simulated: poses are ground truth".into();
-        let writer = EpisodeWriter::create(path, &meta, WriterOptions::deterministic())?;
+        Self::with_meta(path, &meta, WriterOptions::deterministic(), options)
+    }
+
+    /// Creates `path` with the metadata `meta` (never overwriting).
+    pub fn with_meta(
+        path: &Path,
+        meta: &EpisodeMeta,
+        writer_options: WriterOptions,
+        options: RecordOptions,
+    ) -> Result<Self, SimError> {
+        let writer = EpisodeWriter::create(path, meta, writer_options)?;
         writer.write(Record::Transform {
             t: 0.0,
             parent: "world".into(),
@@ -150,11 +162,16 @@ impl EpisodeRecorder {
     /// Writes the success test's values and closes the file.
     pub fn finish(self, t: f64, result: &TrialResult) -> Result<PathBuf, SimError> {
         let mut values = vec![("success".to_owned(), f64::from(u8::from(result.success)))];
-        // Values not measured (e.g. the face angle before any strike) are NaN: left out.
-        values.extend(result.values.iter().filter(|(_, v)| v.is_finite()).cloned());
+        values.extend(result.values.iter().cloned());
+        Ok(self.finish_with(t, values)?.path)
+    }
+
+    /// Writes `values` (name, value) as the episode's quality record and closes the file.
+    /// Values not measured (NaN, e.g. the face angle before any strike) are left out.
+    pub fn finish_with(self, t: f64, values: Vec<(String, f64)>) -> Result<WriterStats, SimError> {
+        let values = values.into_iter().filter(|(_, v)| v.is_finite()).collect();
         self.writer.write(Record::Quality { t, values })?;
-        self.writer.finish()?;
-        Ok(self.path)
+        Ok(self.writer.finish()?)
     }
 }
 

@@ -618,6 +618,16 @@ impl World {
         &self.particles
     }
 
+    /// The gripper opening last commanded (m).
+    pub fn gripper_command(&self) -> f64 {
+        self.gripper_command
+    }
+
+    /// The robot's collision environment: the table and the rigid props.
+    pub fn environment(&self) -> &Environment {
+        &self.env
+    }
+
     /// The robot and tool now.
     pub fn state(&self) -> RobotState {
         RobotState {

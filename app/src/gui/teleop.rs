@@ -1,0 +1,684 @@
+//! The teleop panel: connect the simulated UR10e, drive it by keyboard through the safety layer
+//! and record episodes with the same workflow as `p2pt record` (countdown, fixed or open length,
+//! reset period, end early, re-record). The robot runs on its own control thread at the
+//! simulator's rate; the UI sends the keys it holds every frame, and when those messages stop
+//! (the UI froze, the window lost focus) the safety layer's watchdog stops the arm.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::mpsc::{Receiver, Sender, TryRecvError, channel};
+use std::time::{Duration, Instant};
+
+use p2pt_engine::episode::{EpisodeMeta, Record};
+use p2pt_engine::sim::collect::{RecordOptions, step_records};
+use p2pt_engine::sim::world::default_cameras;
+use p2pt_engine::sim::{Action, SimAssets, SimConfig, TaskKind, Thresholds};
+use p2pt_engine::teleop::session::SavedEpisode;
+use p2pt_engine::teleop::{
+    Phase, SafetyConfig, SimTeleop, SimTeleopConfig, TeleopConfig, TeleopKey, Transition, TwistFrame, Workflow,
+    WorkflowCommand, WorkflowConfig,
+};
+
+use super::Workstation;
+use crate::playback::Playback;
+use crate::scene3d::SceneBuilder;
+
+/// What the UI sends the control thread.
+enum ToControl {
+    /// The motion keys held now (also the UI's heartbeat).
+    Held(Vec<TeleopKey>),
+    /// A one-shot key (gripper, frame, speed, e-stop, recording keys).
+    Press(TeleopKey),
+    /// Disconnect (the episode under way is kept).
+    Stop,
+}
+
+/// The control thread's state, for the panel.
+#[derive(Debug, Clone)]
+pub struct TeleopStatus {
+    /// The workflow's phase.
+    pub phase: Phase,
+    /// Speed scale.
+    pub speed: f64,
+    /// Twist frame.
+    pub frame: TwistFrame,
+    /// Gripper opening asked for (m).
+    pub gripper: f64,
+    /// E-stop engaged.
+    pub estop: bool,
+    /// What the safety layer did last: the limit that stopped or shaped the command.
+    pub safety: String,
+    /// Work of the last period (ms): input → IK → safety → command (→ render, record).
+    pub work_ms: f64,
+    /// Largest work of a period so far (ms).
+    pub work_max_ms: f64,
+    /// The control period (ms).
+    pub period_ms: f64,
+    /// Periods run, periods overrun, watchdog stops.
+    pub periods: u64,
+    /// Periods whose work overran the period.
+    pub overruns: u64,
+    /// Periods the watchdog stopped.
+    pub watchdog: u64,
+}
+
+/// What the control thread sends the UI.
+enum FromControl {
+    /// A new scene (a new episode's task instance).
+    Scene(Box<EpisodeMeta>),
+    /// One control period's records.
+    Step(Vec<Record>),
+    /// The state, a few times a second.
+    Status(Box<TeleopStatus>),
+    /// An episode was written.
+    Saved(SavedEpisode),
+    /// The session ended (the line says why).
+    Ended(String),
+}
+
+/// The motion keys and the egui keys that hold them.
+const HELD: [(egui::Key, TeleopKey); 13] = [
+    (egui::Key::W, TeleopKey::XPlus),
+    (egui::Key::S, TeleopKey::XMinus),
+    (egui::Key::A, TeleopKey::YPlus),
+    (egui::Key::D, TeleopKey::YMinus),
+    (egui::Key::R, TeleopKey::ZPlus),
+    (egui::Key::F, TeleopKey::ZMinus),
+    (egui::Key::L, TeleopKey::RollPlus),
+    (egui::Key::J, TeleopKey::RollMinus),
+    (egui::Key::I, TeleopKey::PitchPlus),
+    (egui::Key::K, TeleopKey::PitchMinus),
+    (egui::Key::U, TeleopKey::YawPlus),
+    (egui::Key::O, TeleopKey::YawMinus),
+    (egui::Key::H, TeleopKey::Home),
+];
+
+/// One-shot keys.
+const PRESSED: [(egui::Key, TeleopKey); 10] = [
+    (egui::Key::Space, TeleopKey::Gripper),
+    (egui::Key::T, TeleopKey::Frame),
+    (egui::Key::Plus, TeleopKey::Faster),
+    (egui::Key::Equals, TeleopKey::Faster),
+    (egui::Key::Minus, TeleopKey::Slower),
+    (egui::Key::X, TeleopKey::EStop),
+    (egui::Key::Escape, TeleopKey::EStop),
+    (egui::Key::N, TeleopKey::Next),
+    (egui::Key::E, TeleopKey::EndEarly),
+    (egui::Key::B, TeleopKey::ReRecord),
+];
+
+/// A teleop session on the simulator, driven from the panel.
+pub struct LiveTeleop {
+    /// What the 3D view shows (the robot as it moves).
+    pub playback: Playback,
+    /// Its scene builder.
+    pub builder: SceneBuilder,
+    /// The latest state.
+    pub status: Option<TeleopStatus>,
+    /// Episodes written.
+    pub saved: Vec<SavedEpisode>,
+    /// Why it ended, once it has.
+    pub ended: Option<String>,
+    /// Whether the keyboard drives the robot (the app's own shortcuts pause meanwhile).
+    pub armed: bool,
+    /// The recording folder.
+    pub dir: PathBuf,
+    assets: Arc<SimAssets>,
+    to: Sender<ToControl>,
+    from: Receiver<FromControl>,
+}
+
+/// What [`LiveTeleop::poll`] found.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct Polled {
+    /// Anything arrived.
+    pub any: bool,
+    /// An episode was saved.
+    pub saved: bool,
+}
+
+/// Settings of a session started from the panel.
+#[derive(Debug, Clone)]
+pub struct TeleopRun {
+    /// The task.
+    pub task: TaskKind,
+    /// Seed of the first scene.
+    pub seed: u64,
+    /// Where episodes go.
+    pub dir: PathBuf,
+    /// The workflow.
+    pub workflow: WorkflowConfig,
+    /// Record the two camera views (640×480).
+    pub cameras: bool,
+}
+
+impl LiveTeleop {
+    /// Connects: builds the rig and starts its control thread.
+    pub fn connect(ctx: &egui::Context, run: TeleopRun) -> Result<Self, String> {
+        let assets = super::jobs::assets()?;
+        let mut workflow = Workflow::new(run.workflow.clone()).map_err(|e| e.to_string())?;
+        let config = SimTeleopConfig {
+            task: run.task,
+            seed: run.seed,
+            sim: SimConfig {
+                cameras: if run.cameras {
+                    default_cameras(640, 480)
+                } else {
+                    Vec::new()
+                },
+                ..SimConfig::default()
+            },
+            thresholds: Thresholds::shipped().map_err(|e| e.to_string())?,
+            safety: SafetyConfig::shipped().map_err(|e| e.to_string())?,
+            teleop: TeleopConfig::default(),
+            record: RecordOptions {
+                images: run.cameras,
+                ..RecordOptions::default()
+            },
+            instruction: None,
+        };
+        let mut rig = SimTeleop::new(assets.clone(), config, &run.dir).map_err(|e| e.to_string())?;
+        let meta = rig.episode_meta();
+        let playback = Playback::live(&format!("teleop {}", run.task.name()), meta);
+        let builder = SceneBuilder::new(assets.clone(), &playback);
+        let (to, to_rx) = channel();
+        let (from_tx, from) = channel();
+        let ctx = ctx.clone();
+        std::thread::spawn(move || {
+            let line = match control_loop(&mut rig, &mut workflow, &to_rx, &from_tx, &ctx) {
+                Ok(line) => line,
+                Err(e) => format!("teleop stopped: {e}"),
+            };
+            let _ = from_tx.send(FromControl::Ended(line));
+            ctx.request_repaint();
+        });
+        Ok(Self {
+            playback,
+            builder,
+            status: None,
+            saved: Vec::new(),
+            ended: None,
+            armed: true,
+            dir: run.dir,
+            assets,
+            to,
+            from,
+        })
+    }
+
+    /// Takes what the control thread sent.
+    pub fn poll(&mut self) -> Polled {
+        let mut polled = Polled::default();
+        loop {
+            match self.from.try_recv() {
+                Ok(message) => {
+                    polled.any = true;
+                    match message {
+                        FromControl::Scene(meta) => {
+                            self.playback = Playback::live(&format!("teleop {}", meta.task), *meta);
+                            self.builder = SceneBuilder::new(self.assets.clone(), &self.playback);
+                        }
+                        FromControl::Step(records) => {
+                            for r in records {
+                                self.playback.add(r);
+                            }
+                        }
+                        FromControl::Status(status) => self.status = Some(*status),
+                        FromControl::Saved(saved) => {
+                            self.saved.push(saved);
+                            polled.saved = true;
+                        }
+                        FromControl::Ended(line) => {
+                            self.ended = Some(line);
+                            self.armed = false;
+                        }
+                    }
+                }
+                Err(TryRecvError::Empty) => break,
+                Err(TryRecvError::Disconnected) => {
+                    if self.ended.is_none() {
+                        self.ended = Some("the teleop thread stopped".into());
+                        polled.any = true;
+                    }
+                    break;
+                }
+            }
+        }
+        polled
+    }
+
+    /// Sends the keys the UI holds (every frame: it is also the heartbeat) and the one-shot
+    /// keys pressed this frame.
+    pub fn keys(&self, ctx: &egui::Context) {
+        let (held, pressed) = ctx.input(|i| {
+            let held: Vec<TeleopKey> = HELD.iter().filter(|(k, _)| i.key_down(*k)).map(|(_, t)| *t).collect();
+            let pressed: Vec<TeleopKey> = PRESSED
+                .iter()
+                .filter(|(k, _)| i.key_pressed(*k))
+                .map(|(_, t)| *t)
+                .collect();
+            (held, pressed)
+        });
+        let _ = self.to.send(ToControl::Held(held));
+        for key in pressed {
+            let _ = self.to.send(ToControl::Press(key));
+        }
+    }
+
+    /// Presses a key from a button.
+    pub fn press(&self, key: TeleopKey) {
+        let _ = self.to.send(ToControl::Press(key));
+    }
+
+    /// Sends the UI's heartbeat without keys (the panel is shown but the keyboard is not armed).
+    pub fn heartbeat(&self) {
+        let _ = self.to.send(ToControl::Held(Vec::new()));
+    }
+
+    /// Disconnects (the episode under way is kept).
+    pub fn stop(&self) {
+        let _ = self.to.send(ToControl::Stop);
+    }
+}
+
+impl Drop for LiveTeleop {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}
+
+/// The control thread: one period after another in real time until the workflow is done or
+/// the UI disconnects.
+fn control_loop(
+    rig: &mut SimTeleop,
+    workflow: &mut Workflow,
+    to: &Receiver<ToControl>,
+    from: &Sender<FromControl>,
+    ctx: &egui::Context,
+) -> Result<String, String> {
+    let period = rig.period();
+    let start = Instant::now();
+    let mut last_heard = 0.0;
+    let mut work_max: f64 = 0.0;
+    let mut overruns = 0;
+    for k in 0u64.. {
+        let due = start + Duration::from_secs_f64(k as f64 * period);
+        if let Some(wait) = due.checked_duration_since(Instant::now()) {
+            std::thread::sleep(wait);
+        }
+        let tick = Instant::now();
+        let now = start.elapsed().as_secs_f64();
+        let mut commands = Vec::new();
+        let mut heard = false;
+        loop {
+            match to.try_recv() {
+                Ok(ToControl::Held(keys)) => {
+                    heard = true;
+                    for (_, key) in HELD {
+                        rig.keys.set(key, keys.contains(&key));
+                    }
+                }
+                Ok(ToControl::Press(key)) => {
+                    heard = true;
+                    commands.extend(rig.press(key, now));
+                }
+                Ok(ToControl::Stop) | Err(TryRecvError::Disconnected) => {
+                    commands.push(WorkflowCommand::Quit);
+                    break;
+                }
+                Err(TryRecvError::Empty) => break,
+            }
+        }
+        if heard {
+            last_heard = now;
+        }
+        let alive = heard || now - last_heard < period;
+        for transition in workflow.step(period, &commands) {
+            rig.apply(transition).map_err(|e| e.to_string())?;
+            match transition {
+                Transition::Prepare(_) => {
+                    let _ = from.send(FromControl::Scene(Box::new(rig.episode_meta())));
+                }
+                Transition::End { .. } => {
+                    if let Some(saved) = rig.saved().last() {
+                        let _ = from.send(FromControl::Saved(saved.clone()));
+                    }
+                }
+                _ => {}
+            }
+        }
+        if workflow.phase() == Phase::Done {
+            let kept = rig.saved().iter().filter(|s| s.kept).count();
+            return Ok(format!("teleop ended: {kept} episodes kept"));
+        }
+        let report = rig.tick(now, alive).map_err(|e| e.to_string())?;
+        let work = tick.elapsed().as_secs_f64();
+        work_max = work_max.max(work);
+        if work > period {
+            overruns += 1;
+        }
+        let state = rig.driver().world().state();
+        let action = Action {
+            joint_targets: report.verdict.command.q,
+            gripper: report.verdict.command.gripper,
+        };
+        if from
+            .send(FromControl::Step(step_records(&state, &action, None, period)))
+            .is_err()
+        {
+            return Ok("the app closed".into());
+        }
+        if k % 3 == 0 {
+            let counters = rig.safety().counters();
+            let safety = report
+                .verdict
+                .stopped
+                .as_ref()
+                .map(|l| format!("stopped: {l}"))
+                .or_else(|| report.verdict.limited.first().map(|l| format!("limited: {l}")))
+                .unwrap_or_else(|| "ok".into());
+            let status = TeleopStatus {
+                phase: workflow.phase(),
+                speed: rig.controller().config.speed_scale,
+                frame: rig.keys.frame,
+                gripper: rig.controller().gripper(),
+                estop: rig.safety().estopped(),
+                safety,
+                work_ms: work * 1e3,
+                work_max_ms: work_max * 1e3,
+                period_ms: period * 1e3,
+                periods: counters.periods,
+                overruns,
+                watchdog: counters.watchdog,
+            };
+            let _ = from.send(FromControl::Status(Box::new(status)));
+        }
+        ctx.request_repaint();
+    }
+    Ok(String::new())
+}
+
+impl Workstation {
+    /// Routes the keyboard to the robot while teleop is armed; returns whether it did (the
+    /// app's own shortcuts then pause).
+    pub(super) fn teleop_input(&mut self, ctx: &egui::Context) -> bool {
+        let Some(t) = &self.teleop else { return false };
+        if t.ended.is_some() {
+            return false;
+        }
+        if t.armed && !ctx.egui_wants_keyboard_input() {
+            t.keys(ctx);
+            true
+        } else {
+            t.heartbeat();
+            false
+        }
+    }
+
+    /// Takes what the teleop thread sent; refreshes the dataset browser when an episode was saved.
+    pub(super) fn poll_teleop(&mut self, ctx: &egui::Context) {
+        let Some(t) = &mut self.teleop else { return };
+        let polled = t.poll();
+        if polled.any {
+            self.time = t.playback.duration;
+        }
+        let dir = t.dir.clone();
+        let ended = t.ended.clone();
+        if polled.saved {
+            // The dataset browser lists what was recorded.
+            self.open(ctx, &dir);
+        }
+        if polled.any
+            && let Some(line) = ended
+        {
+            self.say(line, false);
+        }
+    }
+
+    /// The teleop panel.
+    pub(super) fn teleop_ui(&mut self, ui: &mut egui::Ui) {
+        ui.heading("Teleop");
+        let tasks = TaskKind::ALL;
+        if self.teleop.as_ref().is_none_or(|t| t.ended.is_some()) {
+            ui.horizontal(|ui| {
+                ui.label("task");
+                let task = tasks[self.teleop_task.min(tasks.len() - 1)];
+                egui::ComboBox::from_id_salt("teleop task")
+                    .selected_text(task.name())
+                    .show_ui(ui, |ui| {
+                        for (i, t) in tasks.iter().enumerate() {
+                            ui.selectable_value(&mut self.teleop_task, i, t.name());
+                        }
+                    });
+                ui.label("episodes");
+                ui.add(egui::DragValue::new(&mut self.settings.teleop_episodes).range(1..=1000));
+            });
+            ui.horizontal(|ui| {
+                ui.label("length s (0 = open)");
+                ui.add(egui::DragValue::new(&mut self.settings.teleop_episode_s).range(0.0..=600.0));
+                ui.label("countdown");
+                ui.add(egui::DragValue::new(&mut self.settings.teleop_countdown_s).range(0.0..=30.0));
+                ui.label("reset");
+                ui.add(egui::DragValue::new(&mut self.settings.teleop_reset_s).range(0.0..=120.0));
+            });
+            ui.horizontal(|ui| {
+                ui.label("into");
+                ui.text_edit_singleline(&mut self.settings.teleop_dir);
+            });
+            ui.checkbox(&mut self.settings.teleop_cameras, "record both camera views (640×480)");
+            if ui.button("Connect the simulated UR10e").clicked() {
+                let ctx = ui.ctx().clone();
+                self.connect_teleop(&ctx);
+            }
+            return;
+        }
+        let Some(t) = &mut self.teleop else { return };
+        ui.checkbox(&mut t.armed, "keyboard drives the robot")
+            .on_hover_text("W/S A/D R/F move, I/K J/L U/O turn, Space grips, H home, T frame, +/- speed, X e-stop; N start, E end early, B re-record");
+        if let Some(s) = &t.status {
+            let phase = match s.phase {
+                Phase::Countdown { episode, remaining } => format!("episode {} in {remaining:.1} s", episode + 1),
+                Phase::Recording { episode, elapsed } => format!("REC episode {} — {elapsed:.1} s", episode + 1),
+                Phase::Reset { remaining } => format!("reset, {remaining:.1} s"),
+                Phase::Done => "done".into(),
+            };
+            egui::Grid::new("teleop status").num_columns(2).show(ui, |ui| {
+                let rows = [
+                    ("phase", phase),
+                    ("speed", format!("{:.0}% ({:?} frame)", s.speed * 100.0, s.frame)),
+                    ("gripper", format!("{:.0} mm", s.gripper * 1e3)),
+                    ("e-stop", if s.estop { "ENGAGED".into() } else { "released".into() }),
+                    ("safety", s.safety.clone()),
+                    (
+                        "latency",
+                        format!(
+                            "{:.1} ms (max {:.1}) of {:.1} ms",
+                            s.work_ms, s.work_max_ms, s.period_ms
+                        ),
+                    ),
+                    (
+                        "periods",
+                        format!("{} ({} overran, {} watchdog stops)", s.periods, s.overruns, s.watchdog),
+                    ),
+                ];
+                for (k, v) in rows {
+                    ui.label(k);
+                    if k == "e-stop" && s.estop {
+                        ui.colored_label(egui::Color32::RED, v);
+                    } else {
+                        ui.label(v);
+                    }
+                    ui.end_row();
+                }
+            });
+        } else {
+            ui.label("connecting …");
+        }
+        ui.horizontal(|ui| {
+            let buttons = [
+                ("Start now", TeleopKey::Next),
+                ("End early", TeleopKey::EndEarly),
+                ("Re-record", TeleopKey::ReRecord),
+            ];
+            for (label, key) in buttons {
+                if ui.button(label).clicked() {
+                    t.press(key);
+                }
+            }
+        });
+        ui.horizontal(|ui| {
+            if ui.button("Home").clicked() {
+                t.press(TeleopKey::Home);
+            }
+            if ui.button("Slower").clicked() {
+                t.press(TeleopKey::Slower);
+            }
+            if ui.button("Faster").clicked() {
+                t.press(TeleopKey::Faster);
+            }
+            let estop = egui::Button::new(egui::RichText::new("E-STOP").color(egui::Color32::WHITE))
+                .fill(egui::Color32::from_rgb(180, 20, 20));
+            if ui.add(estop).clicked() {
+                t.press(TeleopKey::EStop);
+            }
+        });
+        for s in &t.saved {
+            ui.label(format!(
+                "{} {} — {} steps{}",
+                if s.kept { "saved" } else { "discarded" },
+                s.path.file_name().unwrap_or_default().to_string_lossy(),
+                s.steps,
+                if s.success { ", success" } else { "" }
+            ));
+        }
+        if ui.button("Disconnect").clicked() {
+            t.stop();
+        }
+    }
+
+    /// Connects the teleop panel with its settings.
+    pub(super) fn connect_teleop(&mut self, ctx: &egui::Context) {
+        let tasks = TaskKind::ALL;
+        let run = TeleopRun {
+            task: tasks[self.teleop_task.min(tasks.len() - 1)],
+            seed: 0,
+            dir: PathBuf::from(&self.settings.teleop_dir),
+            workflow: WorkflowConfig {
+                episodes: self.settings.teleop_episodes.max(1),
+                episode_s: (self.settings.teleop_episode_s > 0.0).then_some(self.settings.teleop_episode_s),
+                countdown_s: self.settings.teleop_countdown_s,
+                reset_s: self.settings.teleop_reset_s,
+            },
+            cameras: self.settings.teleop_cameras,
+        };
+        match LiveTeleop::connect(ctx, run) {
+            Ok(t) => {
+                self.teleop = Some(t);
+                self.textures = super::panels::Textures::default();
+                self.playing = false;
+                self.time = 0.0;
+            }
+            Err(e) => self.say(format!("teleop: {e}"), true),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+    use super::super::{AppArgs, Settings, Workstation};
+    use std::sync::Arc;
+
+    fn key(key: egui::Key, pressed: bool) -> egui::Event {
+        egui::Event::Key {
+            key,
+            physical_key: None,
+            pressed,
+            repeat: false,
+            modifiers: egui::Modifiers::default(),
+        }
+    }
+
+    /// The panel drives the simulated robot by keyboard (egui key events, as the window
+    /// delivers them) and the recorded episode appears in the dataset browser.
+    #[test]
+    fn keyboard_teleop_records_an_episode_the_browser_lists() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("teleop");
+        let ctx = egui::Context::default();
+        let settings = Settings {
+            teleop_dir: out.display().to_string(),
+            teleop_episodes: 1,
+            teleop_episode_s: 1.5,
+            teleop_countdown_s: 30.0,
+            teleop_reset_s: 0.0,
+            teleop_cameras: false,
+            ..Settings::default()
+        };
+        let args = AppArgs {
+            open: Vec::new(),
+            play: false,
+            frames: None,
+            screenshot: None,
+            size: "1600x900".into(),
+            collect: None,
+            teleop: Some("hammer".into()),
+        };
+        let mut app = Workstation::with_settings(&ctx, settings, false, args, Arc::default());
+        assert!(app.teleop.is_some(), "--teleop connects the panel");
+        let frame = |app: &mut Workstation, events: Vec<egui::Event>| {
+            let input = egui::RawInput {
+                screen_rect: Some(egui::Rect::from_min_size(egui::Pos2::ZERO, egui::vec2(1600.0, 900.0))),
+                events,
+                ..Default::default()
+            };
+            let mut output = ctx.run_ui(input, |ui| app.frame_ui(ui));
+            output.textures_delta.clear();
+            std::thread::sleep(std::time::Duration::from_millis(15));
+        };
+        // N skips the 30 s countdown; R (up) is held for the whole take.
+        frame(
+            &mut app,
+            vec![
+                key(egui::Key::N, true),
+                key(egui::Key::N, false),
+                key(egui::Key::R, true),
+            ],
+        );
+        let started = std::time::Instant::now();
+        while app.dataset.is_none() && started.elapsed().as_secs() < 60 {
+            frame(&mut app, Vec::new());
+        }
+        frame(&mut app, vec![key(egui::Key::R, false)]);
+        let t = app.teleop.as_ref().unwrap();
+        assert_eq!(t.saved.len(), 1, "{:?}", t.ended);
+        let saved = &t.saved[0];
+        assert!(saved.kept && saved.steps >= 40, "{saved:?}");
+        let status = t.status.as_ref().expect("status arrived");
+        assert!(status.periods > 40);
+        let listed: Vec<&str> = app
+            .dataset
+            .as_ref()
+            .unwrap()
+            .dataset
+            .entries
+            .iter()
+            .map(|e| e.file.as_str())
+            .collect();
+        assert_eq!(listed, ["hammer_000000.mcap"]);
+        // The arm went up while R was held.
+        let reader = p2pt_engine::episode::EpisodeReader::open(&saved.path).unwrap();
+        let joints: Vec<Vec<f64>> = reader
+            .records()
+            .filter_map(|r| match r.unwrap() {
+                p2pt_engine::episode::Record::JointState { positions, .. } => Some(positions),
+                _ => None,
+            })
+            .collect();
+        let ik = super::super::jobs::assets().unwrap().ik;
+        let z = |q: &Vec<f64>| ik.forward_kinematics(&std::array::from_fn(|i| q[i])).translation().z;
+        let rise = z(joints.last().unwrap()) - z(&joints[0]);
+        assert!(rise > 0.05, "the TCP rose {rise} m");
+    }
+}
