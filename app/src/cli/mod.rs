@@ -15,6 +15,7 @@ mod sim;
 mod tools;
 mod train;
 mod train_policy;
+mod ursim;
 
 use clap::{Parser, Subcommand};
 
@@ -76,6 +77,9 @@ pub enum Command {
     /// Teleoperate the robot from the terminal and record demonstrations (countdown, fixed or
     /// open length, reset period, end early, re-record), every command through the safety layer.
     Record(record::RecordArgs),
+    /// A UR controller emulator backed by the simulator: RTDE (30004), Dashboard (29999),
+    /// secondary interface (30002) and the Robotiq socket (63352), for the real-robot driver.
+    Ursim(ursim::UrsimArgs),
     /// Render an episode or a Rerun recording to PNG (or video) without a window or GPU.
     Render(render::RenderArgs),
     /// The desktop app: inspect, verify, collect and evaluate (`--screenshot` for CI).
@@ -122,6 +126,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         Command::Train(cmd) => train::run(cmd, cli.quiet),
         Command::Eval(args) => sim::run_eval(args, cli.quiet),
         Command::Record(args) => record::run(args, cli.quiet),
+        Command::Ursim(args) => ursim::run(args, cli.quiet),
         Command::Render(args) => render::run(args, cli.quiet),
         Command::App(args) => crate::gui::run(args),
         Command::Bench(cmd) => bench::run(cmd),

@@ -8,14 +8,21 @@
 //!   a 100 ms watchdog, the e-stop, and refusal to move unless the robot reports normal safety.
 //! - [`control`]: keys → end-effector twist (base or tool frame) → damped-least-squares
 //!   differential IK → joint targets; gripper, speed scaling, home.
+//! - [`rtde`]: UR's RTDE protocol (version 2); [`ur::UrDriver`]: the real UR10e + 2F-140 over
+//!   RTDE, its URScript servo program, the Dashboard server and the Robotiq socket;
+//!   [`ursim::Ursim`]: a controller emulator backed by the simulator, speaking the same
+//!   protocols, so the real-robot path is tested here.
 //! - [`session`]: the recording workflow ([`Workflow`]: countdown, fixed or open length, reset,
 //!   end early, re-record, auto-numbered files) and [`SimTeleop`], the operator's rig on the
 //!   simulator.
 
 pub mod control;
 pub mod driver;
+pub mod rtde;
 pub mod safety;
 pub mod session;
+pub mod ur;
+pub mod ursim;
 
 use std::path::PathBuf;
 
@@ -49,4 +56,15 @@ pub enum TeleopError {
     /// An episode could not be written.
     #[error(transparent)]
     Episode(#[from] crate::episode::EpisodeError),
+    /// The other side of a connection broke the protocol (a malformed or unexpected packet).
+    #[error("{peer}: {message}")]
+    Protocol {
+        /// Who sent it (e.g. "RTDE 192.168.1.10:30004").
+        peer: String,
+        /// What was wrong.
+        message: String,
+    },
+    /// A connection is gone or could not be made.
+    #[error("disconnected: {0}")]
+    Disconnected(String),
 }
