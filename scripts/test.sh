@@ -10,6 +10,12 @@ if ! command -v rerun >/dev/null 2>&1; then
     echo "[test] could not install rerun-sdk: 'rerun rrd verify' checks will be skipped" >&2
   command -v pyenv >/dev/null 2>&1 && pyenv rehash || true
 fi
+# ur-rtde (SDU Robotics' RTDE client, PyPI) reads joint positions from `p2pt ursim` in
+# app/tests/ursim.rs: an unmodified third-party client against the emulator.
+if ! python3 -c "import rtde_receive" >/dev/null 2>&1; then
+  python3 -m pip install --quiet --disable-pip-version-check "ur-rtde==1.6.5" ||
+    echo "[test] could not install ur-rtde: the ur_rtde check will be skipped" >&2
+fi
 cd "$repo"
 # The README's two commands must share one build (no crate compiled twice for different features).
 scripts/check-features.sh

@@ -260,7 +260,8 @@ pub fn output_type(name: &str) -> Option<DataType> {
         | "payload"
         | "joint_position_deviation_ratio"
         | "collision_detection_ratio"
-        | "speed_slider_fraction" => Some(Double),
+        | "speed_slider_fraction"
+        | "target_execution_time" => Some(Double),
         "target_q"
         | "target_qd"
         | "target_qdd"
@@ -281,11 +282,29 @@ pub fn output_type(name: &str) -> Option<DataType> {
         | "ft_raw_wrench"
         | "actual_current_window"
         | "actual_current_as_torque"
-        | "target_current_window" => Some(Vector6d),
-        "actual_tool_accelerometer" | "elbow_position" | "elbow_velocity" | "payload_cog" => Some(Vector3d),
+        | "target_current_window"
+        | "tcp_offset"
+        | "actual_TCP_acceleration"
+        | "target_TCP_acceleration"
+        | "wrench_calc_from_currents"
+        | "target_base_acceleration"
+        | "target_base_wrench" => Some(Vector6d),
+        "actual_tool_accelerometer" | "elbow_position" | "elbow_velocity" | "payload_cog" | "target_gravity" => {
+            Some(Vector3d)
+        }
         "joint_mode" => Some(Vector6Int32),
-        "robot_mode" | "safety_mode" | "safety_status" | "tool_output_voltage" | "time_scale_source" => Some(Int32),
-        "actual_digital_input_bits" | "actual_digital_output_bits" => Some(Uint64),
+        "robot_mode"
+        | "safety_mode"
+        | "safety_status"
+        | "tool_output_voltage"
+        | "time_scale_source"
+        | "encoder0_raw"
+        | "encoder1_raw" => Some(Int32),
+        "actual_digital_input_bits"
+        | "actual_digital_output_bits"
+        | "actual_configurable_digital_input_bits"
+        | "actual_configurable_digital_output_bits"
+        | "control_step" => Some(Uint64),
         "runtime_state"
         | "robot_status_bits"
         | "safety_status_bits"

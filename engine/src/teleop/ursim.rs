@@ -565,7 +565,13 @@ fn handle_rtde(
         code::SETUP_OUTPUTS => {
             let mut p = Payload::new(payload, "setup outputs", peer);
             let frequency = p.f64()?;
-            let names: Vec<String> = p.rest_text()?.split(',').map(|s| s.trim().to_owned()).collect();
+            // Clients (ur_rtde) end the list with a comma: empty names are not variables.
+            let names: Vec<String> = p
+                .rest_text()?
+                .split(',')
+                .map(|s| s.trim().to_owned())
+                .filter(|s| !s.is_empty())
+                .collect();
             let types: Vec<Option<DataType>> = names.iter().map(|n| rtde::output_type(n)).collect();
             let text: Vec<&str> = types.iter().map(|t| t.map_or("NOT_FOUND", DataType::name)).collect();
             let valid = frequency.is_finite() && frequency > 0.0 && frequency <= 500.0;
@@ -591,6 +597,7 @@ fn handle_rtde(
                 .rest_text()?
                 .split(',')
                 .map(|s| s.trim().to_owned())
+                .filter(|s| !s.is_empty())
                 .collect();
             let types: Vec<Option<DataType>> = names.iter().map(|n| rtde::input_type(n)).collect();
             let text: Vec<&str> = types.iter().map(|t| t.map_or("NOT_FOUND", DataType::name)).collect();
