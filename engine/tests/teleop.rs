@@ -9,8 +9,8 @@ use p2pt_engine::episode::dataset::Dataset;
 use p2pt_engine::episode::{EpisodeReader, Record};
 use p2pt_engine::sim::collect::RecordOptions;
 use p2pt_engine::sim::expert::HOME;
-use p2pt_engine::sim::world::table_environment;
-use p2pt_engine::sim::{SimAssets, SimConfig, TaskKind, Thresholds};
+use p2pt_engine::sim::world::{instance_environment, table_environment};
+use p2pt_engine::sim::{SimAssets, SimConfig, TaskInstance, TaskKind, Thresholds};
 use p2pt_engine::teleop::session::DISCARDED_DIR;
 use p2pt_engine::teleop::{
     DriverState, JointCommand, KeyState, Limit, Phase, RobotDriver, RobotMode, SafetyConfig, SafetyLayer, SafetyStatus,
@@ -144,20 +144,31 @@ fn source() -> impl Strategy<Value = Source> {
 proptest! {
     #![proptest_config(ProptestConfig { cases: 24, ..ProptestConfig::default() })]
 
-    /// Whatever the input, no command leaves the joint limits, exceeds the velocity limits, the
-    /// acceleration limit (unless it holds to avoid a collision), leaves the workspace or
-    /// enters a collision with the robot itself or the table.
+    /// Whatever the input — an operator's twists, home, a script's raw joint requests, silence —
+    /// and however the arm follows (lagging, blocked for a while, starting outside the
+    /// position margin), no command leaves the joint limits, exceeds the velocity limits or the
+    /// acceleration limit (unless it holds still at once), leaves the workspace, or enters a
+    /// collision with the robot itself, the table or the task's props.
     #[test]
     fn random_teleop_input_never_yields_an_unsafe_command(
-        segments in prop::collection::vec((source(), 1usize..40), 12),
+        segments in prop::collection::vec((source(), 1usize..40, prop::bool::weighted(0.15)), 12),
         scale in 0.2f64..1.0,
+        follow in 0.3f64..1.0,
+        outside in any::<bool>(),
+        seed in 0u64..20,
     ) {
         // Each input is held for a while, as an operator holds a key: motions add up.
-        let steps: Vec<Source> = segments.iter().flat_map(|(s, n)| std::iter::repeat_n(s.clone(), *n)).collect();
+        let steps: Vec<(Source, bool)> = segments
+            .iter()
+            .flat_map(|(s, n, blocked)| std::iter::repeat_n((s.clone(), *blocked), *n))
+            .collect();
         let a = assets();
-        let env = table_environment(a.root_link());
+        let tool = a.tool(TaskKind::Hammer.tool()).unwrap();
+        let instance = TaskInstance::generate(TaskKind::Hammer, seed, tool, &Thresholds::shipped().unwrap()).unwrap();
+        let env = instance_environment(&instance, a.root_link());
         let mut safety = layer(env.clone());
         let config = safety.config().clone();
+        let (lower, upper) = safety.bounds();
         let mut controller = TeleopController::new(
             a.ik,
             a.gripper.stroke,
@@ -165,11 +176,17 @@ proptest! {
         );
         controller.config.speed_scale = scale;
         let limits = a.model.dof_limits();
-        let (mut q, mut v) = (HOME, [0.0; 6]);
-        for (k, step) in steps.iter().enumerate() {
+        let mut start = HOME;
+        if outside {
+            // Wrist 3 moved by hand past the margin (within the hard limit).
+            start[5] = upper[5] + 0.5 * config.position_margin;
+        }
+        let (mut measured, mut command, mut v, mut gripper) = (start, start, [0.0; 6], a.gripper.stroke);
+        for (k, (step, blocked)) in steps.iter().enumerate() {
             let t = k as f64 * DT;
-            let state = state_at(&a, q, v, t);
-            let from = safety.reference().unwrap_or(q);
+            let mut state = state_at(&a, measured, [0.0; 6], t);
+            state.gripper_width = gripper;
+            let from = safety.reference().unwrap_or(measured);
             let request = match step {
                 Source::Twist(twist, tool) => Some(controller.request(&from, &TeleopInput {
                     twist: *twist,
@@ -184,9 +201,11 @@ proptest! {
             let next = verdict.command.q;
             for i in 0..6 {
                 prop_assert!(next[i] >= limits[i].lower && next[i] <= limits[i].upper, "joint {i} at {}", next[i]);
-                let speed = (next[i] - q[i]) / DT;
+                let (lo, hi) = (lower[i].min(start[i]), upper[i].max(start[i]));
+                prop_assert!(next[i] >= lo - 1e-12 && next[i] <= hi + 1e-12, "joint {i} at {} beyond [{lo}, {hi}]", next[i]);
+                let speed = (next[i] - command[i]) / DT;
                 prop_assert!(speed.abs() <= limits[i].velocity * config.velocity_scale + 1e-9,
-                    "joint {i} speed {speed} at step {k}");
+                    "joint {i} speed {speed} at step {k}: {verdict:?}");
                 if !verdict.hold {
                     prop_assert!((speed - v[i]).abs() <= config.acceleration * DT + 1e-9,
                         "joint {i} accelerates {} rad/s² at step {k}: {verdict:?}", (speed - v[i]) / DT);
@@ -201,8 +220,14 @@ proptest! {
             let finger = a.gripper.angle_for_width(verdict.command.gripper);
             let poses = a.model.forward_kinematics(&a.full_configuration(&next, finger)).unwrap();
             prop_assert!(a.collider.self_collisions(&poses).is_empty(), "self-collision at step {k}");
-            prop_assert!(a.collider.environment_collisions(&poses, &env).is_empty(), "table collision at step {k}");
-            q = next;
+            let contacts = a.collider.environment_collisions(&poses, &env);
+            prop_assert!(contacts.is_empty(), "collision at step {k}: {contacts:?}");
+            command = next;
+            gripper = verdict.command.gripper;
+            // The arm follows part of the way, or not at all while blocked.
+            if !blocked {
+                measured = std::array::from_fn(|i| measured[i] + follow * (command[i] - measured[i]));
+            }
         }
     }
 }
@@ -396,6 +421,17 @@ fn the_workflow_counts_down_records_resets_and_re_records() {
 
 #[test]
 fn an_open_episode_runs_until_ended_and_quit_keeps_the_take() {
+    // Started and ended in the same step: nothing was recorded, the take is not kept.
+    let mut w = workflow(3, None);
+    assert_eq!(
+        w.step(0.0, &[WorkflowCommand::Next, WorkflowCommand::EndEarly]),
+        vec![
+            Transition::Prepare(0),
+            Transition::Start(0),
+            Transition::End { keep: false }
+        ]
+    );
+    assert_eq!((w.kept(), w.discarded()), (0, 1));
     let mut w = workflow(3, None);
     w.step(0.0, &[WorkflowCommand::Next]);
     for _ in 0..1000 {

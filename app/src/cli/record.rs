@@ -68,7 +68,8 @@ pub struct RecordArgs {
     #[arg(long, default_value_t = 0.5)]
     pub speed: f64,
     /// Keys from a file instead of the terminal: one `<seconds> <key>` per line, the key a
-    /// character (`w`, `space`) or a name (`x_plus`, `gripper`, `end_early`); `#` comments.
+    /// character (`w`, `space`) or a name (`x_plus`, `gripper`, `end_early`); `#` comments. The
+    /// session stops 5 s after the last key.
     #[arg(long)]
     pub keys: Option<PathBuf>,
     /// With `--keys`: pace the control loop in real time (default: as fast as it runs).
@@ -91,17 +92,20 @@ pub struct RecordReport {
     pub periods: u64,
     /// Periods whose work (input, IK, safety, render, record) overran the period.
     pub overruns: u64,
-    /// Periods whose request a safety limit shaped, refused, or the watchdog stopped.
+    /// Periods whose request a safety limit shaped (clamped, scaled).
     pub limited: u64,
     /// Refused.
     pub stopped: u64,
-    /// Watchdog stops.
+    /// Times the watchdog stopped the arm.
     pub watchdog: u64,
     /// Work per period, p50 / p99 (ms).
     pub work_ms: [f64; 2],
     /// The control period (ms).
     pub period_ms: f64,
 }
+
+/// A scripted session stops this long after its last key (s).
+const SCRIPT_GRACE_S: f64 = 5.0;
 
 fn teleop_failure(e: TeleopError) -> Failure {
     match e {
@@ -166,22 +170,38 @@ fn read_script(path: &Path) -> Result<Vec<ScriptedKey>, Failure> {
 
 /// Messages of the terminal reader thread.
 enum TerminalInput {
+    /// A press (or auto-repeat).
     Key(char),
+    /// A release (terminals with the keyboard enhancement protocol only).
+    Up(char),
     Heartbeat,
 }
 
-/// Raw mode while alive; restored on drop (also on errors).
-struct RawMode;
+/// Raw mode while alive (and key releases where the terminal reports them); restored on drop,
+/// also on errors.
+struct RawMode {
+    enhanced: bool,
+}
 
 impl RawMode {
     fn enable() -> Result<Self, Failure> {
+        use crossterm::event::{KeyboardEnhancementFlags, PushKeyboardEnhancementFlags};
         crossterm::terminal::enable_raw_mode().map_err(|e| other(anyhow!("terminal raw mode: {e}")))?;
-        Ok(Self)
+        let enhanced = crossterm::terminal::supports_keyboard_enhancement().unwrap_or(false)
+            && crossterm::execute!(
+                std::io::stderr(),
+                PushKeyboardEnhancementFlags(KeyboardEnhancementFlags::REPORT_EVENT_TYPES)
+            )
+            .is_ok();
+        Ok(Self { enhanced })
     }
 }
 
 impl Drop for RawMode {
     fn drop(&mut self) {
+        if self.enhanced {
+            let _ = crossterm::execute!(std::io::stderr(), crossterm::event::PopKeyboardEnhancementFlags);
+        }
         let _ = crossterm::terminal::disable_raw_mode();
     }
 }
@@ -193,7 +213,11 @@ fn spawn_terminal_reader() -> mpsc::Receiver<TerminalInput> {
         loop {
             let message = match event::poll(Duration::from_millis(20)) {
                 Ok(true) => match event::read() {
-                    Ok(Event::Key(k)) if k.kind != KeyEventKind::Release => match k.code {
+                    Ok(Event::Key(k)) if k.kind == KeyEventKind::Release => match k.code {
+                        KeyCode::Char(c) => TerminalInput::Up(c),
+                        _ => TerminalInput::Heartbeat,
+                    },
+                    Ok(Event::Key(k)) => match k.code {
                         KeyCode::Char('c') if k.modifiers.contains(KeyModifiers::CONTROL) => TerminalInput::Key('q'),
                         KeyCode::Char(c) => TerminalInput::Key(c),
                         KeyCode::Esc => TerminalInput::Key('x'),
@@ -243,6 +267,12 @@ pub fn run(args: RecordArgs, quiet: bool) -> Result<(), Failure> {
     }
     let task = args.task.parse().map_err(sim_error)?;
     let (width, height) = parse_size(&args.size)?;
+    if !(args.episode_s.is_finite() && args.episode_s >= 0.0) {
+        return Err(bad_input(anyhow!(
+            "--episode-s {}: must be ≥ 0 (0: open length)",
+            args.episode_s
+        )));
+    }
     if !(args.speed.is_finite() && args.speed > 0.0 && args.speed <= 1.0) {
         return Err(bad_input(anyhow!("--speed {}: must be in (0, 1]", args.speed)));
     }
@@ -291,11 +321,14 @@ pub fn run(args: RecordArgs, quiet: bool) -> Result<(), Failure> {
     let mut rig = SimTeleop::new(assets, config, &args.out).map_err(teleop_failure)?;
     let period = rig.period();
     let realtime = interactive || args.realtime;
-    let _raw = if interactive { Some(RawMode::enable()?) } else { None };
+    let raw = if interactive { Some(RawMode::enable()?) } else { None };
+    let releases = raw.as_ref().is_some_and(|r| r.enhanced);
     let reader = interactive.then(spawn_terminal_reader);
     if interactive && !quiet {
         print_help();
     }
+    // A script's session ends a while after its last key, whatever the episode length.
+    let script_end = script.as_ref().and_then(|s| s.last()).map(|k| k.at + SCRIPT_GRACE_S);
     let mut script = script.unwrap_or_default().into_iter().peekable();
     let start = Instant::now();
     let mut work = Vec::new();
@@ -314,14 +347,32 @@ pub fn run(args: RecordArgs, quiet: bool) -> Result<(), Failure> {
                     Ok(TerminalInput::Key(c)) => {
                         heard = true;
                         if let Some(key) = TeleopKey::from_char(c) {
-                            commands.extend(rig.press(key, now));
+                            if releases && key.is_motion() {
+                                rig.keys.set(key, true);
+                            } else {
+                                commands.extend(rig.press(key, now));
+                            }
+                        }
+                    }
+                    Ok(TerminalInput::Up(c)) => {
+                        heard = true;
+                        if let Some(key) = TeleopKey::from_char(c).filter(|k| k.is_motion()) {
+                            rig.keys.set(key, false);
                         }
                     }
                     Ok(TerminalInput::Heartbeat) => heard = true,
-                    Err(_) => break,
+                    Err(mpsc::TryRecvError::Empty) => break,
+                    Err(mpsc::TryRecvError::Disconnected) => {
+                        // The terminal is gone: nothing can stop the session any more but this.
+                        commands.push(p2pt_engine::teleop::WorkflowCommand::Quit);
+                        break;
+                    }
                 }
             }
         } else {
+            if script_end.is_none_or(|end| now > end) {
+                commands.push(p2pt_engine::teleop::WorkflowCommand::Quit);
+            }
             heard = true;
             while let Some(k) = script.next_if(|k| k.at <= now) {
                 commands.extend(rig.press(k.key, now));
@@ -371,12 +422,18 @@ pub fn run(args: RecordArgs, quiet: bool) -> Result<(), Failure> {
         clock += period;
         if realtime {
             let next = start + Duration::from_secs_f64(clock);
-            if let Some(wait) = next.checked_duration_since(Instant::now()) {
-                std::thread::sleep(wait);
+            match next.checked_duration_since(Instant::now()) {
+                Some(wait) => std::thread::sleep(wait),
+                // More than a period behind (a stall): carry on from now instead of running the
+                // missed periods back to back.
+                None if Instant::now() > next + Duration::from_secs_f64(period) => {
+                    clock = start.elapsed().as_secs_f64();
+                }
+                None => {}
             }
         }
     }
-    drop(_raw);
+    drop(raw);
     if interactive && !quiet {
         eprintln!();
     }

@@ -92,6 +92,11 @@ impl TeleopController {
         self.gripper = if open { self.stroke } else { 0.0 };
     }
 
+    /// Sets the opening it asks for (m), e.g. back to what the safety layer kept.
+    pub fn set_gripper_width(&mut self, width: f64) {
+        self.gripper = width.clamp(0.0, self.stroke);
+    }
+
     /// Toggles the gripper between open and closed.
     pub fn toggle_gripper(&mut self) {
         self.set_gripper_open(self.gripper < 0.5 * self.stroke);
@@ -197,8 +202,10 @@ pub enum TeleopKey {
     Faster,
     /// Slower (×0.8).
     Slower,
-    /// Engage the e-stop (a second press releases it).
+    /// Engage the e-stop (only [`TeleopKey::Release`] releases it).
     EStop,
+    /// Release the e-stop.
+    Release,
     /// Recording: start now / next episode (skips the countdown or the reset period).
     Next,
     /// Recording: end the episode early and keep it.
@@ -211,7 +218,7 @@ pub enum TeleopKey {
 
 impl TeleopKey {
     /// Every key, in the order of [`TeleopKey::help`].
-    pub const ALL: [TeleopKey; 22] = [
+    pub const ALL: [TeleopKey; 23] = [
         Self::XPlus,
         Self::XMinus,
         Self::YPlus,
@@ -230,6 +237,7 @@ impl TeleopKey {
         Self::Faster,
         Self::Slower,
         Self::EStop,
+        Self::Release,
         Self::Next,
         Self::EndEarly,
         Self::ReRecord,
@@ -237,7 +245,8 @@ impl TeleopKey {
     ];
 
     /// The character that presses it in a terminal (and the app): WASD + R/F move, arrow-like
-    /// IJKL + U/O turn, space grips, `h` home, `t` frame, `+`/`-` speed, `x` e-stop, `n` next,
+    /// IJKL + U/O turn, space grips, `h` home, `t` frame, `+`/`-` speed, `x` e-stop, `z`
+    /// releases it, `n` next,
     /// `e` end early, `b` re-record, `q` quit.
     pub fn from_char(c: char) -> Option<Self> {
         Self::ALL.into_iter().find(|k| k.char() == c.to_ascii_lowercase())
@@ -264,6 +273,7 @@ impl TeleopKey {
             Self::Faster => '+',
             Self::Slower => '-',
             Self::EStop => 'x',
+            Self::Release => 'z',
             Self::Next => 'n',
             Self::EndEarly => 'e',
             Self::ReRecord => 'b',
@@ -291,12 +301,27 @@ impl TeleopKey {
             Self::Frame => "base / tool frame",
             Self::Faster => "faster",
             Self::Slower => "slower",
-            Self::EStop => "e-stop (again: release)",
+            Self::EStop => "e-stop",
+            Self::Release => "release the e-stop",
             Self::Next => "start now / next episode",
             Self::EndEarly => "end the episode early (kept)",
             Self::ReRecord => "discard the episode and record it again",
             Self::Quit => "stop the session",
         }
+    }
+
+    /// Whether it is a motion key (a twist axis) or home: held while down.
+    pub fn is_motion(self) -> bool {
+        self.axis().is_some() || self == Self::Home
+    }
+
+    /// Whether a press toggles something or steps the recording workflow: auto-repeat of a
+    /// held key must not press it again (see [`KeyState::debounce`]).
+    pub fn is_toggle(self) -> bool {
+        matches!(
+            self,
+            Self::Gripper | Self::Frame | Self::Next | Self::EndEarly | Self::ReRecord | Self::Quit
+        )
     }
 
     /// The twist axis and sign of a motion key.
@@ -324,19 +349,27 @@ impl TeleopKey {
 /// releases call [`KeyState::set`].
 #[derive(Debug, Clone)]
 pub struct KeyState {
-    /// How long one press holds a motion key (s); longer than the terminal's auto-repeat delay.
+    /// How long one press holds a motion key (s); longer than the usual auto-repeat delay
+    /// (X11's default is 660 ms), so a held key moves steadily — and the arm keeps moving this
+    /// long after the key is let go where the terminal reports no releases.
     pub hold_s: f64,
     until: Vec<(TeleopKey, f64)>,
     /// The twist frame, switched by [`TeleopKey::Frame`].
     pub frame: TwistFrame,
+    /// When each toggle key was last seen (for [`KeyState::debounce`]).
+    toggled: Vec<(TeleopKey, f64)>,
 }
+
+/// A toggle key seen again within this time (s) is auto-repeat, not a new press.
+pub const DEBOUNCE_S: f64 = 0.75;
 
 impl Default for KeyState {
     fn default() -> Self {
         Self {
-            hold_s: 0.55,
+            hold_s: 0.7,
             until: Vec::new(),
             frame: TwistFrame::Base,
+            toggled: Vec::new(),
         }
     }
 }
@@ -364,6 +397,23 @@ impl KeyState {
             _ => {}
         }
         key
+    }
+
+    /// Whether a press of `key` at `now` is a new press: a toggle key seen less than
+    /// [`DEBOUNCE_S`] ago is auto-repeat of a key held down (a terminal cannot tell), so holding
+    /// space does not open and close the gripper over and over.
+    pub fn debounce(&mut self, key: TeleopKey, now: f64) -> bool {
+        if !key.is_toggle() {
+            return true;
+        }
+        let fresh = self
+            .toggled
+            .iter()
+            .find(|(k, _)| *k == key)
+            .is_none_or(|(_, t)| now - t >= DEBOUNCE_S);
+        self.toggled.retain(|(k, _)| *k != key);
+        self.toggled.push((key, now));
+        fresh
     }
 
     /// Holds (`down`) or releases a key, for front ends that see releases.

@@ -54,10 +54,18 @@ pub struct SafetyConfig {
     pub acceleration: f64,
     /// Zero speed when no fresh command came for this long (s).
     pub watchdog_s: f64,
+    /// Commands lead the measured joints by at most this much (rad); more, and the layer holds
+    /// until the arm catches up (it is blocked or slower than commanded).
+    #[serde(default = "default_max_lag")]
+    pub max_lag: f64,
     /// Check the next configuration and its rest point against self- and environment collision.
     pub check_collisions: bool,
     /// The TCP's box.
     pub workspace: Workspace,
+}
+
+fn default_max_lag() -> f64 {
+    0.1
 }
 
 impl SafetyConfig {
@@ -105,6 +113,9 @@ impl SafetyConfig {
         }
         if !(self.acceleration.is_finite() && self.acceleration > 0.0) {
             return Err(bad("acceleration", format!("must be > 0, got {}", self.acceleration)));
+        }
+        if !(self.max_lag.is_finite() && self.max_lag > 0.0) {
+            return Err(bad("max_lag", format!("must be > 0, got {}", self.max_lag)));
         }
         if !(self.watchdog_s.is_finite() && self.watchdog_s > 0.0) {
             return Err(bad("watchdog_s", format!("must be > 0, got {}", self.watchdog_s)));
@@ -162,6 +173,13 @@ pub enum Limit {
         /// The obstacle.
         obstacle: String,
     },
+    /// The arm lags the commands by more than `max_lag` (blocked, or slower than commanded).
+    Lag {
+        /// The joint.
+        joint: usize,
+        /// Commanded minus measured (rad).
+        lag: f64,
+    },
     /// No fresh command for longer than the watchdog period.
     Watchdog {
         /// Seconds since the last fresh command.
@@ -193,6 +211,7 @@ impl std::fmt::Display for Limit {
             }
             Self::SelfCollision { a, b } => write!(f, "self-collision {a} / {b}"),
             Self::Collision { link, obstacle } => write!(f, "collision {link} / {obstacle}"),
+            Self::Lag { joint: j, lag } => write!(f, "{} lags the commands by {lag:.3} rad", joint(j)),
             Self::Watchdog { silent_s } => write!(f, "watchdog (no command for {:.0} ms)", silent_s * 1e3),
             Self::EStop => write!(f, "e-stop"),
             Self::NotReady { mode, safety } => write!(f, "robot not ready ({mode:?}, {safety})"),
@@ -215,6 +234,9 @@ pub struct Verdict {
     /// Whether the command holds the arm still at once, waiving the acceleration limit (the
     /// e-stop, a robot not ready, or a braking path that would collide).
     pub hold: bool,
+    /// The gripper change asked for was refused (its fingers would collide); the command keeps
+    /// the opening as it was, and the command source should take it back.
+    pub gripper_refused: bool,
 }
 
 /// Counts of what the layer did.
@@ -244,6 +266,10 @@ pub struct SafetyLayer {
     last_fresh: Option<f64>,
     estop: bool,
     counters: SafetyCounters,
+    /// The gripper opening last measured (m).
+    measured_gripper: f64,
+    /// The watchdog has stopped the arm and no fresh command came since.
+    watchdog_active: bool,
 }
 
 impl std::fmt::Debug for SafetyLayer {
@@ -298,6 +324,8 @@ impl SafetyLayer {
             last_fresh: None,
             estop: false,
             counters: SafetyCounters::default(),
+            measured_gripper: f64::NAN,
+            watchdog_active: false,
         })
     }
 
@@ -355,6 +383,8 @@ impl SafetyLayer {
         self.reference = None;
         self.speed = [0.0; 6];
         self.last_fresh = None;
+        self.gripper = None;
+        self.watchdog_active = false;
     }
 
     /// The command for one period of `dt` seconds at robot time `now`, from `request` (the
@@ -362,6 +392,7 @@ impl SafetyLayer {
     pub fn filter(&mut self, now: f64, request: Option<&JointCommand>, state: &DriverState, dt: f64) -> Verdict {
         self.counters.periods += 1;
         let dt = if dt.is_finite() && dt > 0.0 { dt } else { 1e-3 };
+        self.measured_gripper = state.gripper_width;
         let desynced = self
             .reference
             .is_none_or(|r| r.iter().zip(&state.q).any(|(a, b)| (a - b).abs() > DESYNC_RAD));
@@ -379,9 +410,19 @@ impl SafetyLayer {
                     safety: state.safety,
                 }
             };
-            return self.hold_at(state.q, gripper_now, stop);
+            self.counters.stopped += 1;
+            return self.hold_at(state.q, gripper_now, stop, true);
         }
         let reference = self.reference.unwrap_or(state.q);
+        // The arm does not follow (blocked, or slower than commanded): lead it no further, so
+        // that it never has more than `max_lag` to make up at once.
+        if let Some((joint, lag)) = (0..6)
+            .map(|i| (i, reference[i] - state.q[i]))
+            .find(|(_, lag)| lag.abs() > self.config.max_lag)
+        {
+            self.counters.stopped += 1;
+            return self.hold_at(reference, gripper_now, Limit::Lag { joint, lag }, true);
+        }
         let fresh = match request {
             Some(r) if r.q.iter().chain([&r.gripper]).all(|v| v.is_finite()) => Some(*r),
             Some(_) => return self.decelerate(reference, gripper_now, Limit::NonFinite, dt),
@@ -390,20 +431,18 @@ impl SafetyLayer {
         let (target, gripper) = match fresh {
             Some(r) => {
                 self.last_fresh = Some(now);
+                self.watchdog_active = false;
                 (r.q, r.gripper.clamp(0.0, self.assets.gripper.stroke))
             }
             None => {
                 let silent = self.last_fresh.map_or(f64::INFINITY, |t| now - t);
-                if silent > self.config.watchdog_s {
-                    self.counters.watchdog += 1;
-                    return self.decelerate(
-                        reference,
-                        gripper_now,
-                        Limit::Watchdog {
-                            silent_s: if silent.is_finite() { silent } else { 0.0 },
-                        },
-                        dt,
-                    );
+                if silent > self.config.watchdog_s + 1e-9 {
+                    if !self.watchdog_active {
+                        self.watchdog_active = true;
+                        self.counters.watchdog += 1;
+                    }
+                    let silent_s = if silent.is_finite() { silent } else { 0.0 };
+                    return self.decelerate(reference, gripper_now, Limit::Watchdog { silent_s }, dt);
                 }
                 // Between fresh commands the arm carries on at its speed.
                 (std::array::from_fn(|i| reference[i] + self.speed[i] * dt), gripper_now)
@@ -412,15 +451,17 @@ impl SafetyLayer {
         let mut limited = Vec::new();
         // Opening or closing swings the fingers: a change that would put them into the table
         // (or the arm) where the arm is now is refused, the gripper stays as it was.
-        let gripper = if gripper != gripper_now
+        let mut gripper_refused = false;
+        let gripper = if (gripper - gripper_now).abs() > 1e-6
             && let Some(stop) = self.unsafe_with_gripper(&reference, gripper)
+            && self.unsafe_with_gripper(&reference, gripper_now).is_none()
         {
             limited.push(stop);
+            gripper_refused = true;
             gripper_now
         } else {
             gripper
         };
-        self.gripper = Some(gripper);
         let a = self.config.acceleration;
         // Velocity wanted, within the velocity limits and the braking distance to each bound,
         // scaled as a whole so the TCP keeps its direction.
@@ -433,22 +474,13 @@ impl SafetyLayer {
                 limited.push(Limit::Position { joint: i });
             }
             wanted[i] = (clamped - reference[i]) / dt;
-            let mut bound = self.velocity[i];
-            let room = if wanted[i] > 0.0 {
-                self.upper[i] - reference[i]
-            } else {
-                reference[i] - self.lower[i]
-            };
-            // The fastest speed from which braking at `a`, one period after another, stops
-            // within `room`: v·dt + v²/(2a) ≤ room.
-            let braking = a * dt * ((1.0 + 2.0 * room.max(0.0) / (a * dt * dt)).sqrt() - 1.0);
-            let by_position = braking < bound;
-            bound = bound.min(braking);
+            let by_braking = self.braking_speed(i, reference[i], wanted[i], dt);
+            let bound = self.velocity[i].min(by_braking);
             if wanted[i].abs() > bound {
                 let s = bound / wanted[i].abs();
                 if s < scale {
                     scale = s;
-                    cause = Some(if by_position {
+                    cause = Some(if by_braking < self.velocity[i] {
                         Limit::Position { joint: i }
                     } else {
                         Limit::Velocity { joint: i }
@@ -456,9 +488,7 @@ impl SafetyLayer {
                 }
             }
         }
-        if let Some(c) = cause {
-            limited.push(c);
-        }
+        limited.extend(cause);
         let wanted: [f64; 6] = std::array::from_fn(|i| wanted[i] * scale);
         let mut scale2: f64 = 1.0;
         let mut cause2 = None;
@@ -473,15 +503,28 @@ impl SafetyLayer {
             }
         }
         limited.extend(cause2);
-        let speed: [f64; 6] = std::array::from_fn(|i| self.speed[i] + scale2 * (wanted[i] - self.speed[i]));
+        let mut speed: [f64; 6] = std::array::from_fn(|i| self.speed[i] + scale2 * (wanted[i] - self.speed[i]));
+        // Each joint on its own: never faster than it can brake from to stop on its bound, in
+        // the direction it actually moves (the shared scaling may have left one too fast).
+        for (i, v) in speed.iter_mut().enumerate() {
+            let bound = self.braking_speed(i, reference[i], *v, dt);
+            if v.abs() > bound {
+                let slowest = (self.speed[i].abs() - a * dt).max(0.0);
+                *v = v.signum() * bound.max(slowest.min(v.abs()));
+                if !limited.contains(&Limit::Position { joint: i }) {
+                    limited.push(Limit::Position { joint: i });
+                }
+            }
+        }
         let next: [f64; 6] = std::array::from_fn(|i| reference[i] + speed[i] * dt);
-        if let Some(stop) = self.unsafe_motion(&next, &speed, dt) {
+        let (next, speed) = self.guard_positions(reference, next, speed, dt, &mut limited);
+        if let Some(stop) = self.unsafe_motion(&reference, &next, &speed, gripper, dt) {
             return self.decelerate(reference, gripper_now, stop, dt);
         }
-        let (next, speed) = self.guard_positions(reference, next, speed, dt, &mut limited);
         if !limited.is_empty() {
             self.counters.limited += 1;
         }
+        self.gripper = Some(gripper);
         self.reference = Some(next);
         self.speed = speed;
         Verdict {
@@ -490,33 +533,87 @@ impl SafetyLayer {
             limited,
             stopped: None,
             hold: false,
+            gripper_refused,
         }
     }
 
-    /// Why moving to `q` at `speed` is unsafe: `q` itself or where the arm would come to rest
-    /// from it, braking at the acceleration limit.
-    fn unsafe_motion(&self, q: &[f64; 6], speed: &[f64; 6], dt: f64) -> Option<Limit> {
+    /// The fastest speed joint `i` at `q` may move at in the direction of `v` and still stop
+    /// on its bound braking at the acceleration limit, period by period: `v·dt + v²/(2a) ≤ room`.
+    fn braking_speed(&self, i: usize, q: f64, v: f64, dt: f64) -> f64 {
+        let a = self.config.acceleration;
+        let room = if v > 0.0 { self.upper[i] - q } else { q - self.lower[i] };
+        a * dt * ((1.0 + 2.0 * room.max(0.0) / (a * dt * dt)).sqrt() - 1.0)
+    }
+
+    /// Why moving from `from` to `q` at `speed` with the gripper at `gripper` is unsafe: `q`
+    /// itself or where the arm would come to rest from it, braking at the acceleration limit.
+    /// From a configuration that is already unsafe (a robot moved by hand), a step that
+    /// lessens the violation is allowed, so that there is a way out.
+    fn unsafe_motion(&self, from: &[f64; 6], q: &[f64; 6], speed: &[f64; 6], gripper: f64, dt: f64) -> Option<Limit> {
         let a = self.config.acceleration;
         // Braking period by period travels at most v²/(2a) + v·dt/2.
         let rest: [f64; 6] = std::array::from_fn(|i| {
             let travel = speed[i] * speed[i].abs() / (2.0 * a) + 0.5 * speed[i] * dt;
-            (q[i] + travel).clamp(self.lower[i], self.upper[i])
+            (q[i] + travel).clamp(self.lower[i].min(q[i]), self.upper[i].max(q[i]))
         });
-        self.unsafe_configuration(q).or_else(|| {
+        let problem = self.unsafe_with_gripper(q, gripper).or_else(|| {
             if rest == *q {
                 None
             } else {
-                self.unsafe_configuration(&rest)
+                self.unsafe_with_gripper(&rest, gripper)
             }
-        })
+        })?;
+        let before = self.violation(from, gripper);
+        if before > 0.0 && self.violation(q, gripper) < before - 1e-6 {
+            return None;
+        }
+        Some(problem)
     }
 
-    /// Why configuration `q` is unsafe (workspace, collisions), if it is.
+    /// How far configuration `q` is from safe: the TCP's distance outside the workspace box
+    /// plus the penetration depths of its collisions (m); 0 when safe.
+    fn violation(&self, q: &[f64; 6], gripper: f64) -> f64 {
+        let tcp = self.assets.ik.forward_kinematics(q).translation();
+        let w = &self.config.workspace;
+        let mut total: f64 = (0..3)
+            .map(|k| (w.min[k] - tcp[k]).max(0.0) + (tcp[k] - w.max[k]).max(0.0))
+            .sum();
+        if self.config.check_collisions
+            && let Ok(poses) = self.link_poses(q, gripper)
+        {
+            total += self
+                .assets
+                .collider
+                .self_collisions(&poses)
+                .iter()
+                .map(|c| c.depth.max(1e-6))
+                .sum::<f64>();
+            total += self
+                .assets
+                .collider
+                .environment_collisions(&poses, &self.env)
+                .iter()
+                .map(|c| c.depth.max(1e-6))
+                .sum::<f64>();
+        }
+        total
+    }
+
+    fn link_poses(&self, q: &[f64; 6], gripper: f64) -> Result<crate::robot::LinkPoses, crate::robot::RobotError> {
+        let finger = self.assets.gripper.angle_for_width(gripper);
+        self.assets
+            .model
+            .forward_kinematics(&self.assets.full_configuration(q, finger))
+    }
+
+    /// Why configuration `q` is unsafe (workspace, collisions) with the gripper as last
+    /// commanded, if it is.
     pub fn unsafe_configuration(&self, q: &[f64; 6]) -> Option<Limit> {
         self.unsafe_with_gripper(q, self.gripper.unwrap_or(self.assets.gripper.stroke))
     }
 
-    /// Why configuration `q` with the gripper opened to `gripper` (m) is unsafe, if it is.
+    /// Why configuration `q` is unsafe with the gripper opened to `gripper` (m) — and, while the
+    /// fingers are still on their way, at the measured opening too — if it is.
     fn unsafe_with_gripper(&self, q: &[f64; 6], gripper: f64) -> Option<Limit> {
         let tcp = self.assets.ik.forward_kinematics(q).translation();
         let p = [tcp.x, tcp.y, tcp.z];
@@ -526,34 +623,35 @@ impl SafetyLayer {
         if !self.config.check_collisions {
             return None;
         }
-        let finger = self.assets.gripper.angle_for_width(gripper);
-        let poses = match self
-            .assets
-            .model
-            .forward_kinematics(&self.assets.full_configuration(q, finger))
-        {
-            Ok(p) => p,
-            Err(_) => return Some(Limit::NonFinite),
-        };
-        if let Some(c) = self.assets.collider.self_collisions(&poses).into_iter().next() {
-            return Some(Limit::SelfCollision { a: c.a, b: c.b });
+        let mut widths = vec![gripper];
+        if (self.measured_gripper - gripper).abs() > 1e-3 && self.measured_gripper.is_finite() {
+            widths.push(self.measured_gripper);
         }
-        if let Some(c) = self
-            .assets
-            .collider
-            .environment_collisions(&poses, &self.env)
-            .into_iter()
-            .next()
-        {
-            return Some(Limit::Collision {
-                link: c.a,
-                obstacle: c.b,
-            });
+        for width in widths {
+            let Ok(poses) = self.link_poses(q, width) else {
+                return Some(Limit::NonFinite);
+            };
+            if let Some(c) = self.assets.collider.self_collisions(&poses).into_iter().next() {
+                return Some(Limit::SelfCollision { a: c.a, b: c.b });
+            }
+            if let Some(c) = self
+                .assets
+                .collider
+                .environment_collisions(&poses, &self.env)
+                .into_iter()
+                .next()
+            {
+                return Some(Limit::Collision {
+                    link: c.a,
+                    obstacle: c.b,
+                });
+            }
         }
         None
     }
 
-    /// Keeps `next` within the position bounds (position wins over acceleration).
+    /// Keeps `next` within the position bounds (position wins over acceleration). A joint that
+    /// starts outside them (a robot moved by hand) may move inwards, never further out.
     fn guard_positions(
         &self,
         reference: [f64; 6],
@@ -563,7 +661,8 @@ impl SafetyLayer {
         limited: &mut Vec<Limit>,
     ) -> ([f64; 6], [f64; 6]) {
         for i in 0..6 {
-            let clamped = next[i].clamp(self.lower[i], self.upper[i]);
+            let (lo, hi) = (self.lower[i].min(reference[i]), self.upper[i].max(reference[i]));
+            let clamped = next[i].clamp(lo, hi);
             if clamped != next[i] {
                 next[i] = clamped;
                 speed[i] = (clamped - reference[i]) / dt;
@@ -585,16 +684,20 @@ impl SafetyLayer {
             v - v.signum() * v.abs().min(a * dt)
         });
         if speed.iter().all(|v| *v == 0.0) {
-            return self.hold_at(reference, gripper, stop);
-        }
-        let next: [f64; 6] = std::array::from_fn(|i| reference[i] + speed[i] * dt);
-        if self.unsafe_configuration(&next).is_some() {
-            let mut verdict = self.hold_at(reference, gripper, stop);
-            verdict.hold = true;
-            return verdict;
+            // The last braking step: within the acceleration limit.
+            self.speed = [0.0; 6];
+            return self.hold_at(reference, gripper, stop, false);
         }
         let mut ignored = Vec::new();
+        let next: [f64; 6] = std::array::from_fn(|i| reference[i] + speed[i] * dt);
         let (next, speed) = self.guard_positions(reference, next, speed, dt, &mut ignored);
+        let unsafe_step = self.unsafe_with_gripper(&next, gripper).is_some() && {
+            let before = self.violation(&reference, gripper);
+            !(before > 0.0 && self.violation(&next, gripper) < before - 1e-6)
+        };
+        if unsafe_step {
+            return self.hold_at(reference, gripper, stop, true);
+        }
         self.reference = Some(next);
         self.speed = speed;
         Verdict {
@@ -603,16 +706,14 @@ impl SafetyLayer {
             limited: Vec::new(),
             stopped: Some(stop),
             hold: false,
+            gripper_refused: false,
         }
     }
 
-    /// Holds the arm at `q` with zero speed.
-    fn hold_at(&mut self, q: [f64; 6], gripper: f64, stop: Limit) -> Verdict {
-        let hold = matches!(stop, Limit::EStop | Limit::NotReady { .. }) || self.speed.iter().any(|v| *v != 0.0);
-        // decelerate() counted the other stops already.
-        if matches!(stop, Limit::EStop | Limit::NotReady { .. }) {
-            self.counters.stopped += 1;
-        }
+    /// Holds the arm at `q` with zero speed; `hold` says it waives the acceleration limit.
+    fn hold_at(&mut self, q: [f64; 6], gripper: f64, stop: Limit, hold: bool) -> Verdict {
+        let hold =
+            hold && self.speed.iter().any(|v| *v != 0.0) || matches!(stop, Limit::EStop | Limit::NotReady { .. });
         self.reference = Some(q);
         self.speed = [0.0; 6];
         Verdict {
@@ -621,6 +722,7 @@ impl SafetyLayer {
             limited: Vec::new(),
             stopped: Some(stop),
             hold,
+            gripper_refused: false,
         }
     }
 }

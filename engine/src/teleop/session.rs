@@ -140,6 +140,10 @@ pub struct Workflow {
     kept: usize,
     discarded: usize,
     started: bool,
+    /// An episode was started by a command this step: its clock starts with the next step.
+    started_now: bool,
+    /// Steps the rig has recorded of the take under way (it records one after every step).
+    take_steps: usize,
 }
 
 impl Workflow {
@@ -156,6 +160,8 @@ impl Workflow {
             kept: 0,
             discarded: 0,
             started: false,
+            started_now: false,
+            take_steps: 0,
         })
     }
 
@@ -186,10 +192,17 @@ impl Workflow {
             self.started = true;
             out.push(Transition::Prepare(0));
         }
+        self.started_now = false;
+        if self.recording() {
+            self.take_steps += 1;
+        }
         for command in commands {
             self.apply(*command, &mut out);
         }
         let dt = if dt.is_finite() { dt.max(0.0) } else { 0.0 };
+        if self.started_now {
+            return out;
+        }
         match &mut self.phase {
             Phase::Countdown { episode, remaining } => {
                 *remaining -= dt;
@@ -199,6 +212,7 @@ impl Workflow {
                         episode: k,
                         elapsed: 0.0,
                     };
+                    self.take_steps = 0;
                     out.push(Transition::Start(k));
                 }
             }
@@ -222,18 +236,26 @@ impl Workflow {
     fn apply(&mut self, command: WorkflowCommand, out: &mut Vec<Transition>) {
         match (command, self.phase) {
             (WorkflowCommand::Quit, Phase::Recording { .. }) => {
-                out.push(Transition::End { keep: true });
-                self.kept += 1;
+                // A take that has not recorded a step is not kept.
+                let keep = self.take_steps > 0;
+                out.push(Transition::End { keep });
+                if keep {
+                    self.kept += 1;
+                } else {
+                    self.discarded += 1;
+                }
                 self.finish(out);
             }
             (WorkflowCommand::Quit, Phase::Done) => {}
             (WorkflowCommand::Quit, _) => self.finish(out),
             (WorkflowCommand::Next, Phase::Countdown { episode, .. }) => {
                 self.phase = Phase::Recording { episode, elapsed: 0.0 };
+                self.started_now = true;
+                self.take_steps = 0;
                 out.push(Transition::Start(episode));
             }
             (WorkflowCommand::Next, Phase::Reset { .. }) => self.next_countdown(out),
-            (WorkflowCommand::EndEarly, Phase::Recording { .. }) => self.end(true, out),
+            (WorkflowCommand::EndEarly, Phase::Recording { .. }) => self.end(self.take_steps > 0, out),
             (WorkflowCommand::ReRecord, Phase::Recording { .. }) => self.end(false, out),
             _ => {}
         }
@@ -372,6 +394,16 @@ impl BackgroundRecorder {
     }
 }
 
+impl Drop for BackgroundRecorder {
+    fn drop(&mut self) {
+        // Whatever was queued is recorded; the writer then closes the file when the recorder
+        // it returns is dropped.
+        if self.thread.is_some() {
+            let _ = self.join();
+        }
+    }
+}
+
 /// What one control period of the rig did.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct TickReport {
@@ -385,6 +417,8 @@ pub struct TickReport {
     pub render_s: f64,
     /// Seconds spent handing the period to the recorder thread (which encodes and writes).
     pub record_s: f64,
+    /// Faults the driver reported this period.
+    pub faults: Vec<String>,
 }
 
 /// Settings of a simulated teleop rig and its recordings.
@@ -543,21 +577,22 @@ impl SimTeleop {
         self.driver.period()
     }
 
-    /// A key pressed at `now` (s): motion keys are held, the others act at once. Returns the
+    /// A key pressed at `now` (s): motion keys are held, the others act at once (a toggle key
+    /// repeated within [`super::control::DEBOUNCE_S`] is auto-repeat and ignored). Returns the
     /// recording command it stands for, if any.
     pub fn press(&mut self, key: TeleopKey, now: f64) -> Option<WorkflowCommand> {
+        if !self.keys.debounce(key, now) {
+            return None;
+        }
         match self.keys.press(key, now) {
             TeleopKey::Gripper => self.controller.toggle_gripper(),
             TeleopKey::Faster => self.controller.scale_speed(1.25),
             TeleopKey::Slower => self.controller.scale_speed(0.8),
             TeleopKey::EStop => {
-                if self.safety.estopped() {
-                    self.safety.release_estop();
-                } else {
-                    self.safety.engage_estop();
-                    self.keys.release_all();
-                }
+                self.safety.engage_estop();
+                self.keys.release_all();
             }
+            TeleopKey::Release => self.safety.release_estop(),
             _ => {}
         }
         WorkflowCommand::from_key(key)
@@ -593,6 +628,11 @@ impl SimTeleop {
         };
         self.driver.command(&verdict.command)?;
         let compute_s = started.elapsed().as_secs_f64();
+        if verdict.gripper_refused {
+            // The fingers would have collided: the operator's gripper command is taken back.
+            self.controller.set_gripper_width(verdict.command.gripper);
+        }
+        let faults = self.driver.take_faults();
         let t0 = std::time::Instant::now();
         if let Some(recorder) = &mut self.recorder {
             let action = Action {
@@ -614,6 +654,7 @@ impl SimTeleop {
             compute_s,
             render_s,
             record_s,
+            faults,
         })
     }
 
@@ -640,11 +681,22 @@ impl SimTeleop {
                 let capacity = (1.0 / dt).ceil() as usize;
                 self.recorder = Some(BackgroundRecorder::start(recorder, path, dt, capacity));
             }
-            Transition::End { keep } => {
+            Transition::End { keep } => self.end_take(keep)?,
+            Transition::Finished => {}
+        }
+        Ok(())
+    }
+
+    /// Finishes the take under way: kept in the folder, or moved to `discarded/` (an empty take
+    /// is never kept).
+    fn end_take(&mut self, keep: bool) -> Result<(), TeleopError> {
+        {
+            {
                 self.pending_images = None;
                 if let Some(mut background) = self.recorder.take() {
                     let recorder = background.join()?;
                     let (path, steps) = (background.path.clone(), background.steps);
+                    let keep = keep && steps > 0;
                     let world = self.driver.world();
                     let status = world.status();
                     let mut values = vec![("success".to_owned(), f64::from(u8::from(status.success)))];
@@ -675,8 +727,20 @@ impl SimTeleop {
                     });
                 }
             }
-            Transition::Finished => {}
         }
         Ok(())
+    }
+}
+
+impl Drop for SimTeleop {
+    fn drop(&mut self) {
+        // A take still under way when the rig goes (an error, the app closing) is finished —
+        // complete, with its footer — and moved aside: nothing recorded is lost, and nothing
+        // unfinished passes for a kept episode.
+        if self.recorder.is_some()
+            && let Err(e) = self.end_take(false)
+        {
+            tracing::error!("teleop: the take under way could not be finished: {e}");
+        }
     }
 }
