@@ -86,3 +86,101 @@ fn an_unmodified_ur_rtde_client_reads_the_joint_positions_from_p2pt_ursim() {
     assert_eq!(v["safety_mode"], 1, "{v}");
     assert!(v["timestamp"].as_f64().unwrap() > 0.0);
 }
+
+/// Starts `p2pt ursim` on free ports; returns it and (rtde, dashboard, secondary, gripper).
+fn start_ursim() -> (Child, [u16; 4]) {
+    let mut child = Command::new(assert_cmd::cargo::cargo_bin("p2pt"))
+        .args([
+            "ursim",
+            "--rtde-port",
+            "0",
+            "--dashboard-port",
+            "0",
+            "--secondary-port",
+            "0",
+            "--gripper-port",
+            "0",
+            "--seconds",
+            "60",
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let stdout = child.stdout.take().unwrap();
+    let mut ready = String::new();
+    BufReader::new(stdout).read_line(&mut ready).unwrap();
+    let ports: Vec<u16> = ready
+        .split_whitespace()
+        .filter_map(|w| w.split_once('=').and_then(|(_, p)| p.parse().ok()))
+        .collect();
+    assert_eq!(ports.len(), 4, "ursim: '{ready}'");
+    (Child(child), [ports[0], ports[1], ports[2], ports[3]])
+}
+
+#[test]
+fn record_drives_the_emulated_ur10e_through_the_safety_layer_and_records_what_it_reports() {
+    let (_ursim, [rtde, dashboard, secondary, gripper]) = start_ursim();
+    let dir = tempfile::tempdir().unwrap();
+    let keys = dir.path().join("keys.txt");
+    // Up all along (a press holds 0.7 s), the gripper closes half way.
+    std::fs::write(&keys, "0.0 r\n0.5 r\n0.7 space\n1.0 r\n1.5 r\n").unwrap();
+    let out = dir.path().join("ur");
+    let output = Command::new(assert_cmd::cargo::cargo_bin("p2pt"))
+        .args([
+            "record",
+            "--driver",
+            "ur",
+            "--task",
+            "hammer",
+            "--episodes",
+            "1",
+            "--episode-s",
+            "1.5",
+        ])
+        .args([
+            "--countdown-s",
+            "0",
+            "--rtde-port",
+            &rtde.to_string(),
+            "--dashboard-port",
+        ])
+        .arg(dashboard.to_string())
+        .args([
+            "--secondary-port",
+            &secondary.to_string(),
+            "--gripper-port",
+            &gripper.to_string(),
+        ])
+        .arg("--keys")
+        .arg(&keys)
+        .arg("-o")
+        .arg(&out)
+        .arg("--json")
+        .output()
+        .unwrap();
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    let episode = &report["episodes"][0];
+    assert_eq!(episode["kept"], true, "{report}");
+    let steps = episode["steps"].as_u64().unwrap();
+    assert!((44..=46).contains(&steps), "{steps} steps in 1.5 s at 30 Hz");
+    let path = episode["path"].as_str().unwrap();
+    let reader = p2pt_engine::episode::EpisodeReader::open(path).unwrap();
+    let info = reader.info().unwrap();
+    assert!(info.meta.note.contains("ur 127.0.0.1"), "{:?}", info.meta.note);
+    let mut joints = Vec::new();
+    let mut tool_poses = 0;
+    for r in reader.records() {
+        match r.unwrap() {
+            p2pt_engine::episode::Record::JointState { positions, .. } => joints.push(positions),
+            p2pt_engine::episode::Record::ToolPose { .. } => tool_poses += 1,
+            _ => {}
+        }
+    }
+    assert_eq!(tool_poses, 0, "a real robot reports no tool pose");
+    let ik = p2pt_engine::sim::SimAssets::load().unwrap().ik;
+    let z = |q: &Vec<f64>| ik.forward_kinematics(&std::array::from_fn(|i| q[i])).translation().z;
+    let rise = z(joints.last().unwrap()) - z(&joints[0]);
+    assert!(rise > 0.05, "the emulated arm's TCP rose {rise} m");
+}

@@ -13,9 +13,9 @@ use p2pt_engine::sim::world::{instance_environment, table_environment};
 use p2pt_engine::sim::{SimAssets, SimConfig, TaskInstance, TaskKind, Thresholds};
 use p2pt_engine::teleop::session::DISCARDED_DIR;
 use p2pt_engine::teleop::{
-    DriverState, JointCommand, KeyState, Limit, Phase, RobotDriver, RobotMode, SafetyConfig, SafetyLayer, SafetyStatus,
-    SimTeleop, SimTeleopConfig, TeleopConfig, TeleopController, TeleopInput, TeleopKey, Transition, TwistFrame,
-    Workflow, WorkflowCommand, WorkflowConfig,
+    DriverState, JointCommand, KeyState, Limit, Phase, RobotMode, SafetyConfig, SafetyLayer, SafetyStatus, SimTeleop,
+    SimTeleopConfig, TeleopConfig, TeleopController, TeleopInput, TeleopKey, Transition, TwistFrame, Workflow,
+    WorkflowCommand, WorkflowConfig,
 };
 use proptest::prelude::*;
 
@@ -549,7 +549,7 @@ fn the_sim_rig_records_numbered_episodes_and_moves_discarded_takes_aside() {
     assert_eq!(again, 3);
     // A protective stop on the driver: the rig does not move.
     let before = rig.driver_mut().state().unwrap().q;
-    rig.driver_mut().set_safety(SafetyStatus::ProtectiveStop);
+    rig.sim_mut().unwrap().set_safety(SafetyStatus::ProtectiveStop);
     rig.press(TeleopKey::XPlus, t);
     let report = rig.tick(t, true).unwrap();
     assert!(matches!(report.verdict.stopped, Some(Limit::NotReady { .. })));

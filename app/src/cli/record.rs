@@ -27,13 +27,29 @@ use super::sim::{parse_size, sim_error, thresholds};
 /// Arguments of `record`.
 #[derive(Debug, Args)]
 pub struct RecordArgs {
-    /// The robot: `sim` (the simulated UR10e + 2F-140). The real UR10e over RTDE is not built
-    /// yet.
+    /// The robot: `sim` (the simulated UR10e + 2F-140) or `ur` (a UR10e over RTDE at
+    /// `--host`, or `p2pt ursim`; its episodes hold what the controller reports, no camera
+    /// views yet).
     #[arg(long, default_value = "sim")]
     pub driver: String,
     /// Task: hammer, cup, brush, screwdriver, knife or spoon.
     #[arg(long)]
     pub task: String,
+    /// With `--driver ur`: the controller's address.
+    #[arg(long, default_value = "127.0.0.1")]
+    pub host: String,
+    /// With `--driver ur`: RTDE port.
+    #[arg(long, default_value_t = 30004)]
+    pub rtde_port: u16,
+    /// With `--driver ur`: Dashboard server port.
+    #[arg(long, default_value_t = 29999)]
+    pub dashboard_port: u16,
+    /// With `--driver ur`: secondary interface port.
+    #[arg(long, default_value_t = 30002)]
+    pub secondary_port: u16,
+    /// With `--driver ur`: the Robotiq URCap socket port (0: no gripper).
+    #[arg(long, default_value_t = 63352)]
+    pub gripper_port: u16,
     /// Episodes to keep.
     #[arg(long, default_value_t = 1)]
     pub episodes: usize,
@@ -259,11 +275,8 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
 
 /// Runs `record`.
 pub fn run(args: RecordArgs, quiet: bool) -> Result<(), Failure> {
-    if args.driver != "sim" {
-        return Err(bad_input(anyhow!(
-            "--driver '{}': only 'sim' is available; the real UR10e driver (RTDE) is not built yet",
-            args.driver
-        )));
+    if args.driver != "sim" && args.driver != "ur" {
+        return Err(bad_input(anyhow!("--driver '{}': 'sim' or 'ur'", args.driver)));
     }
     let task = args.task.parse().map_err(sim_error)?;
     let (width, height) = parse_size(&args.size)?;
@@ -318,9 +331,24 @@ pub fn run(args: RecordArgs, quiet: bool) -> Result<(), Failure> {
         },
         instruction: args.instruction.clone(),
     };
-    let mut rig = SimTeleop::new(assets, config, &args.out).map_err(teleop_failure)?;
+    let on_ur = args.driver == "ur";
+    let mut rig = if on_ur {
+        let ur = p2pt_engine::teleop::ur::UrConfig {
+            host: args.host.clone(),
+            rtde_port: args.rtde_port,
+            dashboard_port: args.dashboard_port,
+            secondary_port: args.secondary_port,
+            gripper_port: (args.gripper_port != 0).then_some(args.gripper_port),
+            ..p2pt_engine::teleop::ur::UrConfig::default()
+        };
+        let driver = p2pt_engine::teleop::ur::UrDriver::connect(ur).map_err(other)?;
+        SimTeleop::with_ur(assets, config, driver, &args.out).map_err(teleop_failure)?
+    } else {
+        SimTeleop::new(assets, config, &args.out).map_err(teleop_failure)?
+    };
     let period = rig.period();
-    let realtime = interactive || args.realtime;
+    // A real controller runs in real time: so must the loop that drives it.
+    let realtime = interactive || args.realtime || on_ur;
     let raw = if interactive { Some(RawMode::enable()?) } else { None };
     let releases = raw.as_ref().is_some_and(|r| r.enhanced);
     let reader = interactive.then(spawn_terminal_reader);

@@ -11,9 +11,9 @@ use std::sync::mpsc::{Receiver, Sender, TryRecvError, channel};
 use std::time::{Duration, Instant};
 
 use p2pt_engine::episode::{EpisodeMeta, Record};
-use p2pt_engine::sim::collect::{RecordOptions, step_records};
+use p2pt_engine::sim::collect::RecordOptions;
 use p2pt_engine::sim::world::default_cameras;
-use p2pt_engine::sim::{Action, SimAssets, SimConfig, TaskKind, Thresholds};
+use p2pt_engine::sim::{SimAssets, SimConfig, TaskKind, Thresholds};
 use p2pt_engine::teleop::session::SavedEpisode;
 use p2pt_engine::teleop::{
     Phase, SafetyConfig, SimTeleop, SimTeleopConfig, TeleopConfig, TeleopKey, Transition, TwistFrame, Workflow,
@@ -395,15 +395,7 @@ fn control_loop(
         if work > period {
             overruns += 1;
         }
-        let state = rig.driver().world().state();
-        let action = Action {
-            joint_targets: report.verdict.command.q,
-            gripper: report.verdict.command.gripper,
-        };
-        if from
-            .send(FromControl::Step(step_records(&state, &action, None, period)))
-            .is_err()
-        {
+        if from.send(FromControl::Step(report.records.clone())).is_err() {
             // The app went: end the session as a quit would (the take under way is kept).
             for transition in workflow.step(0.0, &[WorkflowCommand::Quit]) {
                 rig.apply(transition).map_err(|e| e.to_string())?;

@@ -115,7 +115,17 @@ impl EpisodeRecorder {
         chunk: Option<&ActionChunk>,
         control_dt: f64,
     ) -> Result<(), SimError> {
-        let t = state.t;
+        self.record_step(state.t, images, step_records(state, action, chunk, control_dt))
+    }
+
+    /// Records one step at time `t`: the views (JPEG) with depth, then `records` (joint state,
+    /// gripper, action … as the robot reports them).
+    pub fn record_step(
+        &mut self,
+        t: f64,
+        images: &[(String, crate::render::Camera, Frame)],
+        records: Vec<Record>,
+    ) -> Result<(), SimError> {
         if !self.calibrated {
             for (name, camera, _) in images {
                 self.writer.write(Record::Calibration {
@@ -153,7 +163,7 @@ impl EpisodeRecorder {
                 millimetres,
             })?;
         }
-        for record in step_records(state, action, chunk, control_dt) {
+        for record in records {
             self.writer.write(record)?;
         }
         Ok(())

@@ -13,15 +13,15 @@ use std::sync::Arc;
 
 use serde::Serialize;
 
-use crate::episode::{EpisodeMeta, Source, WriterOptions};
-use crate::sim::collect::{EpisodeRecorder, RecordOptions};
-use crate::sim::world::RobotState;
+use crate::episode::{EpisodeMeta, Record, Source, WriterOptions};
+use crate::sim::collect::{EpisodeRecorder, RecordOptions, step_records};
 use crate::sim::{Action, SimAssets, SimConfig, TaskInstance, TaskKind, Thresholds, World};
 
 use super::TeleopError;
 use super::control::{KeyState, TeleopConfig, TeleopController, TeleopInput, TeleopKey};
 use super::driver::{DriverState, RobotDriver, SimDriver};
 use super::safety::{SafetyConfig, SafetyLayer, Verdict};
+use super::ur::UrDriver;
 
 /// Settings of a recording session.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -320,8 +320,8 @@ pub fn next_episode_number(dir: &Path, prefix: &str) -> usize {
 /// them; nothing recorded is deleted).
 pub const DISCARDED_DIR: &str = "discarded";
 
-/// One period for the recorder thread: the state, its views and the action applied.
-type RecordedStep = Box<(RobotState, RenderedViews, Action)>;
+/// One period for the recorder thread: its time, the views and the step's records.
+type RecordedStep = Box<(f64, RenderedViews, Vec<Record>)>;
 
 /// Records an episode on its own thread, so that encoding the views (JPEG, depth) never delays
 /// the control loop: the loop hands each period over through a bounded queue (one second of
@@ -337,7 +337,7 @@ struct BackgroundRecorder {
 }
 
 impl BackgroundRecorder {
-    fn start(recorder: EpisodeRecorder, path: PathBuf, dt: f64, capacity: usize) -> Self {
+    fn start(recorder: EpisodeRecorder, path: PathBuf, capacity: usize) -> Self {
         let images = recorder.wants_images();
         let (sender, receiver) = std::sync::mpsc::sync_channel::<RecordedStep>(capacity.max(1));
         let depth = Arc::new(std::sync::atomic::AtomicUsize::new(0));
@@ -346,8 +346,8 @@ impl BackgroundRecorder {
             let mut recorder = recorder;
             for step in receiver {
                 shared.fetch_sub(1, std::sync::atomic::Ordering::Relaxed);
-                let (state, views, action) = *step;
-                recorder.record(&state, &views, &action, None, dt)?;
+                let (t, views, records) = *step;
+                recorder.record_step(t, &views, records)?;
             }
             Ok(recorder)
         });
@@ -419,6 +419,9 @@ pub struct TickReport {
     pub record_s: f64,
     /// Faults the driver reported this period.
     pub faults: Vec<String>,
+    /// The period's records (what is recorded, and what a live view shows).
+    #[serde(skip)]
+    pub records: Vec<Record>,
 }
 
 /// Settings of a simulated teleop rig and its recordings.
@@ -461,12 +464,36 @@ pub struct SavedEpisode {
     pub max_queue_depth: usize,
 }
 
-/// The operator's rig on the simulator: keys → controller → safety layer → simulated UR10e,
-/// and the episode recorder.
+/// The robot a rig drives.
+enum Robot {
+    /// The simulator: scenes, rendered cameras, the tool's ground-truth pose, the success test.
+    Sim(Box<SimDriver>),
+    /// The real UR10e (or `p2pt ursim`): what the controller reports; no cameras yet.
+    Ur(Box<UrDriver>),
+}
+
+impl Robot {
+    fn driver(&mut self) -> &mut dyn RobotDriver {
+        match self {
+            Self::Sim(d) => d.as_mut(),
+            Self::Ur(d) => d.as_mut(),
+        }
+    }
+
+    fn period(&self) -> f64 {
+        match self {
+            Self::Sim(d) => d.period(),
+            Self::Ur(d) => d.period(),
+        }
+    }
+}
+
+/// The operator's rig: keys → controller → safety layer → robot (the simulated UR10e or a real
+/// one over RTDE), and the episode recorder.
 pub struct SimTeleop {
     assets: Arc<SimAssets>,
     config: SimTeleopConfig,
-    driver: SimDriver,
+    robot: Robot,
     safety: SafetyLayer,
     controller: TeleopController,
     /// Keys held.
@@ -487,7 +514,6 @@ impl std::fmt::Debug for SimTeleop {
         f.debug_struct("SimTeleop")
             .field("task", &self.config.task)
             .field("dir", &self.dir)
-            .field("driver", &self.driver)
             .finish()
     }
 }
@@ -504,7 +530,39 @@ impl SimTeleop {
         })?;
         let next_number = next_episode_number(dir, config.task.name());
         Ok(Self {
-            driver: SimDriver::new(world),
+            robot: Robot::Sim(Box::new(SimDriver::new(world))),
+            assets,
+            config,
+            safety,
+            controller,
+            keys: KeyState::default(),
+            recorder: None,
+            dir: dir.to_owned(),
+            next_number,
+            saved: Vec::new(),
+            pending_images: None,
+        })
+    }
+
+    /// A rig on a real UR10e (or `p2pt ursim`) through `driver`, among the table's obstacles,
+    /// recording into `dir`. `config.sim` is not used; the episodes hold what the controller
+    /// reports (no camera views and no tool pose yet).
+    pub fn with_ur(
+        assets: Arc<SimAssets>,
+        config: SimTeleopConfig,
+        driver: UrDriver,
+        dir: &Path,
+    ) -> Result<Self, TeleopError> {
+        let env = crate::sim::world::table_environment(assets.root_link());
+        let safety = SafetyLayer::new(assets.clone(), env, config.safety.clone())?;
+        let controller = TeleopController::new(assets.ik, assets.gripper.stroke, config.teleop.clone());
+        std::fs::create_dir_all(dir).map_err(|source| TeleopError::Io {
+            path: dir.to_owned(),
+            source,
+        })?;
+        let next_number = next_episode_number(dir, config.task.name());
+        Ok(Self {
+            robot: Robot::Ur(Box::new(driver)),
             assets,
             config,
             safety,
@@ -534,7 +592,31 @@ impl SimTeleop {
 
     /// The metadata of an episode of the scene now (task, tool, instruction, seed, rate).
     pub fn episode_meta(&self) -> EpisodeMeta {
-        let world = self.driver.world();
+        let world = match &self.robot {
+            Robot::Sim(d) => d.world(),
+            Robot::Ur(d) => {
+                let instruction = self.config.instruction.clone().unwrap_or_else(|| {
+                    self.assets
+                        .tool(self.config.task.tool())
+                        .ok()
+                        .and_then(|tool| {
+                            TaskInstance::generate(self.config.task, self.config.seed, tool, &self.config.thresholds)
+                                .ok()
+                        })
+                        .map(|i| i.instruction)
+                        .unwrap_or_default()
+                });
+                let mut meta = EpisodeMeta::new(
+                    self.config.task.name(),
+                    self.config.task.tool(),
+                    instruction,
+                    Source::Robot,
+                    1.0 / d.period(),
+                );
+                meta.note = format!("teleoperated on the {}", d.name());
+                return meta;
+            }
+        };
         let instance = world.instance();
         let mut meta = EpisodeMeta::new(
             instance.task.name(),
@@ -547,14 +629,25 @@ impl SimTeleop {
         meta
     }
 
-    /// The driver (and through it the world).
-    pub fn driver(&self) -> &SimDriver {
-        &self.driver
+    /// The simulated robot (and through it the world), when the rig drives the simulator.
+    pub fn sim(&self) -> Option<&SimDriver> {
+        match &self.robot {
+            Robot::Sim(d) => Some(d.as_ref()),
+            Robot::Ur(_) => None,
+        }
     }
 
-    /// The driver, mutably (fault injection in tests).
-    pub fn driver_mut(&mut self) -> &mut SimDriver {
-        &mut self.driver
+    /// The simulated robot, mutably (fault injection in tests).
+    pub fn sim_mut(&mut self) -> Option<&mut SimDriver> {
+        match &mut self.robot {
+            Robot::Sim(d) => Some(d.as_mut()),
+            Robot::Ur(_) => None,
+        }
+    }
+
+    /// The driver.
+    pub fn driver_mut(&mut self) -> &mut dyn RobotDriver {
+        self.robot.driver()
     }
 
     /// The safety layer.
@@ -574,7 +667,7 @@ impl SimTeleop {
 
     /// The control period (s).
     pub fn period(&self) -> f64 {
-        self.driver.period()
+        self.robot.period()
     }
 
     /// A key pressed at `now` (s): motion keys are held, the others act at once (a toggle key
@@ -603,49 +696,55 @@ impl SimTeleop {
     /// commands, and its watchdog stops the arm). Records the step when an episode is under way.
     pub fn tick(&mut self, now: f64, input_alive: bool) -> Result<TickReport, TeleopError> {
         let started = std::time::Instant::now();
-        let dt = self.driver.period();
-        let state = self.driver.state()?;
+        let dt = self.robot.period();
+        let state = self.robot.driver().state()?;
         let input: TeleopInput = self.keys.input(now);
         let request = input_alive.then(|| {
             let from = self.safety.reference().unwrap_or(state.q);
             self.controller.request(&from, &input, dt)
         });
         let verdict = self.safety.filter(state.t, request.as_ref(), &state, dt);
-        let world_state = self.driver.world().state();
-        let wants_images = self.recorder.as_ref().is_some_and(|r| r.images);
+        let action = Action {
+            joint_targets: verdict.command.q,
+            gripper: verdict.command.gripper,
+        };
+        // What is recorded of this period: the simulator's full state (with the tool's
+        // ground-truth pose), or what the controller reports.
+        let records = match &self.robot {
+            Robot::Sim(d) => step_records(&d.world().state(), &action, None, dt),
+            Robot::Ur(_) => driver_records(&state, &action, &self.assets),
+        };
+        let record_t = state.t;
+        let wants_images = self.recorder.as_ref().is_some_and(|r| r.images) && matches!(self.robot, Robot::Sim(_));
         // The views of this state were rendered at the end of the last period (off the command
         // path); only the first period of an episode renders them here.
         let mut render_s = 0.0;
-        let images = match self.pending_images.take() {
-            Some((t, images)) if wants_images && t == world_state.t => images,
-            _ if wants_images => {
+        let images = match (self.pending_images.take(), &mut self.robot) {
+            (Some((t, images)), Robot::Sim(d)) if wants_images && t == d.world().time() => images,
+            (_, Robot::Sim(d)) if wants_images => {
                 let t0 = std::time::Instant::now();
-                let images = self.driver.world_mut().render()?;
+                let images = d.world_mut().render()?;
                 render_s += t0.elapsed().as_secs_f64();
                 images
             }
             _ => Vec::new(),
         };
-        self.driver.command(&verdict.command)?;
+        self.robot.driver().command(&verdict.command)?;
         let compute_s = started.elapsed().as_secs_f64();
         if verdict.gripper_refused {
             // The fingers would have collided: the operator's gripper command is taken back.
             self.controller.set_gripper_width(verdict.command.gripper);
         }
-        let faults = self.driver.take_faults();
+        let faults = self.robot.driver().take_faults();
         let t0 = std::time::Instant::now();
         if let Some(recorder) = &mut self.recorder {
-            let action = Action {
-                joint_targets: verdict.command.q,
-                gripper: verdict.command.gripper,
-            };
-            recorder.record(Box::new((world_state, images, action)))?;
+            recorder.record(Box::new((record_t, images, records.clone())))?;
         }
         let record_s = t0.elapsed().as_secs_f64();
-        if wants_images {
+        if wants_images && let Robot::Sim(d) = &mut self.robot {
             let t0 = std::time::Instant::now();
-            let t = self.driver.world().time();
-            self.pending_images = Some((t, self.driver.world_mut().render()?));
+            let t = d.world().time();
+            self.pending_images = Some((t, d.world_mut().render()?));
             render_s += t0.elapsed().as_secs_f64();
         }
         Ok(TickReport {
@@ -655,6 +754,7 @@ impl SimTeleop {
             render_s,
             record_s,
             faults,
+            records,
         })
     }
 
@@ -662,9 +762,15 @@ impl SimTeleop {
     pub fn apply(&mut self, transition: Transition) -> Result<(), TeleopError> {
         match transition {
             Transition::Prepare(k) => {
-                let world = Self::world(&self.assets, &self.config, k)?;
-                self.safety.set_environment(world.environment().clone());
-                self.driver.replace_world(world);
+                match &mut self.robot {
+                    Robot::Sim(d) => {
+                        let world = Self::world(&self.assets, &self.config, k)?;
+                        self.safety.set_environment(world.environment().clone());
+                        d.replace_world(world);
+                    }
+                    // The operator resets the real scene; the rig starts from where the arm is.
+                    Robot::Ur(_) => self.safety.reset(),
+                }
                 self.pending_images = None;
                 self.controller.set_gripper_open(true);
                 self.keys.release_all();
@@ -674,12 +780,14 @@ impl SimTeleop {
                 self.next_number += 1;
                 let path = self.dir.join(name);
                 let mut meta = self.episode_meta();
-                meta.note = "teleoperated in the simulator: tool poses are ground truth".into();
+                if matches!(self.robot, Robot::Sim(_)) {
+                    meta.note = "teleoperated in the simulator: tool poses are ground truth".into();
+                }
                 let recorder =
                     EpisodeRecorder::with_meta(&path, &meta, WriterOptions::default(), self.config.record.clone())?;
-                let dt = self.driver.period();
+                let dt = self.robot.period();
                 let capacity = (1.0 / dt).ceil() as usize;
-                self.recorder = Some(BackgroundRecorder::start(recorder, path, dt, capacity));
+                self.recorder = Some(BackgroundRecorder::start(recorder, path, capacity));
             }
             Transition::End { keep } => self.end_take(keep)?,
             Transition::Finished => {}
@@ -697,11 +805,18 @@ impl SimTeleop {
                     let recorder = background.join()?;
                     let (path, steps) = (background.path.clone(), background.steps);
                     let keep = keep && steps > 0;
-                    let world = self.driver.world();
-                    let status = world.status();
-                    let mut values = vec![("success".to_owned(), f64::from(u8::from(status.success)))];
-                    values.extend(status.values.iter().cloned());
-                    let stats = recorder.finish_with(world.time(), values)?;
+                    // The success test where there is one (the simulator); a real take is judged
+                    // by its operator.
+                    let (t, success, values) = match &mut self.robot {
+                        Robot::Sim(d) => {
+                            let status = d.world().status();
+                            let mut values = vec![("success".to_owned(), f64::from(u8::from(status.success)))];
+                            values.extend(status.values.iter().cloned());
+                            (d.world().time(), status.success, values)
+                        }
+                        Robot::Ur(d) => (d.state().map(|s| s.t).unwrap_or(0.0), false, Vec::new()),
+                    };
+                    let stats = recorder.finish_with(t, values)?;
                     let path = if keep {
                         path
                     } else {
@@ -721,7 +836,7 @@ impl SimTeleop {
                         path,
                         kept: keep,
                         steps,
-                        success: status.success,
+                        success,
                         records: stats.written,
                         max_queue_depth: stats.max_queue_depth.max(background.max_depth),
                     });
@@ -743,4 +858,31 @@ impl Drop for SimTeleop {
             tracing::error!("teleop: the take under way could not be finished: {e}");
         }
     }
+}
+
+/// The records of one period as a robot controller reports it: joint state (6 arm joints and
+/// the gripper's driven joint), gripper, and the action sent; no tool pose.
+pub fn driver_records(state: &DriverState, action: &Action, assets: &SimAssets) -> Vec<Record> {
+    let finger = assets.gripper.angle_for_width(state.gripper_width);
+    let mut positions = state.q.to_vec();
+    positions.push(finger);
+    let mut velocities = state.qd.to_vec();
+    velocities.push(0.0);
+    vec![
+        Record::JointState {
+            t: state.t,
+            positions,
+            velocities,
+        },
+        Record::Gripper {
+            t: state.t,
+            width: state.gripper_width,
+            angle: finger,
+        },
+        Record::Action {
+            t: state.t,
+            joint_targets: action.joint_targets.to_vec(),
+            gripper: action.gripper,
+        },
+    ]
 }
