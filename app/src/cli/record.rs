@@ -565,8 +565,11 @@ pub struct RecordingRun {
     pub record: Spread,
     /// Images in the file per camera (all periods recorded: equals `periods`).
     pub images_per_camera: usize,
-    /// Deepest the writer's queue got.
+    /// Deepest the recorder's queues got.
     pub max_queue_depth: usize,
+    /// The recorder thread's encoding and queueing per period, p50 / p99 (ms): what recording
+    /// costs beside the control loop (with real cameras, rendering is not needed).
+    pub encode_ms: [f64; 2],
     /// The period less the p99 work (ms): the margin.
     pub margin_ms: f64,
 }
@@ -694,6 +697,7 @@ fn recording_run(args: &TeleopBenchArgs, cameras: bool) -> Result<RecordingRun, 
         record: Spread::of(record),
         images_per_camera: per_camera.values().copied().min().unwrap_or(0),
         max_queue_depth: saved.max_queue_depth,
+        encode_ms: saved.encode_ms,
     })
 }
 
@@ -845,8 +849,14 @@ pub fn bench(args: TeleopBenchArgs) -> Result<(), Failure> {
         ("baseline, no cameras", &bench.baseline),
     ] {
         println!(
-            "  {name}: {} periods, {} overran, {} images per camera, writer queue ≤ {}, margin {:.1} ms",
-            run.periods, run.overruns, run.images_per_camera, run.max_queue_depth, run.margin_ms
+            "  {name}: {} periods, {} overran, {} images per camera, queues ≤ {}, margin {:.1} ms; recorder thread p50 {:.1} ms p99 {:.1} ms",
+            run.periods,
+            run.overruns,
+            run.images_per_camera,
+            run.max_queue_depth,
+            run.margin_ms,
+            run.encode_ms[0],
+            run.encode_ms[1]
         );
         line("  work per period", &run.work);
         line("  render", &run.render);

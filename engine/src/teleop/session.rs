@@ -323,12 +323,15 @@ pub const DISCARDED_DIR: &str = "discarded";
 /// One period for the recorder thread: its time, the views and the step's records.
 type RecordedStep = Box<(f64, RenderedViews, Vec<Record>)>;
 
+/// What the recorder thread hands back: the recorder and its seconds per period.
+type Recorded = (EpisodeRecorder, Vec<f64>);
+
 /// Records an episode on its own thread, so that encoding the views (JPEG, depth) never delays
 /// the control loop: the loop hands each period over through a bounded queue (one second of
 /// periods; it waits only when the recorder falls that far behind, so nothing is dropped).
 struct BackgroundRecorder {
     sender: Option<std::sync::mpsc::SyncSender<RecordedStep>>,
-    thread: Option<std::thread::JoinHandle<Result<EpisodeRecorder, TeleopError>>>,
+    thread: Option<std::thread::JoinHandle<Result<Recorded, TeleopError>>>,
     path: PathBuf,
     steps: usize,
     images: bool,
@@ -344,12 +347,15 @@ impl BackgroundRecorder {
         let shared = depth.clone();
         let thread = std::thread::spawn(move || {
             let mut recorder = recorder;
+            let mut encode = Vec::new();
             for step in receiver {
                 shared.fetch_sub(1, std::sync::atomic::Ordering::Relaxed);
                 let (t, views, records) = *step;
+                let started = std::time::Instant::now();
                 recorder.record_step(t, &views, records)?;
+                encode.push(started.elapsed().as_secs_f64());
             }
-            Ok(recorder)
+            Ok((recorder, encode))
         });
         Self {
             sender: Some(sender),
@@ -377,8 +383,9 @@ impl BackgroundRecorder {
         Ok(())
     }
 
-    /// Waits for everything queued to be recorded and returns the recorder.
-    fn join(&mut self) -> Result<EpisodeRecorder, TeleopError> {
+    /// Waits for everything queued to be recorded and returns the recorder and the seconds
+    /// each period took to encode and queue to the writer.
+    fn join(&mut self) -> Result<Recorded, TeleopError> {
         self.sender = None;
         match self.thread.take().map(|t| t.join()) {
             Some(Ok(result)) => result,
@@ -462,6 +469,9 @@ pub struct SavedEpisode {
     /// Deepest the recorder's queues got, in periods or records (the period queue holds one
     /// second, the writer's 256 records; recording waits beyond).
     pub max_queue_depth: usize,
+    /// Time the recorder thread took per period to encode the views (JPEG, depth) and queue
+    /// the records to the writer, p50 and p99 (ms).
+    pub encode_ms: [f64; 2],
 }
 
 /// The robot a rig drives.
@@ -802,7 +812,14 @@ impl SimTeleop {
             {
                 self.pending_images = None;
                 if let Some(mut background) = self.recorder.take() {
-                    let recorder = background.join()?;
+                    let (recorder, mut encode) = background.join()?;
+                    encode.sort_by(f64::total_cmp);
+                    let at = |p: f64| {
+                        encode
+                            .get(((encode.len().max(1) - 1) as f64 * p).round() as usize)
+                            .map_or(0.0, |s| s * 1e3)
+                    };
+                    let encode_ms = [at(0.5), at(0.99)];
                     let (path, steps) = (background.path.clone(), background.steps);
                     let keep = keep && steps > 0;
                     // The success test where there is one (the simulator); a real take is judged
@@ -839,6 +856,7 @@ impl SimTeleop {
                         success,
                         records: stats.written,
                         max_queue_depth: stats.max_queue_depth.max(background.max_depth),
+                        encode_ms,
                     });
                 }
             }
