@@ -820,8 +820,32 @@ fn record_with_scripted_keys_keeps_re_records_and_refuses_bad_input() {
     assert!(first.ends_with("hammer_000003.mcap"), "{again}");
 
     bad_input(
-        &["record", "--task", "hammer", "--driver", "ur", "--keys", k],
-        "only 'sim'",
+        &["record", "--task", "hammer", "--driver", "lathe", "--keys", k],
+        "'sim' or 'ur'",
+    );
+    // A UR driver with no controller behind the address: a clear error naming what it tried.
+    let free = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = free.local_addr().unwrap().port().to_string();
+    drop(free);
+    let out = p2pt()
+        .args([
+            "record",
+            "--task",
+            "hammer",
+            "--driver",
+            "ur",
+            "--dashboard-port",
+            &port,
+            "--keys",
+            k,
+        ])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains(&format!("dashboard 127.0.0.1:{port}")) && stderr.contains("cannot connect"),
+        "{stderr}"
     );
     bad_input(&["record", "--task", "hammer", "-o", o], "needs a terminal");
     bad_input(&["record", "--task", "lathe", "--keys", k], "lathe");
