@@ -125,6 +125,36 @@ fn record_drives_the_emulated_ur10e_through_the_safety_layer_and_records_what_it
     let keys = dir.path().join("keys.txt");
     // Up all along (a press holds 0.7 s), the gripper closes half way.
     std::fs::write(&keys, "0.0 r\n0.5 r\n0.7 space\n1.0 r\n1.5 r\n").unwrap();
+    // A camera played from an image folder: three 64×48 pictures, depth for the first only.
+    let pictures = dir.path().join("front");
+    std::fs::create_dir_all(pictures.join("depth")).unwrap();
+    for k in 0..3u8 {
+        let img = image::RgbImage::from_pixel(64, 48, image::Rgb([40 * k, 100, 200]));
+        img.save(pictures.join(format!("{k:04}.png"))).unwrap();
+    }
+    image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_pixel(64, 48, image::Luma([850]))
+        .save(pictures.join("depth/0000.png"))
+        .unwrap();
+    std::fs::write(
+        pictures.join("intrinsics.json"),
+        r#"{"fx": 60, "fy": 60, "cx": 32, "cy": 24}"#,
+    )
+    .unwrap();
+    let camera = format!("front={}", pictures.display());
+    // A folder without its calibration is refused, naming the file.
+    let nocal = dir.path().join("nocal");
+    std::fs::create_dir_all(&nocal).unwrap();
+    std::fs::copy(pictures.join("0000.png"), nocal.join("0000.png")).unwrap();
+    let refused = Command::new(assert_cmd::cargo::cargo_bin("p2pt"))
+        .args(["record", "--driver", "ur", "--task", "hammer", "--keys"])
+        .arg(&keys)
+        .arg("--camera-folder")
+        .arg(format!("side={}", nocal.display()))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert_eq!(refused.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("intrinsics.json"), "{stderr}");
     let out = dir.path().join("ur");
     let output = Command::new(assert_cmd::cargo::cargo_bin("p2pt"))
         .args([
@@ -152,6 +182,7 @@ fn record_drives_the_emulated_ur10e_through_the_safety_layer_and_records_what_it
             "--gripper-port",
             &gripper.to_string(),
         ])
+        .args(["--camera-folder", &camera])
         .arg("--keys")
         .arg(&keys)
         .arg("-o")
@@ -170,15 +201,33 @@ fn record_drives_the_emulated_ur10e_through_the_safety_layer_and_records_what_it
     let info = reader.info().unwrap();
     assert!(info.meta.note.contains("ur 127.0.0.1"), "{:?}", info.meta.note);
     let mut joints = Vec::new();
-    let mut tool_poses = 0;
+    let (mut tool_poses, mut images, mut depths, mut calibrations) = (0, 0u64, 0u64, 0);
     for r in reader.records() {
         match r.unwrap() {
             p2pt_engine::episode::Record::JointState { positions, .. } => joints.push(positions),
             p2pt_engine::episode::Record::ToolPose { .. } => tool_poses += 1,
+            p2pt_engine::episode::Record::Image { camera, .. } if camera == "front" => images += 1,
+            p2pt_engine::episode::Record::Depth {
+                camera, millimetres, ..
+            } if camera == "front" => {
+                assert!(millimetres.iter().all(|d| *d == 850));
+                depths += 1;
+            }
+            p2pt_engine::episode::Record::Calibration { camera, intrinsics, .. } if camera == "front" => {
+                assert_eq!((intrinsics.width, intrinsics.fx), (64, 60.0));
+                calibrations += 1;
+            }
             _ => {}
         }
     }
     assert_eq!(tool_poses, 0, "a real robot reports no tool pose");
+    assert_eq!(images, steps, "one picture per period");
+    assert_eq!(calibrations, 1);
+    // Depth for every third picture (the folder has it for one image of three).
+    assert!(
+        depths * 3 + 2 >= images && depths * 3 <= images + 3,
+        "{depths} depth images of {images}"
+    );
     let ik = p2pt_engine::sim::SimAssets::load().unwrap().ik;
     let z = |q: &Vec<f64>| ik.forward_kinematics(&std::array::from_fn(|i| q[i])).translation().z;
     let rise = z(joints.last().unwrap()) - z(&joints[0]);

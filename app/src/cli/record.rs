@@ -50,6 +50,11 @@ pub struct RecordArgs {
     /// With `--driver ur`: the Robotiq URCap socket port (0: no gripper).
     #[arg(long, default_value_t = 63352)]
     pub gripper_port: u16,
+    /// With `--driver ur`: a camera played from an image folder, `NAME=DIR` (PNG/JPEG sorted by
+    /// name, `intrinsics.json` with fx, fy, cx, cy and optionally world_from_camera; depth PNGs
+    /// in mm under `depth/`); repeat for several cameras.
+    #[arg(long = "camera-folder", value_name = "NAME=DIR")]
+    pub camera_folders: Vec<String>,
     /// Episodes to keep.
     #[arg(long, default_value_t = 1)]
     pub episodes: usize,
@@ -332,6 +337,11 @@ pub fn run(args: RecordArgs, quiet: bool) -> Result<(), Failure> {
         instruction: args.instruction.clone(),
     };
     let on_ur = args.driver == "ur";
+    if !on_ur && !args.camera_folders.is_empty() {
+        return Err(bad_input(anyhow!(
+            "--camera-folder needs --driver ur (the simulator renders its own cameras)"
+        )));
+    }
     let mut rig = if on_ur {
         let ur = p2pt_engine::teleop::ur::UrConfig {
             host: args.host.clone(),
@@ -341,8 +351,18 @@ pub fn run(args: RecordArgs, quiet: bool) -> Result<(), Failure> {
             gripper_port: (args.gripper_port != 0).then_some(args.gripper_port),
             ..p2pt_engine::teleop::ur::UrConfig::default()
         };
+        let mut cameras: Vec<Box<dyn p2pt_engine::teleop::camera::CameraSource>> = Vec::new();
+        for spec in &args.camera_folders {
+            let (name, dir) = spec
+                .split_once('=')
+                .filter(|(n, d)| !n.is_empty() && !d.is_empty())
+                .ok_or_else(|| bad_input(anyhow!("--camera-folder '{spec}': expected NAME=DIR")))?;
+            let camera =
+                p2pt_engine::teleop::camera::ImageFolderCamera::open(name, Path::new(dir)).map_err(bad_input)?;
+            cameras.push(Box::new(camera));
+        }
         let driver = p2pt_engine::teleop::ur::UrDriver::connect(ur).map_err(other)?;
-        SimTeleop::with_ur(assets, config, driver, &args.out).map_err(teleop_failure)?
+        SimTeleop::with_ur(assets, config, driver, cameras, &args.out).map_err(teleop_failure)?
     } else {
         SimTeleop::new(assets, config, &args.out).map_err(teleop_failure)?
     };

@@ -227,6 +227,22 @@ impl Frame {
         frame
     }
 
+    /// A frame from a camera's pixels (row-major RGB) and, where it has them, depths (m,
+    /// 0 = none); the mask is empty. Lengths other than `width · height` are padded or cut.
+    pub fn from_pixels(width: u32, height: u32, mut rgb: Vec<[u8; 3]>, depth: Option<Vec<f32>>) -> Self {
+        let n = width as usize * height as usize;
+        rgb.resize(n, [0; 3]);
+        let mut depth = depth.unwrap_or_default();
+        depth.resize(n, 0.0);
+        Self {
+            width: width as usize,
+            height: height as usize,
+            rgb,
+            depth,
+            mask: vec![0; n],
+        }
+    }
+
     pub(crate) fn resize(&mut self, width: usize, height: usize) {
         let n = width * height;
         self.width = width;

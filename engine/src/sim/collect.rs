@@ -154,6 +154,10 @@ impl EpisodeRecorder {
                         message: e.to_string(),
                     })?,
             })?;
+            // A camera without depth (all 0): no depth record.
+            if !frame.depth().iter().any(|d| *d > 0.0) {
+                continue;
+            }
             let millimetres = frame.depth_millimetres();
             self.writer.write(Record::Depth {
                 t,

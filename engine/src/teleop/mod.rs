@@ -12,10 +12,12 @@
 //!   RTDE, its URScript servo program, the Dashboard server and the Robotiq socket;
 //!   [`ursim::Ursim`]: a controller emulator backed by the simulator, speaking the same
 //!   protocols, so the real-robot path is tested here.
+//! - [`camera`]: cameras behind one trait ([`camera::CameraSource`]); image folders now.
 //! - [`session`]: the recording workflow ([`Workflow`]: countdown, fixed or open length, reset,
 //!   end early, re-record, auto-numbered files) and [`SimTeleop`], the operator's rig on the
 //!   simulator.
 
+pub mod camera;
 pub mod control;
 pub mod driver;
 pub mod rtde;

@@ -18,6 +18,7 @@ use crate::sim::collect::{EpisodeRecorder, RecordOptions, step_records};
 use crate::sim::{Action, SimAssets, SimConfig, TaskInstance, TaskKind, Thresholds, World};
 
 use super::TeleopError;
+use super::camera::CameraSource;
 use super::control::{KeyState, TeleopConfig, TeleopController, TeleopInput, TeleopKey};
 use super::driver::{DriverState, RobotDriver, SimDriver};
 use super::safety::{SafetyConfig, SafetyLayer, Verdict};
@@ -478,22 +479,22 @@ pub struct SavedEpisode {
 enum Robot {
     /// The simulator: scenes, rendered cameras, the tool's ground-truth pose, the success test.
     Sim(Box<SimDriver>),
-    /// The real UR10e (or `p2pt ursim`): what the controller reports; no cameras yet.
-    Ur(Box<UrDriver>),
+    /// The real UR10e (or `p2pt ursim`): what the controller reports, and its cameras.
+    Ur(Box<UrDriver>, Vec<Box<dyn CameraSource>>),
 }
 
 impl Robot {
     fn driver(&mut self) -> &mut dyn RobotDriver {
         match self {
             Self::Sim(d) => d.as_mut(),
-            Self::Ur(d) => d.as_mut(),
+            Self::Ur(d, _) => d.as_mut(),
         }
     }
 
     fn period(&self) -> f64 {
         match self {
             Self::Sim(d) => d.period(),
-            Self::Ur(d) => d.period(),
+            Self::Ur(d, _) => d.period(),
         }
     }
 }
@@ -555,12 +556,13 @@ impl SimTeleop {
     }
 
     /// A rig on a real UR10e (or `p2pt ursim`) through `driver`, among the table's obstacles,
-    /// recording into `dir`. `config.sim` is not used; the episodes hold what the controller
-    /// reports (no camera views and no tool pose yet).
+    /// recording into `dir` what the controller reports and the frames of `cameras` (no tool
+    /// pose). `config.sim` is not used.
     pub fn with_ur(
         assets: Arc<SimAssets>,
         config: SimTeleopConfig,
         driver: UrDriver,
+        cameras: Vec<Box<dyn CameraSource>>,
         dir: &Path,
     ) -> Result<Self, TeleopError> {
         let env = crate::sim::world::table_environment(assets.root_link());
@@ -572,7 +574,7 @@ impl SimTeleop {
         })?;
         let next_number = next_episode_number(dir, config.task.name());
         Ok(Self {
-            robot: Robot::Ur(Box::new(driver)),
+            robot: Robot::Ur(Box::new(driver), cameras),
             assets,
             config,
             safety,
@@ -604,7 +606,7 @@ impl SimTeleop {
     pub fn episode_meta(&self) -> EpisodeMeta {
         let world = match &self.robot {
             Robot::Sim(d) => d.world(),
-            Robot::Ur(d) => {
+            Robot::Ur(d, _) => {
                 let instruction = self.config.instruction.clone().unwrap_or_else(|| {
                     self.assets
                         .tool(self.config.task.tool())
@@ -643,7 +645,7 @@ impl SimTeleop {
     pub fn sim(&self) -> Option<&SimDriver> {
         match &self.robot {
             Robot::Sim(d) => Some(d.as_ref()),
-            Robot::Ur(_) => None,
+            Robot::Ur(..) => None,
         }
     }
 
@@ -651,7 +653,7 @@ impl SimTeleop {
     pub fn sim_mut(&mut self) -> Option<&mut SimDriver> {
         match &mut self.robot {
             Robot::Sim(d) => Some(d.as_mut()),
-            Robot::Ur(_) => None,
+            Robot::Ur(..) => None,
         }
     }
 
@@ -722,10 +724,10 @@ impl SimTeleop {
         // ground-truth pose), or what the controller reports.
         let records = match &self.robot {
             Robot::Sim(d) => step_records(&d.world().state(), &action, None, dt),
-            Robot::Ur(_) => driver_records(&state, &action, &self.assets),
+            Robot::Ur(..) => driver_records(&state, &action, &self.assets),
         };
         let record_t = state.t;
-        let wants_images = self.recorder.as_ref().is_some_and(|r| r.images) && matches!(self.robot, Robot::Sim(_));
+        let wants_images = self.recorder.as_ref().is_some_and(|r| r.images);
         // The views of this state were rendered at the end of the last period (off the command
         // path); only the first period of an episode renders them here.
         let mut render_s = 0.0;
@@ -736,6 +738,17 @@ impl SimTeleop {
                 let images = d.world_mut().render()?;
                 render_s += t0.elapsed().as_secs_f64();
                 images
+            }
+            // A real rig's cameras: the newest frame of each.
+            (_, Robot::Ur(_, cameras)) if wants_images => {
+                let t0 = std::time::Instant::now();
+                let mut views = Vec::with_capacity(cameras.len());
+                for c in cameras.iter_mut() {
+                    let frame = c.grab()?;
+                    views.push((c.name().to_owned(), c.camera().clone(), frame));
+                }
+                render_s += t0.elapsed().as_secs_f64();
+                views
             }
             _ => Vec::new(),
         };
@@ -779,7 +792,7 @@ impl SimTeleop {
                         d.replace_world(world);
                     }
                     // The operator resets the real scene; the rig starts from where the arm is.
-                    Robot::Ur(_) => self.safety.reset(),
+                    Robot::Ur(..) => self.safety.reset(),
                 }
                 self.pending_images = None;
                 self.controller.set_gripper_open(true);
@@ -831,7 +844,7 @@ impl SimTeleop {
                             values.extend(status.values.iter().cloned());
                             (d.world().time(), status.success, values)
                         }
-                        Robot::Ur(d) => (d.state().map(|s| s.t).unwrap_or(0.0), false, Vec::new()),
+                        Robot::Ur(d, _) => (d.state().map(|s| s.t).unwrap_or(0.0), false, Vec::new()),
                     };
                     let stats = recorder.finish_with(t, values)?;
                     let path = if keep {
