@@ -34,33 +34,8 @@ fn an_unmodified_ur_rtde_client_reads_the_joint_positions_from_p2pt_ursim() {
         return;
     };
     // ur_rtde always connects to 30004; the other servers take free ports.
-    let mut child = Command::new(assert_cmd::cargo::cargo_bin("p2pt"))
-        .args([
-            "ursim",
-            "--rtde-port",
-            "30004",
-            "--dashboard-port",
-            "0",
-            "--secondary-port",
-            "0",
-            "--gripper-port",
-            "0",
-            "--seconds",
-            "60",
-        ])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let stdout = child.stdout.take().unwrap();
-    let mut ready = String::new();
-    BufReader::new(stdout).read_line(&mut ready).unwrap();
-    let mut ursim = Child(child);
-    assert!(
-        ready.starts_with("ready rtde=30004"),
-        "ursim did not start: '{ready}' {:?}",
-        ursim.0.try_wait()
-    );
+    let (_ursim, [rtde, ..]) = start_ursim(30004);
+    assert_eq!(rtde, 30004, "ursim did not start on the RTDE port ur_rtde connects to");
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../scripts/ur_rtde_check.py");
     let out = Command::new(python).args([script, "127.0.0.1"]).output().unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
@@ -87,13 +62,15 @@ fn an_unmodified_ur_rtde_client_reads_the_joint_positions_from_p2pt_ursim() {
     assert!(v["timestamp"].as_f64().unwrap() > 0.0);
 }
 
-/// Starts `p2pt ursim` on free ports; returns it and (rtde, dashboard, secondary, gripper).
-fn start_ursim() -> (Child, [u16; 4]) {
+/// Starts `p2pt ursim` with RTDE on `rtde_port` (0: a free one) and the other servers on free
+/// ports; returns it and (rtde, dashboard, secondary, gripper) as it reports them.
+fn start_ursim(rtde_port: u16) -> (Child, [u16; 4]) {
+    let rtde_port = rtde_port.to_string();
     let mut child = Command::new(assert_cmd::cargo::cargo_bin("p2pt"))
         .args([
             "ursim",
             "--rtde-port",
-            "0",
+            &rtde_port,
             "--dashboard-port",
             "0",
             "--secondary-port",
@@ -120,7 +97,7 @@ fn start_ursim() -> (Child, [u16; 4]) {
 
 #[test]
 fn record_drives_the_emulated_ur10e_through_the_safety_layer_and_records_what_it_reports() {
-    let (_ursim, [rtde, dashboard, secondary, gripper]) = start_ursim();
+    let (_ursim, [rtde, dashboard, secondary, gripper]) = start_ursim(0);
     let dir = tempfile::tempdir().unwrap();
     let keys = dir.path().join("keys.txt");
     // Up all along (a press holds 0.7 s), the gripper closes half way.

@@ -15,6 +15,7 @@ use serde::Serialize;
 
 use p2pt_engine::sim::SimConfig;
 use p2pt_engine::sim::collect::RecordOptions;
+use p2pt_engine::sim::eval::quantile;
 use p2pt_engine::sim::world::default_cameras;
 use p2pt_engine::teleop::session::SavedEpisode;
 use p2pt_engine::teleop::{
@@ -28,28 +29,16 @@ use super::sim::{parse_size, sim_error, thresholds};
 #[derive(Debug, Args)]
 pub struct RecordArgs {
     /// The robot: `sim` (the simulated UR10e + 2F-140) or `ur` (a UR10e over RTDE at
-    /// `--host`, or `p2pt ursim`; its episodes hold what the controller reports, no camera
-    /// views yet).
+    /// `--host`, or `p2pt ursim`; its episodes hold what the controller reports and the frames
+    /// of its `--camera-folder` cameras).
     #[arg(long, default_value = "sim")]
     pub driver: String,
     /// Task: hammer, cup, brush, screwdriver, knife or spoon.
     #[arg(long)]
     pub task: String,
-    /// With `--driver ur`: the controller's address.
-    #[arg(long, default_value = "127.0.0.1")]
-    pub host: String,
-    /// With `--driver ur`: RTDE port.
-    #[arg(long, default_value_t = 30004)]
-    pub rtde_port: u16,
-    /// With `--driver ur`: Dashboard server port.
-    #[arg(long, default_value_t = 29999)]
-    pub dashboard_port: u16,
-    /// With `--driver ur`: secondary interface port.
-    #[arg(long, default_value_t = 30002)]
-    pub secondary_port: u16,
-    /// With `--driver ur`: the Robotiq URCap socket port (0: no gripper).
-    #[arg(long, default_value_t = 63352)]
-    pub gripper_port: u16,
+    /// With `--driver ur`: where the controller is.
+    #[command(flatten)]
+    pub endpoint: super::ursim::UrEndpoint,
     /// With `--driver ur`: a camera played from an image folder, `NAME=DIR` (PNG/JPEG sorted by
     /// name, `intrinsics.json` with fx, fy, cx, cy and optionally world_from_camera; depth PNGs
     /// in mm under `depth/`); repeat for several cameras.
@@ -270,12 +259,9 @@ fn print_help() {
     }
 }
 
-fn percentile(sorted: &[f64], p: f64) -> f64 {
-    if sorted.is_empty() {
-        return 0.0;
-    }
-    let k = ((sorted.len() - 1) as f64 * p).round() as usize;
-    sorted[k.min(sorted.len() - 1)]
+/// The `q`-quantile of `seconds` (0 when there are none), by [`quantile`].
+fn percentile(seconds: &[f64], q: f64) -> f64 {
+    if seconds.is_empty() { 0.0 } else { quantile(seconds, q) }
 }
 
 /// Runs `record`.
@@ -343,12 +329,13 @@ pub fn run(args: RecordArgs, quiet: bool) -> Result<(), Failure> {
         )));
     }
     let mut rig = if on_ur {
+        let e = &args.endpoint;
         let ur = p2pt_engine::teleop::ur::UrConfig {
-            host: args.host.clone(),
-            rtde_port: args.rtde_port,
-            dashboard_port: args.dashboard_port,
-            secondary_port: args.secondary_port,
-            gripper_port: (args.gripper_port != 0).then_some(args.gripper_port),
+            host: e.host.clone(),
+            rtde_port: e.rtde_port,
+            dashboard_port: e.dashboard_port,
+            secondary_port: e.secondary_port,
+            gripper_port: (e.gripper_port != 0).then_some(e.gripper_port),
             ..p2pt_engine::teleop::ur::UrConfig::default()
         };
         let mut cameras: Vec<Box<dyn p2pt_engine::teleop::camera::CameraSource>> = Vec::new();
@@ -485,7 +472,6 @@ pub fn run(args: RecordArgs, quiet: bool) -> Result<(), Failure> {
     if interactive && !quiet {
         eprintln!();
     }
-    work.sort_by(f64::total_cmp);
     let counters = rig.safety().counters();
     let report = RecordReport {
         episodes: rig.saved().to_vec(),
@@ -557,12 +543,11 @@ pub struct Spread {
 }
 
 impl Spread {
-    fn of(mut seconds: Vec<f64>) -> Self {
-        seconds.sort_by(f64::total_cmp);
+    fn of(seconds: Vec<f64>) -> Self {
         Self {
             p50: percentile(&seconds, 0.5) * 1e3,
             p99: percentile(&seconds, 0.99) * 1e3,
-            max: seconds.last().copied().unwrap_or(0.0) * 1e3,
+            max: seconds.iter().copied().fold(0.0, f64::max) * 1e3,
             n: seconds.len(),
         }
     }

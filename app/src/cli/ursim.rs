@@ -11,10 +11,11 @@ use p2pt_engine::teleop::ursim::{Ursim, UrsimConfig};
 use super::output::{Failure, bad_input, other};
 use super::sim::sim_error;
 
-/// Arguments of `ursim`.
+/// Where a UR controller is: the address and ports `p2pt ursim` listens on and
+/// `p2pt record --driver ur` connects to.
 #[derive(Debug, Args)]
-pub struct UrsimArgs {
-    /// Address to listen on.
+pub struct UrEndpoint {
+    /// The controller's address.
     #[arg(long, default_value = "127.0.0.1")]
     pub host: String,
     /// RTDE port.
@@ -26,9 +27,17 @@ pub struct UrsimArgs {
     /// Secondary interface port (URScript).
     #[arg(long, default_value_t = 30002)]
     pub secondary_port: u16,
-    /// Robotiq URCap socket port.
+    /// Robotiq URCap socket port (0: `ursim` picks a free one, `record` drives no gripper).
     #[arg(long, default_value_t = 63352)]
     pub gripper_port: u16,
+}
+
+/// Arguments of `ursim`.
+#[derive(Debug, Args)]
+pub struct UrsimArgs {
+    /// Where to listen (0 as a port: a free one).
+    #[command(flatten)]
+    pub endpoint: UrEndpoint,
     /// The task whose scene the simulated arm stands in.
     #[arg(long, default_value = "hammer")]
     pub task: String,
@@ -49,12 +58,13 @@ pub fn run(args: UrsimArgs, quiet: bool) -> Result<(), Failure> {
         return Err(bad_input(anyhow!("--seconds {s}: must be positive")));
     }
     let assets = p2pt_engine::sim::SimAssets::load().map_err(sim_error)?;
+    let e = &args.endpoint;
     let config = UrsimConfig {
-        host: args.host.clone(),
-        rtde_port: args.rtde_port,
-        dashboard_port: args.dashboard_port,
-        secondary_port: args.secondary_port,
-        gripper_port: args.gripper_port,
+        host: e.host.clone(),
+        rtde_port: e.rtde_port,
+        dashboard_port: e.dashboard_port,
+        secondary_port: e.secondary_port,
+        gripper_port: e.gripper_port,
         task,
         seed: args.seed,
         ..UrsimConfig::default()
@@ -67,7 +77,7 @@ pub fn run(args: UrsimArgs, quiet: bool) -> Result<(), Failure> {
     if !quiet {
         eprintln!(
             "ursim on {}: RTDE {}, dashboard {}, secondary {}, gripper {} (a simulated UR10e + 2F-140, {}); Ctrl-C stops",
-            args.host, p.rtde, p.dashboard, p.secondary, p.gripper, args.task
+            e.host, p.rtde, p.dashboard, p.secondary, p.gripper, args.task
         );
     }
     // Printed on stdout for scripts that wait for it.

@@ -15,6 +15,7 @@ use serde::Serialize;
 
 use crate::episode::{EpisodeMeta, Record, Source, WriterOptions};
 use crate::sim::collect::{EpisodeRecorder, RecordOptions, step_records};
+use crate::sim::eval::quantile;
 use crate::sim::{Action, SimAssets, SimConfig, TaskInstance, TaskKind, Thresholds, World};
 
 use super::TeleopError;
@@ -533,26 +534,8 @@ impl SimTeleop {
     /// A rig at home in the scene of `config.seed`, recording into `dir`.
     pub fn new(assets: Arc<SimAssets>, config: SimTeleopConfig, dir: &Path) -> Result<Self, TeleopError> {
         let world = Self::world(&assets, &config, 0)?;
-        let safety = SafetyLayer::new(assets.clone(), world.environment().clone(), config.safety.clone())?;
-        let controller = TeleopController::new(assets.ik, assets.gripper.stroke, config.teleop.clone());
-        std::fs::create_dir_all(dir).map_err(|source| TeleopError::Io {
-            path: dir.to_owned(),
-            source,
-        })?;
-        let next_number = next_episode_number(dir, config.task.name());
-        Ok(Self {
-            robot: Robot::Sim(Box::new(SimDriver::new(world))),
-            assets,
-            config,
-            safety,
-            controller,
-            keys: KeyState::default(),
-            recorder: None,
-            dir: dir.to_owned(),
-            next_number,
-            saved: Vec::new(),
-            pending_images: None,
-        })
+        let env = world.environment().clone();
+        Self::build(assets, config, Robot::Sim(Box::new(SimDriver::new(world))), env, dir)
     }
 
     /// A rig on a real UR10e (or `p2pt ursim`) through `driver`, among the table's obstacles,
@@ -566,6 +549,17 @@ impl SimTeleop {
         dir: &Path,
     ) -> Result<Self, TeleopError> {
         let env = crate::sim::world::table_environment(assets.root_link());
+        Self::build(assets, config, Robot::Ur(Box::new(driver), cameras), env, dir)
+    }
+
+    /// The rig on `robot`, its safety layer among the obstacles of `env`, recording into `dir`.
+    fn build(
+        assets: Arc<SimAssets>,
+        config: SimTeleopConfig,
+        robot: Robot,
+        env: crate::collision::Environment,
+        dir: &Path,
+    ) -> Result<Self, TeleopError> {
         let safety = SafetyLayer::new(assets.clone(), env, config.safety.clone())?;
         let controller = TeleopController::new(assets.ik, assets.gripper.stroke, config.teleop.clone());
         std::fs::create_dir_all(dir).map_err(|source| TeleopError::Io {
@@ -574,7 +568,7 @@ impl SimTeleop {
         })?;
         let next_number = next_episode_number(dir, config.task.name());
         Ok(Self {
-            robot: Robot::Ur(Box::new(driver), cameras),
+            robot,
             assets,
             config,
             safety,
@@ -821,59 +815,57 @@ impl SimTeleop {
     /// Finishes the take under way: kept in the folder, or moved to `discarded/` (an empty take
     /// is never kept).
     fn end_take(&mut self, keep: bool) -> Result<(), TeleopError> {
-        {
-            {
-                self.pending_images = None;
-                if let Some(mut background) = self.recorder.take() {
-                    let (recorder, mut encode) = background.join()?;
-                    encode.sort_by(f64::total_cmp);
-                    let at = |p: f64| {
-                        encode
-                            .get(((encode.len().max(1) - 1) as f64 * p).round() as usize)
-                            .map_or(0.0, |s| s * 1e3)
-                    };
-                    let encode_ms = [at(0.5), at(0.99)];
-                    let (path, steps) = (background.path.clone(), background.steps);
-                    let keep = keep && steps > 0;
-                    // The success test where there is one (the simulator); a real take is judged
-                    // by its operator.
-                    let (t, success, values) = match &mut self.robot {
-                        Robot::Sim(d) => {
-                            let status = d.world().status();
-                            let mut values = vec![("success".to_owned(), f64::from(u8::from(status.success)))];
-                            values.extend(status.values.iter().cloned());
-                            (d.world().time(), status.success, values)
-                        }
-                        Robot::Ur(d, _) => (d.state().map(|s| s.t).unwrap_or(0.0), false, Vec::new()),
-                    };
-                    let stats = recorder.finish_with(t, values)?;
-                    let path = if keep {
-                        path
-                    } else {
-                        let aside = self.dir.join(DISCARDED_DIR);
-                        std::fs::create_dir_all(&aside).map_err(|source| TeleopError::Io {
-                            path: aside.clone(),
-                            source,
-                        })?;
-                        let to = aside.join(path.file_name().unwrap_or_default());
-                        std::fs::rename(&path, &to).map_err(|source| TeleopError::Io {
-                            path: path.clone(),
-                            source,
-                        })?;
-                        to
-                    };
-                    self.saved.push(SavedEpisode {
-                        path,
-                        kept: keep,
-                        steps,
-                        success,
-                        records: stats.written,
-                        max_queue_depth: stats.max_queue_depth.max(background.max_depth),
-                        encode_ms,
-                    });
-                }
+        self.pending_images = None;
+        let Some(mut background) = self.recorder.take() else {
+            return Ok(());
+        };
+        let (recorder, encode) = background.join()?;
+        let ms = |q: f64| {
+            if encode.is_empty() {
+                0.0
+            } else {
+                quantile(&encode, q) * 1e3
             }
-        }
+        };
+        let encode_ms = [ms(0.5), ms(0.99)];
+        let (path, steps) = (background.path.clone(), background.steps);
+        let keep = keep && steps > 0;
+        // The success test where there is one (the simulator); a real take is judged by its
+        // operator.
+        let (t, success, values) = match &mut self.robot {
+            Robot::Sim(d) => {
+                let status = d.world().status();
+                let mut values = vec![("success".to_owned(), f64::from(u8::from(status.success)))];
+                values.extend(status.values.iter().cloned());
+                (d.world().time(), status.success, values)
+            }
+            Robot::Ur(d, _) => (d.state().map(|s| s.t).unwrap_or(0.0), false, Vec::new()),
+        };
+        let stats = recorder.finish_with(t, values)?;
+        let path = if keep {
+            path
+        } else {
+            let aside = self.dir.join(DISCARDED_DIR);
+            std::fs::create_dir_all(&aside).map_err(|source| TeleopError::Io {
+                path: aside.clone(),
+                source,
+            })?;
+            let to = aside.join(path.file_name().unwrap_or_default());
+            std::fs::rename(&path, &to).map_err(|source| TeleopError::Io {
+                path: path.clone(),
+                source,
+            })?;
+            to
+        };
+        self.saved.push(SavedEpisode {
+            path,
+            kept: keep,
+            steps,
+            success,
+            records: stats.written,
+            max_queue_depth: stats.max_queue_depth.max(background.max_depth),
+            encode_ms,
+        });
         Ok(())
     }
 }
