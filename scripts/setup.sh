@@ -12,6 +12,10 @@ command -v cc >/dev/null || need+=(build-essential)
 command -v pkg-config >/dev/null || need+=(pkg-config)
 command -v python3 >/dev/null || need+=(python3 python3-pip)
 command -v unzip >/dev/null || need+=(unzip)
+# libudev for gilrs (gamepads in teleop); libclang for bindgen, which generates the v4l crate's
+# V4L2 bindings (live cameras) from the kernel headers.
+pkg-config --exists libudev 2>/dev/null || need+=(libudev-dev)
+ls /usr/lib/llvm-*/lib/libclang*.so* >/dev/null 2>&1 || need+=(libclang-dev)
 # Software Vulkan (lavapipe) for wgpu; GL (llvmpipe) and the X libraries winit/eframe load.
 ls /usr/share/vulkan/icd.d/lvp_icd*.json >/dev/null 2>&1 || need+=(mesa-vulkan-drivers libvulkan1)
 for lib in libEGL_mesa.so.0 libxkbcommon-x11.so.0 libXcursor.so.1 libXrandr.so.2 libXi.so.6 libX11-xcb.so.1 libwayland-client.so.0; do

@@ -848,6 +848,18 @@ fn record_with_scripted_keys_keeps_re_records_and_refuses_bad_input() {
         "{stderr}"
     );
     bad_input(&["record", "--task", "hammer", "-o", o], "needs a terminal");
+    bad_input(
+        &[
+            "record",
+            "--task",
+            "hammer",
+            "--keys",
+            k,
+            "--spacemouse",
+            "/nonexistent/hidraw9",
+        ],
+        "/nonexistent/hidraw9",
+    );
     bad_input(&["record", "--task", "lathe", "--keys", k], "lathe");
     let broken = dir.path().join("broken.txt");
     std::fs::write(&broken, "0.0 w\nsoon q\n").unwrap();

@@ -81,6 +81,41 @@ fn bench(c: &mut Criterion) {
         });
     }
     g.finish();
+    // JPEG encoding of the 640×480 frame: the encoder `Frame::encode_jpeg` uses against the
+    // `image` crate's (the baseline it replaced), same frame, same quality.
+    let camera = Camera::look_at(
+        Intrinsics::d435(640, 480),
+        Point3::new(2.2, 0.3, 1.1),
+        target,
+        Vector3::z(),
+    )
+    .unwrap();
+    let mut frame = Frame::new(640, 480);
+    renderer.render(&scene, &camera, &mut frame).unwrap();
+    let mut g = c.benchmark_group("encode_jpeg");
+    g.bench_function("jpeg_encoder/640x480/q90", |b| {
+        b.iter(|| frame.encode_jpeg(black_box(90)).unwrap())
+    });
+    g.bench_function("jpeg_encoder_420/640x480/q90", |b| {
+        b.iter(|| {
+            let mut out = Vec::new();
+            let mut e = jpeg_encoder::Encoder::new(&mut out, black_box(90));
+            e.set_sampling_factor(jpeg_encoder::SamplingFactor::F_2_2);
+            e.encode(frame.rgb_bytes(), 640, 480, jpeg_encoder::ColorType::Rgb)
+                .unwrap();
+            out
+        })
+    });
+    g.bench_function("image_crate/640x480/q90", |b| {
+        b.iter(|| {
+            let mut out = Vec::new();
+            image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, black_box(90))
+                .encode(frame.rgb_bytes(), 640, 480, image::ExtendedColorType::Rgb8)
+                .unwrap();
+            out
+        })
+    });
+    g.finish();
 }
 
 criterion_group!(benches, bench);

@@ -454,10 +454,9 @@ fn an_open_episode_runs_until_ended_and_quit_keeps_the_take() {
     );
 }
 
-#[test]
-fn the_sim_rig_records_numbered_episodes_and_moves_discarded_takes_aside() {
-    let dir = tempfile::tempdir().unwrap();
-    let config = SimTeleopConfig {
+/// A rig on the hammer scene without cameras.
+fn rig_config(instruction: Option<&str>) -> SimTeleopConfig {
+    SimTeleopConfig {
         task: TaskKind::Hammer,
         seed: 3,
         sim: SimConfig {
@@ -471,8 +470,14 @@ fn the_sim_rig_records_numbered_episodes_and_moves_discarded_takes_aside() {
             images: false,
             ..RecordOptions::default()
         },
-        instruction: Some("strike the nail".into()),
-    };
+        instruction: instruction.map(str::to_owned),
+    }
+}
+
+#[test]
+fn the_sim_rig_records_numbered_episodes_and_moves_discarded_takes_aside() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = rig_config(Some("strike the nail"));
     let mut rig = SimTeleop::new(assets(), config, dir.path()).unwrap();
     let mut w = workflow(2, Some(1.0));
     let period = rig.period();
@@ -562,4 +567,69 @@ fn the_sim_rig_records_numbered_episodes_and_moves_discarded_takes_aside() {
         before.iter().zip(&after).all(|(a, b)| (a - b).abs() < 0.01),
         "{before:?} → {after:?}"
     );
+}
+
+/// A SpaceMouse (its HID reports through a datagram socket, one report per message as
+/// `hidraw` gives them) drives the rig: pushed away, the TCP moves along +x; its left button
+/// closes the gripper; when the device fails, the rig says so and the arm stops.
+#[test]
+fn a_spacemouse_drives_the_rig_and_losing_it_stops_the_arm() {
+    use p2pt_engine::teleop::input::{AxisMapping, SpaceMouse};
+    let dir = tempfile::tempdir().unwrap();
+    let config = rig_config(None);
+    let mut rig = SimTeleop::new(assets(), config, dir.path()).unwrap();
+    let (device, reader) = std::os::unix::net::UnixDatagram::pair().unwrap();
+    let mouse = SpaceMouse::from_source("test puck".into(), reader, AxisMapping::spacemouse());
+    let report = |id: u8, v: [i16; 3]| {
+        let mut r = vec![id];
+        v.iter().for_each(|x| r.extend_from_slice(&x.to_le_bytes()));
+        r
+    };
+    device.send(&report(1, [0, -350, 0])).unwrap();
+    device.send(&[3, 1, 0, 0]).unwrap();
+    for _ in 0..400 {
+        if mouse.state().0.reports >= 2 {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    rig.add_input(Box::new(mouse));
+    let period = rig.period();
+    let mut t = 0.0;
+    let start = rig.tick(t, true).unwrap().state.tcp;
+    let mut last = start;
+    for _ in 0..30 {
+        t += period;
+        let poll = rig.poll_inputs(t);
+        assert_eq!((poll.connected, poll.lost.len()), (1, 0));
+        last = rig.tick(t, true).unwrap().state.tcp;
+    }
+    let moved = last.translation() - start.translation();
+    assert!(moved.x > 0.05, "the TCP moved {moved:?}");
+    assert!(
+        moved.y.abs() < 0.2 * moved.x && moved.z.abs() < 0.2 * moved.x,
+        "{moved:?}"
+    );
+    assert_eq!(rig.controller().gripper(), 0.0, "the button closes the gripper");
+    // The device fails (a garbled report, as an unplugged device's last read fails): reported
+    // once, then the arm brakes to a stop.
+    device.send(&[1, 9]).unwrap();
+    let mut lost = Vec::new();
+    for _ in 0..400 {
+        lost = rig.poll_inputs(t).lost;
+        if !lost.is_empty() {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    assert_eq!(lost, ["test puck"]);
+    assert_eq!(rig.poll_inputs(t).connected, 0);
+    let mut speed = f64::INFINITY;
+    for _ in 0..30 {
+        t += period;
+        rig.poll_inputs(t);
+        let state = rig.tick(t, true).unwrap().state;
+        speed = state.qd.iter().map(|v| v.abs()).fold(0.0, f64::max);
+    }
+    assert!(speed < 1e-3, "joint speed {speed} rad/s after the device went");
 }

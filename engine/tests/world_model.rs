@@ -11,7 +11,9 @@ use p2pt_engine::model::encoder::EncoderSpec;
 use p2pt_engine::model::eval::evaluate;
 use p2pt_engine::model::store::read_metadata;
 use p2pt_engine::model::train::{RunRequest, Scalars, TrainConfig, TrainObserver, load, model_path, train};
-use p2pt_engine::model::world::{InputShape, WorldInput, WorldModel, WorldModelConfig};
+use p2pt_engine::model::world::{
+    InputShape, PoseLoss, PoseMetric, WorldInput, WorldModel, WorldModelConfig, surface_moments,
+};
 use p2pt_engine::pose::Pose;
 use p2pt_engine::progress::NoProgress;
 use p2pt_engine::tool::ToolCategory;
@@ -72,6 +74,47 @@ fn shapes_and_the_untrained_prediction_is_the_current_pose() {
     assert!(out.frames.allclose(&out_y.frames, 1e-5, 1e-5, false));
 }
 
+/// The point loss in closed form equals the mean squared distance of the tool's points moved
+/// by the two poses, measured point by point.
+#[test]
+fn the_point_loss_is_the_mean_squared_point_distance() {
+    tch::manual_seed(3);
+    let (b, s) = (3, 2);
+    // A long thin tool off its origin: the rotation error moves its far end most.
+    let points: Vec<nalgebra::Point3<f64>> = (0..50)
+        .map(|i| nalgebra::Point3::new(0.02 + 0.3 * i as f64 / 49.0, 0.01 * (i % 3) as f64, -0.005))
+        .collect();
+    let moments = surface_moments(&points);
+    let moments_t = Tensor::from_slice(&moments)
+        .to_kind(Kind::Float)
+        .view([1, 12])
+        .repeat([b, 1]);
+    let std = Tensor::rand([16], (Kind::Float, Device::Cpu)) * 0.2 + 0.05;
+    let pred = Tensor::randn([b, s, 16], (Kind::Float, Device::Cpu));
+    let target = Tensor::randn([b, s, 16], (Kind::Float, Device::Cpu));
+    let metric = PoseMetric::Points {
+        std: std.shallow_clone(),
+        moments: moments_t,
+    };
+    let closed = metric.loss(&pred, &target).double_value(&[]);
+    let delta: Vec<f64> = Vec::try_from(((&pred - &target) * &std).to_kind(Kind::Double).view([-1])).unwrap();
+    let mut sum = 0.0;
+    for d in delta.chunks(16) {
+        for p in &points {
+            let x = [p.x, p.y, p.z];
+            for r in 0..3 {
+                let e = d[4 * r] * x[0] + d[4 * r + 1] * x[1] + d[4 * r + 2] * x[2] + d[4 * r + 3];
+                sum += e * e;
+            }
+        }
+    }
+    let brute = sum / (b * s) as f64 / points.len() as f64 * 1e4;
+    assert!(
+        (closed - brute).abs() < 1e-4 * brute,
+        "closed form {closed} against point by point {brute}"
+    );
+}
+
 #[test]
 fn a_small_batch_overfits() {
     tch::manual_seed(1);
@@ -82,12 +125,12 @@ fn a_small_batch_overfits() {
     let poses = Tensor::randn([8, 3, 16], (Kind::Float, Device::Cpu));
     let frames = Tensor::randn([8, 3, 8], (Kind::Float, Device::Cpu));
     let first = model
-        .loss(&model.forward(&x, true), &poses, &frames)
+        .loss(&model.forward(&x, true), &poses, &frames, &PoseMetric::Entries)
         .1
         .double_value(&[]);
     let mut last = first;
     for _ in 0..300 {
-        let (loss, pose, _) = model.loss(&model.forward(&x, true), &poses, &frames);
+        let (loss, pose, _) = model.loss(&model.forward(&x, true), &poses, &frames, &PoseMetric::Entries);
         opt.backward_step(&loss);
         last = pose.double_value(&[]);
     }
@@ -218,6 +261,8 @@ fn trains_resumes_round_trips_and_beats_the_constant_pose_on_held_out_clips() {
             val_every: 40,
             checkpoint_every: 60,
             val_fraction: 0.0,
+            // The point loss here (the CLI's default is the entries'), so both reach training.
+            pose_loss: PoseLoss::Points,
             ..TrainConfig::default()
         },
     );

@@ -44,6 +44,10 @@ pub struct RecordArgs {
     /// in mm under `depth/`); repeat for several cameras.
     #[arg(long = "camera-folder", value_name = "NAME=DIR")]
     pub camera_folders: Vec<String>,
+    /// With `--driver ur`: a live V4L2 camera (UVC webcam, a RealSense node) described by a
+    /// settings file (device, size, rate, intrinsics, pose: docs/teleop.md); repeatable.
+    #[arg(long = "camera-device", value_name = "NAME=FILE.json")]
+    pub camera_devices: Vec<String>,
     /// Episodes to keep.
     #[arg(long, default_value_t = 1)]
     pub episodes: usize,
@@ -85,6 +89,13 @@ pub struct RecordArgs {
     /// With `--keys`: pace the control loop in real time (default: as fast as it runs).
     #[arg(long)]
     pub realtime: bool,
+    /// Also drive with a 3Dconnexion SpaceMouse: its `hidraw` device (e.g. /dev/hidraw3), or
+    /// `auto` for the first one plugged in. Left button: gripper; right button: home (held).
+    #[arg(long, value_name = "DEVICE|auto")]
+    pub spacemouse: Option<String>,
+    /// Also drive with the first gamepad connected (layout in docs/teleop.md).
+    #[arg(long)]
+    pub gamepad: bool,
     /// Success thresholds (default: assets/configs/tasks.toml).
     #[arg(long)]
     pub thresholds: Option<PathBuf>,
@@ -323,9 +334,10 @@ pub fn run(args: RecordArgs, quiet: bool) -> Result<(), Failure> {
         instruction: args.instruction.clone(),
     };
     let on_ur = args.driver == "ur";
-    if !on_ur && !args.camera_folders.is_empty() {
+    let live_cameras = !args.camera_folders.is_empty() || !args.camera_devices.is_empty();
+    if !on_ur && live_cameras {
         return Err(bad_input(anyhow!(
-            "--camera-folder needs --driver ur (the simulator renders its own cameras)"
+            "--camera-folder and --camera-device need --driver ur (the simulator renders its own cameras)"
         )));
     }
     let mut rig = if on_ur {
@@ -348,11 +360,32 @@ pub fn run(args: RecordArgs, quiet: bool) -> Result<(), Failure> {
                 p2pt_engine::teleop::camera::ImageFolderCamera::open(name, Path::new(dir)).map_err(bad_input)?;
             cameras.push(Box::new(camera));
         }
+        for spec in &args.camera_devices {
+            let (name, file) = spec
+                .split_once('=')
+                .filter(|(n, f)| !n.is_empty() && !f.is_empty())
+                .ok_or_else(|| bad_input(anyhow!("--camera-device '{spec}': expected NAME=FILE.json")))?;
+            let camera = p2pt_engine::teleop::v4l2::DeviceCamera::open(name, Path::new(file)).map_err(bad_input)?;
+            cameras.push(Box::new(camera));
+        }
         let driver = p2pt_engine::teleop::ur::UrDriver::connect(ur).map_err(other)?;
         SimTeleop::with_ur(assets, config, driver, cameras, &args.out).map_err(teleop_failure)?
     } else {
         SimTeleop::new(assets, config, &args.out).map_err(teleop_failure)?
     };
+    if let Some(spec) = &args.spacemouse {
+        let mouse = p2pt_engine::teleop::input::open_spacemouse(spec).map_err(bad_input)?;
+        rig.add_input(Box::new(mouse));
+    }
+    if args.gamepad {
+        let pad = p2pt_engine::teleop::gamepad::Gamepad::open().map_err(bad_input)?;
+        rig.add_input(Box::new(pad));
+    }
+    if !quiet {
+        for name in rig.input_names() {
+            eprintln!("input device: {name}");
+        }
+    }
     let period = rig.period();
     // A real controller runs in real time: so must the loop that drives it.
     let realtime = interactive || args.realtime || on_ur;
@@ -413,6 +446,14 @@ pub fn run(args: RecordArgs, quiet: bool) -> Result<(), Failure> {
                 commands.extend(rig.press(k.key, now));
             }
         }
+        // The SpaceMouse and gamepad: their buttons' commands, and a device connected is an
+        // input source that is alive (a puck held still sends nothing, and still means it).
+        let poll = rig.poll_inputs(now);
+        commands.extend(poll.commands);
+        for name in &poll.lost {
+            eprintln!("\r\ninput device lost: {name} (the arm stops unless the keys drive it)");
+        }
+        heard |= poll.connected > 0;
         if heard {
             last_heard = now;
         }

@@ -8,7 +8,7 @@ use p2pt_engine::model::data::Selection;
 use p2pt_engine::model::encoder::EncoderSpec;
 use p2pt_engine::model::eval::{EvalReport, evaluate};
 use p2pt_engine::model::train::{RunRequest, Scalars, TrainConfig, TrainObserver, TrainReport, checkpoint_path, train};
-use p2pt_engine::model::world::WorldModelConfig;
+use p2pt_engine::model::world::{PoseLoss, WorldModelConfig};
 use p2pt_engine::model::{ModelError, parse_device};
 use p2pt_engine::outputs;
 
@@ -67,6 +67,10 @@ pub struct WorldModelArgs {
     /// difference from the previous one (the velocity).
     #[arg(long)]
     pub history: Option<i64>,
+    /// What the pose loss measures: `entries` (MSE over the 16 normalized numbers, the paper's)
+    /// or `points` (mean squared distance of the tool's surface points, cm², what ADD scores).
+    #[arg(long, default_value = "entries")]
+    pub pose_loss: PoseLoss,
     /// Image encoders, comma-separated: tiny, dinov2:<dir>, siglip:<dir> (the paper: both).
     #[arg(long, default_value = "tiny")]
     pub image_encoders: String,
@@ -180,6 +184,7 @@ fn run_world_model(args: WorldModelArgs, quiet: bool) -> Result<(), Failure> {
     let mut tc = TrainConfig {
         seed: args.seed,
         ema: args.ema,
+        pose_loss: args.pose_loss,
         selection: Selection {
             include_unreviewed: args.include_unreviewed,
         },

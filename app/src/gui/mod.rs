@@ -108,6 +108,10 @@ pub struct Settings {
     pub teleop_reset_s: f64,
     /// Teleop: record the camera views.
     pub teleop_cameras: bool,
+    /// Teleop: drive with a SpaceMouse too (its `hidraw` device or `auto`; empty: none).
+    pub teleop_spacemouse: String,
+    /// Teleop: drive with the first gamepad too.
+    pub teleop_gamepad: bool,
 }
 
 impl Default for Settings {
@@ -134,6 +138,8 @@ impl Default for Settings {
             teleop_countdown_s: 3.0,
             teleop_reset_s: 5.0,
             teleop_cameras: true,
+            teleop_spacemouse: String::new(),
+            teleop_gamepad: false,
         }
     }
 }

@@ -75,6 +75,8 @@ enum FromControl {
     Saved(SavedEpisode),
     /// The session ended (the line says why).
     Ended(String),
+    /// An input device went away (its name).
+    Lost(String),
 }
 
 /// The motion keys and the egui keys that hold them.
@@ -127,6 +129,8 @@ pub struct LiveTeleop {
     pub dir: PathBuf,
     /// The Home button is held down.
     pub home_held: bool,
+    /// Input devices beside the keys (SpaceMouse, gamepad), and whether each is still there.
+    pub devices: Vec<(String, bool)>,
     assets: Arc<SimAssets>,
     to: Sender<ToControl>,
     from: Receiver<FromControl>,
@@ -155,6 +159,10 @@ pub struct TeleopRun {
     pub workflow: WorkflowConfig,
     /// Record the two camera views (640×480).
     pub cameras: bool,
+    /// A SpaceMouse to drive with too (`hidraw` device or `auto`).
+    pub spacemouse: Option<String>,
+    /// Drive with the first gamepad too.
+    pub gamepad: bool,
 }
 
 impl LiveTeleop {
@@ -183,6 +191,15 @@ impl LiveTeleop {
             instruction: None,
         };
         let mut rig = SimTeleop::new(assets.clone(), config, &run.dir).map_err(|e| e.to_string())?;
+        if let Some(spec) = &run.spacemouse {
+            let mouse = p2pt_engine::teleop::input::open_spacemouse(spec).map_err(|e| e.to_string())?;
+            rig.add_input(Box::new(mouse));
+        }
+        if run.gamepad {
+            let pad = p2pt_engine::teleop::gamepad::Gamepad::open().map_err(|e| e.to_string())?;
+            rig.add_input(Box::new(pad));
+        }
+        let devices = rig.input_names().into_iter().map(|n| (n, true)).collect();
         let meta = rig.episode_meta();
         let playback = Playback::live(&format!("teleop {}", run.task.name()), meta);
         let builder = SceneBuilder::new(assets.clone(), &playback);
@@ -208,6 +225,7 @@ impl LiveTeleop {
             armed: true,
             dir: run.dir,
             home_held: false,
+            devices,
             assets,
             to,
             from,
@@ -240,6 +258,13 @@ impl LiveTeleop {
                         FromControl::Ended(line) => {
                             self.ended = Some(line);
                             self.armed = false;
+                        }
+                        FromControl::Lost(name) => {
+                            for (device, alive) in &mut self.devices {
+                                if *device == name {
+                                    *alive = false;
+                                }
+                            }
                         }
                     }
                 }
@@ -367,6 +392,13 @@ fn control_loop(
                 Err(TryRecvError::Empty) => break,
             }
         }
+        // SpaceMouse and gamepad: a device connected is a live input source.
+        let poll = rig.poll_inputs(now);
+        commands.extend(poll.commands);
+        for name in poll.lost {
+            let _ = from.send(FromControl::Lost(name));
+        }
+        heard |= poll.connected > 0;
         if heard {
             last_heard = now;
         }
@@ -500,6 +532,12 @@ impl Workstation {
                 ui.text_edit_singleline(&mut self.settings.teleop_dir);
             });
             ui.checkbox(&mut self.settings.teleop_cameras, "record both camera views (640×480)");
+            ui.horizontal(|ui| {
+                ui.label("SpaceMouse")
+                    .on_hover_text("its hidraw device (/dev/hidrawN) or auto; empty for none");
+                ui.text_edit_singleline(&mut self.settings.teleop_spacemouse);
+                ui.checkbox(&mut self.settings.teleop_gamepad, "gamepad");
+            });
             if ui.button("Connect the simulated UR10e").clicked() {
                 let ctx = ui.ctx().clone();
                 self.connect_teleop(&ctx);
@@ -507,6 +545,13 @@ impl Workstation {
             return;
         }
         let Some(t) = &mut self.teleop else { return };
+        for (device, alive) in &t.devices {
+            if *alive {
+                ui.label(format!("input: {device}"));
+            } else {
+                ui.colored_label(egui::Color32::from_rgb(220, 80, 60), format!("input lost: {device}"));
+            }
+        }
         ui.checkbox(&mut t.armed, "keyboard drives the robot")
             .on_hover_text("W/S A/D R/F move, I/K J/L U/O turn, Space grips, H home, T frame, +/- speed, X or Esc e-stop, Z releases it; N start, E end early, B re-record");
         if let Some(s) = &t.status {
@@ -606,6 +651,8 @@ impl Workstation {
                 reset_s: self.settings.teleop_reset_s,
             },
             cameras: self.settings.teleop_cameras,
+            spacemouse: Some(self.settings.teleop_spacemouse.trim().to_owned()).filter(|s| !s.is_empty()),
+            gamepad: self.settings.teleop_gamepad,
         };
         match LiveTeleop::connect(ctx, run) {
             Ok(t) => {

@@ -157,7 +157,7 @@ pub fn bench(
     };
     let train = time(&mut || {
         let out = model.forward(&batch, true);
-        let (loss, _, _) = model.loss(&out, &targets, &frames);
+        let (loss, _, _) = model.loss(&out, &targets, &frames, &super::world::PoseMetric::Entries);
         opt.backward_step(&loss);
     });
     let train_step = timing(train);

@@ -18,7 +18,10 @@ use super::encoder::{EncoderSpec, image_encoder, text_encoder};
 use super::features::{Encoders, episode_features};
 use super::optim::AdamW;
 use super::store::{LoadOptions, load_tensors_strict, metadata_json, read_tensors};
-use super::world::{InputShape, Normalization, WorldInput, WorldModel, WorldModelConfig, parameter_count, pose_input};
+use super::world::{
+    InputShape, Normalization, PoseLoss, PoseMetric, WorldInput, WorldModel, WorldModelConfig, parameter_count,
+    pose_input, surface_moments,
+};
 use crate::progress::Progress;
 
 /// Format tag of world-model checkpoints.
@@ -55,6 +58,8 @@ pub struct TrainConfig {
     pub pose_noise: f64,
     /// Augmentation: probability that the image features come from a neighbouring frame.
     pub frame_jitter: f64,
+    /// What the pose loss (and so the validation loss that picks the best step) measures.
+    pub pose_loss: PoseLoss,
     /// Clip selection.
     pub selection: Selection,
 }
@@ -75,6 +80,7 @@ impl Default for TrainConfig {
             checkpoint_every: 500,
             pose_noise: 0.02,
             frame_jitter: 0.2,
+            pose_loss: PoseLoss::default(),
             selection: Selection::default(),
         }
     }
@@ -186,6 +192,10 @@ pub struct Prepared {
     pub text: Tensor,
     /// `[C, L]` text masks.
     pub text_mask: Tensor,
+    /// `[C, 12]` each clip's tool surface moments ([`surface_moments`]), for the point loss.
+    pub moments: Tensor,
+    /// `[16]` the normalization's pose standard deviations.
+    pub pose_std: Tensor,
     /// First frame index of each clip in the concatenation.
     pub offsets: Vec<usize>,
     /// Windows `(clip, first frame within clip)` whose whole horizon is tracked (no lost frame).
@@ -253,7 +263,7 @@ pub fn prepare(
     };
     let (pm, ps) = normalization.pose();
     let (fm, fs) = normalization.features();
-    let pose = (raw_pose - pm) / ps;
+    let pose = (raw_pose - pm) / &ps;
     let pooled = (pooled - fm) / fs;
     // Text tokens padded to one length.
     let len = texts.iter().map(|t| t.size()[0]).max().unwrap_or(1);
@@ -267,6 +277,19 @@ pub fn prepare(
     };
     let text = Tensor::stack(&texts.iter().map(|t| pad(t, 2)).collect::<Vec<_>>(), 0);
     let text_mask = Tensor::stack(&masks.iter().map(|t| pad(t, 1)).collect::<Vec<_>>(), 0);
+    let library = crate::tool::ToolLibrary::builtin();
+    let moments: Vec<f64> = clips
+        .iter()
+        .flat_map(|c| match library.get(c.category) {
+            Some(tool) => surface_moments(&tool.mesh.sample_surface(2000, 0)),
+            // Not in the library: a 5 cm ball about the origin.
+            None => {
+                let v = 0.05f64.powi(2) / 5.0;
+                [0.0, 0.0, 0.0, v, 0.0, 0.0, 0.0, v, 0.0, 0.0, 0.0, v]
+            }
+        })
+        .collect();
+    let moments = Tensor::from_slice(&moments).view([-1, 12]).to_kind(Kind::Float);
     let span = (config.steps() * config.stride) as usize;
     let past = ((config.history - 1) * config.stride) as usize;
     let mut offsets = Vec::with_capacity(clips.len());
@@ -289,6 +312,8 @@ pub fn prepare(
             pooled,
             text,
             text_mask,
+            moments,
+            pose_std: ps,
             offsets,
             windows,
             encoded_clips: encoded,
@@ -306,6 +331,8 @@ pub struct Batch {
     pub poses: Tensor,
     /// `[B, H−1, D]`.
     pub frames: Tensor,
+    /// `[B, 12]` each sample's tool surface moments.
+    pub moments: Tensor,
 }
 
 impl Prepared {
@@ -397,6 +424,18 @@ impl Prepared {
                 .index_select(0, &future)
                 .view([b, steps, -1])
                 .to_device(device),
+            moments: self.moments.index_select(0, &clip_idx).to_device(device),
+        }
+    }
+
+    /// The pose metric of `batch` under `loss`.
+    pub fn metric(&self, batch: &Batch, loss: PoseLoss) -> PoseMetric {
+        match loss {
+            PoseLoss::Entries => PoseMetric::Entries,
+            PoseLoss::Points => PoseMetric::Points {
+                std: self.pose_std.shallow_clone(),
+                moments: batch.moments.shallow_clone(),
+            },
         }
     }
 }
@@ -523,7 +562,7 @@ pub fn model_path(run: &Path) -> PathBuf {
 
 /// The constant-pose prediction's pose loss over (at most 512 of) `windows`: the level a model
 /// must get below to predict anything.
-fn constant_pose_loss(data: &Prepared, windows: &[usize], config: &WorldModelConfig) -> f64 {
+fn constant_pose_loss(data: &Prepared, windows: &[usize], config: &WorldModelConfig, loss: PoseLoss) -> f64 {
     if windows.is_empty() {
         return f64::NAN;
     }
@@ -531,11 +570,18 @@ fn constant_pose_loss(data: &Prepared, windows: &[usize], config: &WorldModelCon
     let chosen: Vec<usize> = windows.iter().step_by(step).copied().collect();
     let batch = data.batch(&chosen, config, None, Device::Cpu);
     let current = batch.input.pose.narrow(1, 0, 16).unsqueeze(1).expand_as(&batch.poses);
-    current.mse_loss(&batch.poses, tch::Reduction::Mean).double_value(&[])
+    data.metric(&batch, loss).loss(&current, &batch.poses).double_value(&[])
 }
 
 /// Validation pose loss over (at most 512 of) `windows`.
-fn validate(model: &WorldModel, data: &Prepared, windows: &[usize], config: &WorldModelConfig, device: Device) -> f64 {
+fn validate(
+    model: &WorldModel,
+    data: &Prepared,
+    windows: &[usize],
+    config: &WorldModelConfig,
+    loss: PoseLoss,
+    device: Device,
+) -> f64 {
     if windows.is_empty() {
         return f64::NAN;
     }
@@ -547,7 +593,7 @@ fn validate(model: &WorldModel, data: &Prepared, windows: &[usize], config: &Wor
         for chunk in chosen.chunks(128) {
             let batch = data.batch(chunk, config, None, device);
             let out = model.forward(&batch.input, false);
-            let (_, pose, _) = model.loss(&out, &batch.poses, &batch.frames);
+            let (_, pose, _) = model.loss(&out, &batch.poses, &batch.frames, &data.metric(&batch, loss));
             total += pose.double_value(&[]) * chunk.len() as f64;
             n += chunk.len() as f64;
         }
@@ -714,15 +760,16 @@ pub fn train(
             .collect();
         let batch = data.batch(&chosen, cfg, Some((&mut rng, tc)), device);
         let out = model.forward(&batch.input, true);
-        let (loss, pose_loss, frame_loss) = model.loss(&out, &batch.poses, &batch.frames);
+        let metric = data.metric(&batch, tc.pose_loss);
+        let (loss, pose_loss, frame_loss) = model.loss(&out, &batch.poses, &batch.frames, &metric);
         opt.zero_grad();
         loss.backward();
         let grad_norm = opt.clip(tc.grad_clip);
         let lr = tc.lr_at(step);
         opt.step(step, lr, tc.weight_decay);
         let done = step + 1;
-        let val =
-            (done % tc.val_every.max(1) == 0 || done == tc.steps).then(|| validate(&model, &data, &val_w, cfg, device));
+        let val = (done % tc.val_every.max(1) == 0 || done == tc.steps)
+            .then(|| validate(&model, &data, &val_w, cfg, tc.pose_loss, device));
         let scalars = Scalars {
             step: done,
             loss: loss.double_value(&[]),
@@ -785,7 +832,7 @@ pub fn train(
         resumed_from,
         windows: (train_w.len(), val_w.len()),
         left_out: (selected.rejected, selected.unreviewed),
-        val_constant_pose_loss: constant_pose_loss(&data, &val_w, cfg),
+        val_constant_pose_loss: constant_pose_loss(&data, &val_w, cfg, tc.pose_loss),
     })
 }
 

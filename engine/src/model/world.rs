@@ -429,13 +429,116 @@ impl WorldModel {
     }
 
     /// `L_pose + λ·L_frame` and its parts, against normalized targets `[B, H−1, 16]` and
-    /// `[B, H−1, Di]`.
-    pub fn loss(&self, output: &WorldOutput, poses: &Tensor, frames: &Tensor) -> (Tensor, Tensor, Tensor) {
-        let pose = output.poses.mse_loss(poses, tch::Reduction::Mean);
+    /// `[B, H−1, Di]`, the pose part measured by `metric`.
+    pub fn loss(
+        &self,
+        output: &WorldOutput,
+        poses: &Tensor,
+        frames: &Tensor,
+        metric: &PoseMetric,
+    ) -> (Tensor, Tensor, Tensor) {
+        let pose = metric.loss(&output.poses, poses);
         let frame = output.frames.mse_loss(frames, tch::Reduction::Mean);
         let total = &pose + &frame * self.config.frame_weight;
         (total, pose, frame)
     }
+}
+
+/// What the pose loss measures (a training setting: the model is the same either way).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PoseLoss {
+    /// Mean squared error over the 16 normalized entries (the paper's).
+    #[default]
+    Entries,
+    /// Mean squared distance (cm²) between the tool's surface points moved by the predicted and
+    /// by the target pose: the error ADD measures, so translation and rotation are weighed as
+    /// the tool's size makes them matter (a rotation error moves a long tool's tip far).
+    Points,
+}
+
+impl std::str::FromStr for PoseLoss {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "entries" => Ok(Self::Entries),
+            "points" => Ok(Self::Points),
+            other => Err(format!("unknown pose loss {other:?}: expected entries or points")),
+        }
+    }
+}
+
+impl std::fmt::Display for PoseLoss {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Entries => "entries",
+            Self::Points => "points",
+        })
+    }
+}
+
+/// The pose loss of one batch, with what [`PoseLoss::Points`] needs.
+#[derive(Debug)]
+pub enum PoseMetric {
+    /// MSE over the normalized entries.
+    Entries,
+    /// Squared point distance in cm².
+    Points {
+        /// `[16]` standard deviations of the normalization (normalized → metres).
+        std: Tensor,
+        /// `[B, 12]` each sample's tool moments: the mean surface point `m` (3) and the second
+        /// moment `E[x xᵀ]` (9, row-major), in the tool frame, metres.
+        moments: Tensor,
+    },
+}
+
+impl PoseMetric {
+    /// The loss of `pred` against `target` (both `[B, S, 16]`, normalized).
+    pub fn loss(&self, pred: &Tensor, target: &Tensor) -> Tensor {
+        match self {
+            Self::Entries => pred.mse_loss(target, tch::Reduction::Mean),
+            Self::Points { std, moments } => {
+                // With ΔR, Δt the error of the pose in metres, the squared distance of a point x
+                // is |ΔR x + Δt|²; over the surface it averages to
+                // |Δt|² + 2 Δt·(ΔR m) + tr(ΔR M ΔRᵀ), exactly, from the moments m and M.
+                let size = pred.size();
+                let (b, s) = (size[0], size[1]);
+                let d = ((pred - target) * std.to_device(pred.device())).view([b, s, 4, 4]);
+                let rows = d.narrow(2, 0, 3);
+                let dr = rows.narrow(3, 0, 3);
+                let dt = rows.select(3, 3);
+                let moments = moments.to_device(pred.device());
+                let m = moments.narrow(1, 0, 3).view([b, 1, 3, 1]);
+                let second = moments.narrow(1, 3, 9).view([b, 1, 3, 3]);
+                let drm = dr.matmul(&m).squeeze_dim(-1);
+                let quad = (dr.matmul(&second) * &dr).sum_dim_intlist([-1, -2].as_slice(), false, Kind::Float);
+                let err = (&dt * &dt).sum_dim_intlist(-1, false, Kind::Float)
+                    + (&dt * drm).sum_dim_intlist(-1, false, Kind::Float) * 2.0
+                    + quad;
+                err.mean(Kind::Float) * 1e4
+            }
+        }
+    }
+}
+
+/// A tool's surface moments `[12]` for [`PoseMetric::Points`]: the mean point and `E[x xᵀ]`.
+pub fn surface_moments(points: &[nalgebra::Point3<f64>]) -> [f64; 12] {
+    let mut out = [0.0; 12];
+    if points.is_empty() {
+        return out;
+    }
+    let n = points.len() as f64;
+    for p in points {
+        let x = [p.x, p.y, p.z];
+        for i in 0..3 {
+            out[i] += x[i] / n;
+            for j in 0..3 {
+                out[3 + 3 * i + j] += x[i] * x[j] / n;
+            }
+        }
+    }
+    out
 }
 
 /// The pose input from normalized poses: `current [B, 16]` and `earlier`, the poses `stride`,

@@ -297,15 +297,31 @@ impl Frame {
             .collect()
     }
 
-    /// The colour image as JPEG at `quality` (1–100).
+    /// The colour image as JPEG at `quality` (1–100), chroma at full resolution (4:4:4, as the
+    /// `image` crate's encoder writes it).
+    ///
+    /// Encoded by `jpeg-encoder` (AVX2 where the CPU has it) rather than the `image` crate's
+    /// encoder: recording two 640×480 views at 30 Hz spends most of its time here, and the
+    /// `encode_jpeg` group of `cargo bench -p p2pt-engine --bench render` measures both.
     pub fn encode_jpeg(&self, quality: u8) -> Result<Vec<u8>, image::ImageError> {
+        let too_large = || {
+            image::ImageError::Parameter(image::error::ParameterError::from_kind(
+                image::error::ParameterErrorKind::DimensionMismatch,
+            ))
+        };
+        let width = u16::try_from(self.width).map_err(|_| too_large())?;
+        let height = u16::try_from(self.height).map_err(|_| too_large())?;
         let mut out = Vec::with_capacity(self.rgb.len() * 3 / 8);
-        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, quality.clamp(1, 100)).encode(
-            self.rgb_bytes(),
-            self.width as u32,
-            self.height as u32,
-            image::ExtendedColorType::Rgb8,
-        )?;
+        let mut encoder = jpeg_encoder::Encoder::new(&mut out, quality.clamp(1, 100));
+        encoder.set_sampling_factor(jpeg_encoder::SamplingFactor::F_1_1);
+        encoder
+            .encode(self.rgb_bytes(), width, height, jpeg_encoder::ColorType::Rgb)
+            .map_err(|e| {
+                image::ImageError::Encoding(image::error::EncodingError::new(
+                    image::error::ImageFormatHint::Exact(image::ImageFormat::Jpeg),
+                    e,
+                ))
+            })?;
         Ok(out)
     }
 
@@ -362,5 +378,31 @@ mod tests {
             p[0].abs_diff(200) < 8 && p[1].abs_diff(30) < 8 && p[2].abs_diff(40) < 8,
             "{p:?}"
         );
+    }
+
+    #[test]
+    fn a_detailed_image_survives_jpeg_within_a_few_levels() {
+        let (w, h) = (64usize, 48usize);
+        let mut frame = Frame::new(w as u32, h as u32);
+        for v in 0..h {
+            for u in 0..w {
+                frame.rgb[v * w + u] = [
+                    (u * 4) as u8,
+                    (v * 5) as u8,
+                    if (u / 8 + v / 8) % 2 == 0 { 40 } else { 220 },
+                ];
+            }
+        }
+        let decoded = image::load_from_memory(&frame.encode_jpeg(90).unwrap())
+            .unwrap()
+            .to_rgb8();
+        let error: f64 = frame
+            .rgb
+            .iter()
+            .zip(decoded.pixels())
+            .map(|(a, b)| (0..3).map(|c| f64::from(a[c].abs_diff(b.0[c]))).sum::<f64>())
+            .sum::<f64>()
+            / (3 * w * h) as f64;
+        assert!(error < 2.0, "mean absolute error {error:.2} levels");
     }
 }

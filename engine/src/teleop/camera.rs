@@ -1,8 +1,8 @@
 //! Cameras behind one trait, for rigs whose pictures do not come from the simulator's renderer:
 //! [`CameraSource`] gives the newest frame of a calibrated camera. [`ImageFolderCamera`] plays
 //! an image folder (PNG or JPEG, sorted by name; optional 16-bit depth PNGs in millimetres in
-//! `depth/` with the same names), with its calibration in `intrinsics.json`. Live V4L2/UVC and
-//! RealSense devices are not built yet.
+//! `depth/` with the same names), with its calibration in `intrinsics.json`. Live devices are
+//! [`super::v4l2::DeviceCamera`]s.
 
 use std::path::{Path, PathBuf};
 

@@ -12,7 +12,10 @@
 //!   RTDE, its URScript servo program, the Dashboard server and the Robotiq socket;
 //!   [`ursim::Ursim`]: a controller emulator backed by the simulator, speaking the same
 //!   protocols, so the real-robot path is tested here.
-//! - [`camera`]: cameras behind one trait ([`camera::CameraSource`]); image folders now.
+//! - [`camera`]: cameras behind one trait ([`camera::CameraSource`]): image folders, and
+//!   [`v4l2`] devices (UVC webcams, a RealSense D435's colour and depth nodes).
+//! - [`input`]: continuous input devices beside the keys ([`input::AnalogInput`]): a 6-DoF
+//!   SpaceMouse read from its HID reports, and [`gamepad`] pads through gilrs.
 //! - [`session`]: the recording workflow ([`Workflow`]: countdown, fixed or open length, reset,
 //!   end early, re-record, auto-numbered files) and [`SimTeleop`], the operator's rig on the
 //!   simulator.
@@ -20,18 +23,23 @@
 pub mod camera;
 pub mod control;
 pub mod driver;
+pub mod gamepad;
+pub mod input;
 pub mod rtde;
 pub mod safety;
 pub mod session;
 pub mod ur;
 pub mod ursim;
+pub mod v4l2;
 
 use std::path::PathBuf;
 
 pub use control::{KeyState, TeleopConfig, TeleopController, TeleopInput, TeleopKey, TwistFrame};
 pub use driver::{DriverState, JointCommand, RobotDriver, RobotMode, SafetyStatus, SimDriver};
 pub use safety::{Limit, SafetyConfig, SafetyLayer, Verdict, Workspace};
-pub use session::{Phase, SimTeleop, SimTeleopConfig, Transition, Workflow, WorkflowCommand, WorkflowConfig};
+pub use session::{
+    InputPoll, Phase, SimTeleop, SimTeleopConfig, Transition, Workflow, WorkflowCommand, WorkflowConfig,
+};
 
 /// Errors of teleoperation and recording.
 #[derive(Debug, thiserror::Error)]

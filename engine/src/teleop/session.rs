@@ -22,6 +22,7 @@ use super::TeleopError;
 use super::camera::CameraSource;
 use super::control::{KeyState, TeleopConfig, TeleopController, TeleopInput, TeleopKey};
 use super::driver::{DriverState, RobotDriver, SimDriver};
+use super::input::AnalogInput;
 use super::safety::{SafetyConfig, SafetyLayer, Verdict};
 use super::ur::UrDriver;
 
@@ -516,6 +517,22 @@ pub struct SimTeleop {
     saved: Vec<SavedEpisode>,
     /// Views rendered after the last command, for the next period's record (time, views).
     pending_images: Option<(f64, RenderedViews)>,
+    /// Continuous input devices (SpaceMouse, gamepad) beside the keys.
+    inputs: Vec<Box<dyn AnalogInput>>,
+    /// Their summed twist at the last poll.
+    analog_twist: [f64; 6],
+}
+
+/// What polling the input devices gave.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct InputPoll {
+    /// Recording commands from their buttons.
+    pub commands: Vec<WorkflowCommand>,
+    /// Devices that went away since the last poll (named; they are dropped, and what they held
+    /// is let go).
+    pub lost: Vec<String>,
+    /// Devices still connected.
+    pub connected: usize,
 }
 
 /// Rendered camera views: (name, camera, frame).
@@ -579,7 +596,60 @@ impl SimTeleop {
             next_number,
             saved: Vec::new(),
             pending_images: None,
+            inputs: Vec::new(),
+            analog_twist: [0.0; 6],
         })
+    }
+
+    /// Adds a continuous input device: its twist adds to the keys', its buttons act as keys.
+    pub fn add_input(&mut self, device: Box<dyn AnalogInput>) {
+        self.inputs.push(device);
+    }
+
+    /// The input devices' names.
+    pub fn input_names(&self) -> Vec<String> {
+        self.inputs.iter().map(|d| d.name().to_owned()).collect()
+    }
+
+    /// Polls the input devices at `now` (s), once per period before [`SimTeleop::tick`]: their
+    /// held buttons hold keys, the others act as presses; returns the recording commands among
+    /// them and the devices lost.
+    pub fn poll_inputs(&mut self, now: f64) -> InputPoll {
+        let mut poll = InputPoll::default();
+        let mut twist = [0.0; 6];
+        let mut samples = Vec::with_capacity(self.inputs.len());
+        for device in &mut self.inputs {
+            samples.push((device.name().to_owned(), device.poll()));
+        }
+        let mut lost = Vec::new();
+        for (i, (name, sample)) in samples.into_iter().enumerate() {
+            for key in sample.released {
+                if key.is_motion() {
+                    self.keys.set(key, false);
+                }
+            }
+            if !sample.alive {
+                lost.push(i);
+                poll.lost.push(name);
+                continue;
+            }
+            for (t, v) in twist.iter_mut().zip(sample.twist) {
+                *t += if v.is_finite() { v } else { 0.0 };
+            }
+            for key in sample.pressed {
+                if key.is_motion() {
+                    self.keys.set(key, true);
+                } else {
+                    poll.commands.extend(self.press(key, now));
+                }
+            }
+        }
+        for i in lost.into_iter().rev() {
+            self.inputs.remove(i);
+        }
+        poll.connected = self.inputs.len();
+        self.analog_twist = twist.map(|t| t.clamp(-1.0, 1.0));
+        poll
     }
 
     fn world(assets: &Arc<SimAssets>, config: &SimTeleopConfig, episode: usize) -> Result<World, TeleopError> {
@@ -704,7 +774,10 @@ impl SimTeleop {
         let started = std::time::Instant::now();
         let dt = self.robot.period();
         let state = self.robot.driver().state()?;
-        let input: TeleopInput = self.keys.input(now);
+        let mut input: TeleopInput = self.keys.input(now);
+        for (t, a) in input.twist.iter_mut().zip(self.analog_twist) {
+            *t = (*t + a).clamp(-1.0, 1.0);
+        }
         let request = input_alive.then(|| {
             let from = self.safety.reference().unwrap_or(state.q);
             self.controller.request(&from, &input, dt)
