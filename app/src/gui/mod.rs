@@ -112,6 +112,13 @@ pub struct Settings {
     pub teleop_spacemouse: String,
     /// Teleop: drive with the first gamepad too.
     pub teleop_gamepad: bool,
+    /// Teleop: connect to a UR controller over RTDE (a real UR10e or `p2pt ursim`) instead of
+    /// the simulator.
+    pub teleop_ur: bool,
+    /// Teleop: the controller's address.
+    pub teleop_ur_host: String,
+    /// Teleop: its ports, RTDE, Dashboard, secondary interface, gripper (0: no gripper).
+    pub teleop_ur_ports: [u16; 4],
 }
 
 impl Default for Settings {
@@ -140,6 +147,9 @@ impl Default for Settings {
             teleop_cameras: true,
             teleop_spacemouse: String::new(),
             teleop_gamepad: false,
+            teleop_ur: false,
+            teleop_ur_host: "127.0.0.1".into(),
+            teleop_ur_ports: [30004, 29999, 30002, 63352],
         }
     }
 }

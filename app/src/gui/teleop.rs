@@ -163,6 +163,8 @@ pub struct TeleopRun {
     pub spacemouse: Option<String>,
     /// Drive with the first gamepad too.
     pub gamepad: bool,
+    /// A UR controller over RTDE instead of the simulator.
+    pub ur: Option<p2pt_engine::teleop::ur::UrConfig>,
 }
 
 impl LiveTeleop {
@@ -190,7 +192,15 @@ impl LiveTeleop {
             },
             instruction: None,
         };
-        let mut rig = SimTeleop::new(assets.clone(), config, &run.dir).map_err(|e| e.to_string())?;
+        let mut rig = match &run.ur {
+            // The real robot's rig: what the controller reports is recorded (the views of
+            // cameras are not recorded from the panel yet: `p2pt record --camera-device`).
+            Some(ur) => {
+                let driver = p2pt_engine::teleop::ur::UrDriver::connect(ur.clone()).map_err(|e| e.to_string())?;
+                SimTeleop::with_ur(assets.clone(), config, driver, Vec::new(), &run.dir).map_err(|e| e.to_string())?
+            }
+            None => SimTeleop::new(assets.clone(), config, &run.dir).map_err(|e| e.to_string())?,
+        };
         if let Some(spec) = &run.spacemouse {
             let mouse = p2pt_engine::teleop::input::open_spacemouse(spec).map_err(|e| e.to_string())?;
             rig.add_input(Box::new(mouse));
@@ -538,7 +548,32 @@ impl Workstation {
                 ui.text_edit_singleline(&mut self.settings.teleop_spacemouse);
                 ui.checkbox(&mut self.settings.teleop_gamepad, "gamepad");
             });
-            if ui.button("Connect the simulated UR10e").clicked() {
+            ui.horizontal(|ui| {
+                ui.radio_value(&mut self.settings.teleop_ur, false, "simulated UR10e");
+                ui.radio_value(&mut self.settings.teleop_ur, true, "UR10e over RTDE at");
+                ui.add_enabled(
+                    self.settings.teleop_ur,
+                    egui::TextEdit::singleline(&mut self.settings.teleop_ur_host).desired_width(110.0),
+                );
+            });
+            if self.settings.teleop_ur {
+                ui.horizontal(|ui| {
+                    let ports = &mut self.settings.teleop_ur_ports;
+                    for (label, port) in ["RTDE", "dashboard", "secondary", "gripper (0: none)"]
+                        .into_iter()
+                        .zip(ports.iter_mut())
+                    {
+                        ui.label(label);
+                        ui.add(egui::DragValue::new(port));
+                    }
+                });
+            }
+            let label = if self.settings.teleop_ur {
+                "Connect the UR10e"
+            } else {
+                "Connect the simulated UR10e"
+            };
+            if ui.button(label).clicked() {
                 let ctx = ui.ctx().clone();
                 self.connect_teleop(&ctx);
             }
@@ -653,6 +688,17 @@ impl Workstation {
             cameras: self.settings.teleop_cameras,
             spacemouse: Some(self.settings.teleop_spacemouse.trim().to_owned()).filter(|s| !s.is_empty()),
             gamepad: self.settings.teleop_gamepad,
+            ur: self.settings.teleop_ur.then(|| {
+                let [rtde, dashboard, secondary, gripper] = self.settings.teleop_ur_ports;
+                p2pt_engine::teleop::ur::UrConfig {
+                    host: self.settings.teleop_ur_host.trim().to_owned(),
+                    rtde_port: rtde,
+                    dashboard_port: dashboard,
+                    secondary_port: secondary,
+                    gripper_port: (gripper != 0).then_some(gripper),
+                    ..p2pt_engine::teleop::ur::UrConfig::default()
+                }
+            }),
         };
         match LiveTeleop::connect(ctx, run) {
             Ok(t) => {
@@ -688,9 +734,34 @@ mod tests {
     #[test]
     fn keyboard_teleop_records_an_episode_the_browser_lists() {
         let dir = tempfile::tempdir().unwrap();
-        let out = dir.path().join("teleop");
+        drive_and_record(dir.path(), |s| s);
+    }
+
+    /// The same through the panel's UR path: RTDE to the controller emulator (`p2pt ursim`'s
+    /// engine), which the keys drive through the safety layer.
+    #[test]
+    fn the_panel_drives_a_ur_controller_over_rtde() {
+        let sim = p2pt_engine::teleop::ursim::Ursim::start(
+            super::super::jobs::assets().unwrap(),
+            &p2pt_engine::teleop::ursim::UrsimConfig::ephemeral(),
+        )
+        .unwrap();
+        let p = sim.ports();
+        let dir = tempfile::tempdir().unwrap();
+        drive_and_record(dir.path(), |s| Settings {
+            teleop_ur: true,
+            teleop_ur_host: "127.0.0.1".into(),
+            teleop_ur_ports: [p.rtde, p.dashboard, p.secondary, p.gripper],
+            ..s
+        });
+    }
+
+    /// Connects the panel with `settings` at start-up, holds R (up) through one 1.5 s take and
+    /// checks the take: listed by the browser, the TCP rose.
+    fn drive_and_record(dir: &std::path::Path, settings: impl FnOnce(Settings) -> Settings) {
+        let out = dir.join("teleop");
         let ctx = egui::Context::default();
-        let settings = Settings {
+        let settings = settings(Settings {
             teleop_dir: out.display().to_string(),
             teleop_episodes: 1,
             teleop_episode_s: 1.5,
@@ -698,7 +769,7 @@ mod tests {
             teleop_reset_s: 0.0,
             teleop_cameras: false,
             ..Settings::default()
-        };
+        });
         let args = AppArgs {
             open: Vec::new(),
             play: false,
