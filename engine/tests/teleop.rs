@@ -601,7 +601,7 @@ fn a_spacemouse_drives_the_rig_and_losing_it_stops_the_arm() {
     for _ in 0..30 {
         t += period;
         let poll = rig.poll_inputs(t);
-        assert_eq!((poll.connected, poll.lost.len()), (1, 0));
+        assert_eq!((poll.connected, poll.current, poll.lost.len()), (1, 1, 0));
         last = rig.tick(t, true).unwrap().state.tcp;
     }
     let moved = last.translation() - start.translation();

@@ -446,14 +446,14 @@ pub fn run(args: RecordArgs, quiet: bool) -> Result<(), Failure> {
                 commands.extend(rig.press(k.key, now));
             }
         }
-        // The SpaceMouse and gamepad: their buttons' commands, and a device connected is an
-        // input source that is alive (a puck held still sends nothing, and still means it).
+        // The SpaceMouse and gamepad: their buttons' commands, and a device whose input is current
+        // keeps the input alive (a puck held still sends nothing, and still means it).
         let poll = rig.poll_inputs(now);
         commands.extend(poll.commands);
         for name in &poll.lost {
             eprintln!("\r\ninput device lost: {name} (the arm stops unless the keys drive it)");
         }
-        heard |= poll.connected > 0;
+        heard |= poll.current > 0;
         if heard {
             last_heard = now;
         }

@@ -131,6 +131,8 @@ pub struct LiveTeleop {
     pub home_held: bool,
     /// Input devices beside the keys (SpaceMouse, gamepad), and whether each is still there.
     pub devices: Vec<(String, bool)>,
+    /// The on-screen pad the mouse drags (a twist the control thread polls).
+    pub pad: p2pt_engine::teleop::input::SharedTwist,
     assets: Arc<SimAssets>,
     to: Sender<ToControl>,
     from: Receiver<FromControl>,
@@ -210,6 +212,8 @@ impl LiveTeleop {
             rig.add_input(Box::new(pad));
         }
         let devices = rig.input_names().into_iter().map(|n| (n, true)).collect();
+        let pad = p2pt_engine::teleop::input::SharedTwist::new("on-screen pad");
+        rig.add_input(Box::new(pad.clone()));
         let meta = rig.episode_meta();
         let playback = Playback::live(&format!("teleop {}", run.task.name()), meta);
         let builder = SceneBuilder::new(assets.clone(), &playback);
@@ -236,6 +240,7 @@ impl LiveTeleop {
             dir: run.dir,
             home_held: false,
             devices,
+            pad,
             assets,
             to,
             from,
@@ -352,6 +357,35 @@ impl Drop for LiveTeleop {
     }
 }
 
+/// The mouse pad: dragging from its centre moves the TCP in x (up) and y (left), the wheel
+/// over it in z; let go, it rests. Set every frame, so a window that stops drawing stops it.
+fn pad_ui(ui: &mut egui::Ui, pad: &p2pt_engine::teleop::input::SharedTwist) {
+    let mut twist = [0.0; 6];
+    ui.horizontal(|ui| {
+        let side = 96.0;
+        let (rect, response) = ui.allocate_exact_size(egui::vec2(side, side), egui::Sense::drag());
+        let painter = ui.painter_at(rect);
+        let stroke = ui.visuals().widgets.inactive.fg_stroke;
+        painter.rect_stroke(rect, 6.0, stroke, egui::StrokeKind::Inside);
+        painter.line_segment([rect.center_top(), rect.center_bottom()], stroke);
+        painter.line_segment([rect.left_center(), rect.right_center()], stroke);
+        if response.dragged()
+            && let Some(p) = response.interact_pointer_pos()
+        {
+            let d = (p - rect.center()) / (0.5 * side);
+            twist[0] = f64::from(-d.y);
+            twist[1] = f64::from(-d.x);
+            painter.circle_filled(p, 6.0, ui.visuals().selection.bg_fill);
+        }
+        if response.hovered() {
+            let scroll = ui.input(|i| i.smooth_scroll_delta.y);
+            twist[2] = f64::from(scroll / 20.0);
+        }
+        ui.label("mouse pad: drag for x/y\n(up = +x, left = +y),\nwheel over it for z");
+    });
+    pad.set(twist);
+}
+
 /// The control thread: one period after another in real time until the workflow is done or
 /// the UI disconnects.
 fn control_loop(
@@ -402,13 +436,14 @@ fn control_loop(
                 Err(TryRecvError::Empty) => break,
             }
         }
-        // SpaceMouse and gamepad: a device connected is a live input source.
+        // SpaceMouse, gamepad, the mouse pad: a device whose input is current keeps the input
+        // alive; the pad goes stale when the window stops drawing, and the watchdog trips.
         let poll = rig.poll_inputs(now);
         commands.extend(poll.commands);
         for name in poll.lost {
             let _ = from.send(FromControl::Lost(name));
         }
-        heard |= poll.connected > 0;
+        heard |= poll.current > 0;
         if heard {
             last_heard = now;
         }
@@ -587,6 +622,7 @@ impl Workstation {
                 ui.colored_label(egui::Color32::from_rgb(220, 80, 60), format!("input lost: {device}"));
             }
         }
+        pad_ui(ui, &t.pad);
         ui.checkbox(&mut t.armed, "keyboard drives the robot")
             .on_hover_text("W/S A/D R/F move, I/K J/L U/O turn, Space grips, H home, T frame, +/- speed, X or Esc e-stop, Z releases it; N start, E end early, B re-record");
         if let Some(s) = &t.status {

@@ -260,6 +260,7 @@ impl AnalogInput for Gamepad {
             pressed,
             released,
             alive: error.is_none(),
+            current: error.is_none(),
         }
     }
 }

@@ -23,6 +23,10 @@ pub struct AnalogSample {
     pub released: Vec<TeleopKey>,
     /// Whether the device is still there (false: unplugged or failed; its twist is zero).
     pub alive: bool,
+    /// Whether its input is current: the device's reader runs (a puck at rest means "stay"), or
+    /// the front end setting a [`SharedTwist`] did so within [`SharedTwist::STALE_S`]. A rig
+    /// whose inputs are none of them current gets no fresh command, and its watchdog stops it.
+    pub current: bool,
 }
 
 /// A continuous input device, polled once per control period.
@@ -91,6 +95,51 @@ impl AxisMapping {
             }
         }
         (pressed, released)
+    }
+}
+
+/// A twist set from another thread (the app's on-screen pad, dragged with the mouse): a device
+/// like the others. A twist older than [`SharedTwist::STALE_S`] reads zero, so a front end that
+/// stops updating it (a frozen window) stops the arm.
+#[derive(Debug, Clone)]
+pub struct SharedTwist {
+    name: String,
+    latest: Arc<Mutex<([f64; 6], std::time::Instant)>>,
+}
+
+impl SharedTwist {
+    /// How long a twist holds without being set again (s).
+    pub const STALE_S: f64 = 0.1;
+
+    /// A shared twist named `name`, at rest.
+    pub fn new(name: &str) -> Self {
+        Self {
+            name: name.to_owned(),
+            latest: Arc::new(Mutex::new(([0.0; 6], std::time::Instant::now()))),
+        }
+    }
+
+    /// Sets the twist (each entry clipped to −1..1; not finite reads 0).
+    pub fn set(&self, twist: [f64; 6]) {
+        let clipped = twist.map(|v| if v.is_finite() { v.clamp(-1.0, 1.0) } else { 0.0 });
+        *self.latest.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = (clipped, std::time::Instant::now());
+    }
+}
+
+impl AnalogInput for SharedTwist {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn poll(&mut self) -> AnalogSample {
+        let (twist, at) = *self.latest.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        let current = at.elapsed().as_secs_f64() <= Self::STALE_S;
+        AnalogSample {
+            twist: if current { twist } else { [0.0; 6] },
+            alive: true,
+            current,
+            ..AnalogSample::default()
+        }
     }
 }
 
@@ -301,6 +350,7 @@ impl AnalogInput for SpaceMouse {
             pressed,
             released,
             alive: true,
+            current: true,
         }
     }
 }
@@ -428,6 +478,18 @@ mod tests {
             }
             assert!((a.determinant() - 1.0).abs() < 1e-12, "{a}");
         }
+    }
+
+    #[test]
+    fn a_shared_twist_holds_briefly_and_is_clipped() {
+        let pad = SharedTwist::new("pad");
+        let mut reader = pad.clone();
+        pad.set([2.0, -0.5, f64::NAN, 0.0, 0.0, 0.25]);
+        assert_eq!(reader.poll().twist, [1.0, -0.5, 0.0, 0.0, 0.0, 0.25]);
+        std::thread::sleep(std::time::Duration::from_secs_f64(SharedTwist::STALE_S + 0.05));
+        let stale = reader.poll();
+        assert!(stale.alive && !stale.current);
+        assert_eq!(stale.twist, [0.0; 6]);
     }
 
     #[test]

@@ -533,6 +533,9 @@ pub struct InputPoll {
     pub lost: Vec<String>,
     /// Devices still connected.
     pub connected: usize,
+    /// Devices whose input is current ([`super::input::AnalogSample::current`]): with one, the
+    /// operator's input is alive even when no key came.
+    pub current: usize,
 }
 
 /// Rendered camera views: (name, camera, frame).
@@ -633,6 +636,7 @@ impl SimTeleop {
                 poll.lost.push(name);
                 continue;
             }
+            poll.current += usize::from(sample.current);
             for (t, v) in twist.iter_mut().zip(sample.twist) {
                 *t += if v.is_finite() { v } else { 0.0 };
             }
