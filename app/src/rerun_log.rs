@@ -391,14 +391,32 @@ pub fn log_episode(
     let has = |topic: &str| topics.iter().any(|t| t == topic);
     let mut log = Logger::new(rec, meta.fps);
     let mut state = EpisodeState::new(model, cameras);
+    log_statics(&mut log, &mut state, meta, tools, &has)?;
+    for record in reader.records() {
+        let record = record?;
+        log.set_time(record.time());
+        log_record(&mut log, &mut state, record)?;
+    }
+    Ok(log.summary())
+}
 
+/// The static part of an episode's recording: coordinates, instruction, the robot's meshes when
+/// it has joint states, the tool's mesh and axes when it has tool poses (`has` says which
+/// topics the episode holds).
+fn log_statics(
+    log: &mut Logger<'_>,
+    state: &mut EpisodeState<'_>,
+    meta: &p2pt_engine::episode::EpisodeMeta,
+    tools: &ToolLibrary,
+    has: &dyn Fn(&str) -> bool,
+) -> anyhow::Result<()> {
     log.log_static(entity(&["world"]), &rerun::ViewCoordinates::RIGHT_HAND_Z_UP())?;
     log.log_static(
         entity(&["instruction"]),
         &rerun::TextDocument::new(meta.instruction.clone()),
     )?;
     if has(p2pt_engine::episode::topics::JOINT_STATE) {
-        for (link, mesh) in robot_meshes(model)? {
+        for (link, mesh) in robot_meshes(state.model)? {
             log.log_static(entity(&["world", "robot", &link]), &mesh)?;
         }
     }
@@ -431,13 +449,135 @@ pub fn log_episode(
             &rerun::TransformAxes3D::new(TOOL_AXIS_LENGTH),
         )?;
     }
+    Ok(())
+}
 
-    for record in reader.records() {
-        let record = record?;
-        log.set_time(record.time());
-        log_record(&mut log, &mut state, record)?;
+/// A live view of episodes as they are recorded (teleop): each episode is one recording, like
+/// a folder's in [`log_path`], all into one `.rrd` or one viewer connection. A thread per
+/// episode logs the records it is sent, so the caller's control loop never waits for Rerun;
+/// a batch that finds the queue full is left out of the view (never out of the episode).
+pub struct LiveView {
+    destination: Destination,
+    output: Option<Output>,
+    model: Arc<RobotModel>,
+    episode: Option<LiveEpisode>,
+    /// Batches left out of the view because its queue was full.
+    pub dropped: usize,
+}
+
+struct LiveEpisode {
+    tx: Option<std::sync::mpsc::SyncSender<Vec<Record>>>,
+    thread: Option<std::thread::JoinHandle<anyhow::Result<LogSummary>>>,
+}
+
+/// Record batches (control periods) a live episode's queue holds.
+const LIVE_QUEUE: usize = 256;
+
+impl LiveView {
+    /// Opens `destination` (an `.rrd` file, or a viewer: an error when none answers).
+    pub fn open(destination: Destination) -> anyhow::Result<Self> {
+        let output = Output::open(&destination)?;
+        let urdf = p2pt_engine::assets::ur10e_urdf();
+        let model =
+            RobotModel::from_urdf_file(&urdf).with_context(|| format!("loading the robot {}", urdf.display()))?;
+        Ok(Self {
+            destination,
+            output: Some(output),
+            model: Arc::new(model),
+            episode: None,
+            dropped: 0,
+        })
     }
-    Ok(log.summary())
+
+    /// Where the view goes.
+    pub fn destination(&self) -> &Destination {
+        &self.destination
+    }
+
+    /// Starts the recording of episode `name` (the one under way is finished first), its
+    /// statics from the topics of `first`, its first period's records (which it then logs).
+    pub fn begin(
+        &mut self,
+        name: &str,
+        meta: &p2pt_engine::episode::EpisodeMeta,
+        first: &[Record],
+    ) -> anyhow::Result<()> {
+        self.end()?;
+        let Some(output) = &self.output else {
+            return Err(anyhow!("{}: the live view is closed", self.destination));
+        };
+        let rec = rerun::RecordingStreamBuilder::new(APPLICATION_ID)
+            .recording_name(name)
+            .recording_started(i64::try_from(meta.start_unix_ns).unwrap_or(i64::MAX))
+            .enabled(true)
+            .buffered()?;
+        rec.set_sink(output.sink());
+        rec.set_log_time_enabled(false);
+        let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<Record>>(LIVE_QUEUE);
+        let model = Arc::clone(&self.model);
+        let meta = meta.clone();
+        let topics: Vec<String> = first.iter().map(Record::topic).collect();
+        let cameras: BTreeSet<String> = topics.iter().filter_map(|t| camera_of(t)).collect();
+        let timeout = match self.destination {
+            Destination::File(_) => Duration::MAX,
+            Destination::Viewer(_) => STREAM_FLUSH_TIMEOUT,
+        };
+        let thread = std::thread::Builder::new()
+            .name("rerun live".into())
+            .spawn(move || -> anyhow::Result<LogSummary> {
+                let tools = ToolLibrary::builtin();
+                let mut log = Logger::new(&rec, meta.fps);
+                let mut state = EpisodeState::new(&model, cameras);
+                let has = |topic: &str| topics.iter().any(|t| t == topic);
+                log_statics(&mut log, &mut state, &meta, &tools, &has)?;
+                while let Ok(batch) = rx.recv() {
+                    for record in batch {
+                        log.set_time(record.time());
+                        log_record(&mut log, &mut state, record)?;
+                    }
+                }
+                rec.flush_with_timeout(timeout)?;
+                Ok(log.summary())
+            })
+            .context("cannot start the live view's thread")?;
+        self.episode = Some(LiveEpisode {
+            tx: Some(tx),
+            thread: Some(thread),
+        });
+        self.send(first);
+        Ok(())
+    }
+
+    /// Sends one period's records to the episode under way (none: nothing to do).
+    pub fn send(&mut self, records: &[Record]) {
+        if let Some(tx) = self.episode.as_ref().and_then(|e| e.tx.as_ref())
+            && tx.try_send(records.to_vec()).is_err()
+        {
+            self.dropped += 1;
+        }
+    }
+
+    /// Finishes the episode under way: what it logged, or its error.
+    pub fn end(&mut self) -> anyhow::Result<Option<LogSummary>> {
+        let Some(mut episode) = self.episode.take() else {
+            return Ok(None);
+        };
+        drop(episode.tx.take());
+        match episode.thread.take().map(std::thread::JoinHandle::join) {
+            Some(Ok(result)) => result.map(Some),
+            Some(Err(_)) => Err(anyhow!("{}: the live view's thread failed", self.destination)),
+            None => Ok(None),
+        }
+    }
+
+    /// Finishes the episode under way and the file (or flushes the viewer connection).
+    pub fn close(mut self) -> anyhow::Result<()> {
+        self.end()?;
+        match self.output.take() {
+            Some(output) => output.close(&self.destination),
+            None => Ok(()),
+        }
+    }
 }
 
 /// Counts what goes into the recording.

@@ -801,7 +801,16 @@ fn record_with_scripted_keys_keeps_re_records_and_refuses_bad_input() {
         o,
         "--json",
     ];
-    let report = json(&args);
+    // The first session is watched live: every take (the discarded one too) is a recording.
+    let live = dir.path().join("live.rrd");
+    let mut watched: Vec<&str> = args.to_vec();
+    watched.extend(["--rerun", live.to_str().unwrap()]);
+    let report = json(&watched);
+    assert!(
+        std::fs::metadata(&live).is_ok_and(|m| m.len() > 10_000),
+        "no live view in {}",
+        live.display()
+    );
     let episodes = report["episodes"].as_array().unwrap();
     let kept: Vec<bool> = episodes.iter().map(|e| e["kept"].as_bool().unwrap()).collect();
     assert_eq!(kept, [false, true, true], "{report}");

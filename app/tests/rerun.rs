@@ -587,3 +587,50 @@ fn the_rerun_cli_verifies_the_rrd() {
     let text = verify(&fake);
     assert!(!text.contains("1 file verified without error"), "{text}");
 }
+
+/// The live view (what `p2pt record --rerun` writes): episodes sent a period at a time become
+/// one recording each, with the same layout as a logged episode file.
+#[test]
+fn the_live_view_logs_each_episode_as_it_is_sent() {
+    let dir = tempfile::tempdir().unwrap();
+    let frames = 4;
+    let episode = write_episode(dir.path(), "take", frames);
+    let reader = p2pt_engine::episode::EpisodeReader::open(&episode).unwrap();
+    let records: Vec<Record> = reader.records().map(|r| r.unwrap()).collect();
+    let meta = reader.meta().clone();
+    // Periods: the records of each time together, as the rig's tick gives them.
+    let mut periods: Vec<Vec<Record>> = Vec::new();
+    for r in records {
+        match periods.last_mut() {
+            Some(p) if p[0].time() == r.time() => p.push(r),
+            _ => periods.push(vec![r]),
+        }
+    }
+    assert_eq!(periods.len(), frames);
+    let out = dir.path().join("live.rrd");
+    let mut view = rerun_log::LiveView::open(rerun_log::Destination::File(out.clone())).unwrap();
+    for take in ["take 1", "take 2"] {
+        view.begin(take, &meta, &periods[0]).unwrap();
+        for p in &periods[1..] {
+            view.send(p);
+        }
+        let summary = view.end().unwrap().unwrap();
+        assert_eq!(summary.frames, frames, "{take}");
+    }
+    assert_eq!(view.dropped, 0);
+    view.close().unwrap();
+    let recordings = read_rrd(&out);
+    assert_eq!(recordings.len(), 2);
+    for rec in recordings.values() {
+        let link = model()
+            .links
+            .iter()
+            .find(|l| !l.visuals.is_empty())
+            .map(|l| format!("/world/robot/{}", l.name))
+            .unwrap();
+        assert!(rec.is_static(&link), "{link}");
+        assert_eq!(rec.temporal(&link), frames, "{link}");
+        assert_eq!(rec.temporal("/world/camera/front/image"), frames);
+        assert!(rec.is_static("/instruction"));
+    }
+}

@@ -100,10 +100,35 @@ fn the_driver_powers_up_streams_at_500_hz_and_servos_the_arm() {
         "gripper at {}",
         sim.gripper_width()
     );
+    // One more command reads the gripper back: the opening is what the gripper reports.
+    driver
+        .command(&JointCommand {
+            q: sim.q(),
+            gripper: 0.02,
+        })
+        .unwrap();
+    driver
+        .command(&JointCommand {
+            q: sim.q(),
+            gripper: 0.02,
+        })
+        .unwrap();
+    driver
+        .command(&JointCommand {
+            q: sim.q(),
+            gripper: 0.02,
+        })
+        .unwrap();
     let state = driver.state().unwrap();
     assert!(
         (state.q[5] - q[5]).abs() < 0.01,
         "the driver reads what the controller did"
+    );
+    assert!(
+        (state.gripper_width - sim.gripper_width()).abs() < 0.002,
+        "gripper read back at {} m, the controller's at {} m",
+        state.gripper_width,
+        sim.gripper_width()
     );
     // When the commands stop, the servo program's heartbeat check holds the arm.
     let held = sim.q();

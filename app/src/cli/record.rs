@@ -96,6 +96,12 @@ pub struct RecordArgs {
     /// Also drive with the first gamepad connected (layout in docs/teleop.md).
     #[arg(long)]
     pub gamepad: bool,
+    /// Watch the episodes live in Rerun: a viewer's address (`host:port`, as `rerun` prints
+    /// it, or a `rerun+http://` URL) or an `.rrd` file to write as they are recorded. One
+    /// recording per episode: the robot, the tool and the plots (camera images stay in the
+    /// episode files).
+    #[arg(long, value_name = "ADDR|FILE.rrd")]
+    pub rerun: Option<String>,
     /// Success thresholds (default: assets/configs/tasks.toml).
     #[arg(long)]
     pub thresholds: Option<PathBuf>,
@@ -386,6 +392,19 @@ pub fn run(args: RecordArgs, quiet: bool) -> Result<(), Failure> {
             eprintln!("input device: {name}");
         }
     }
+    let mut live = match &args.rerun {
+        Some(spec) => {
+            let destination = if spec.ends_with(".rrd") {
+                crate::rerun_log::Destination::File(PathBuf::from(spec))
+            } else {
+                crate::rerun_log::Destination::Viewer(crate::rerun_log::viewer_url(spec))
+            };
+            Some(crate::rerun_log::LiveView::open(destination).map_err(other)?)
+        }
+        None => None,
+    };
+    // The episode the live view waits to begin (set when a take starts).
+    let mut live_pending: Option<usize> = None;
     let period = rig.period();
     // A real controller runs in real time: so must the loop that drives it.
     let realtime = interactive || args.realtime || on_ur;
@@ -461,11 +480,31 @@ pub fn run(args: RecordArgs, quiet: bool) -> Result<(), Failure> {
         let alive = heard || now - last_heard < period;
         for transition in workflow.step(period, &commands) {
             rig.apply(transition).map_err(teleop_failure)?;
+            match transition {
+                p2pt_engine::teleop::Transition::Start(k) => live_pending = Some(k),
+                p2pt_engine::teleop::Transition::End { .. } => {
+                    if let Some(view) = &mut live {
+                        view.end().map_err(other)?;
+                    }
+                }
+                _ => {}
+            }
         }
         if workflow.phase() == Phase::Done {
             break;
         }
         let report = rig.tick(now, alive).map_err(teleop_failure)?;
+        if let Some(view) = &mut live
+            && workflow.recording()
+        {
+            match live_pending.take() {
+                Some(k) => {
+                    let name = format!("{} episode {}", args.task, k + 1);
+                    view.begin(&name, &rig.episode_meta(), &report.records).map_err(other)?;
+                }
+                None => view.send(&report.records),
+            }
+        }
         let spent = tick_start.elapsed().as_secs_f64();
         work.push(spent);
         if spent > period {
@@ -512,6 +551,13 @@ pub fn run(args: RecordArgs, quiet: bool) -> Result<(), Failure> {
     drop(raw);
     if interactive && !quiet {
         eprintln!();
+    }
+    if let Some(view) = live {
+        let (destination, dropped) = (view.destination().to_string(), view.dropped);
+        view.close().map_err(other)?;
+        if !quiet {
+            eprintln!("live view: {destination} ({dropped} periods left out of the view)");
+        }
     }
     let counters = rig.safety().counters();
     let report = RecordReport {

@@ -152,7 +152,12 @@ pub struct UrDriver {
     faults: Arc<Mutex<Vec<String>>>,
     gripper: Option<LineSocket>,
     gripper_pos: Option<u8>,
+    /// The opening: measured (`GET POS`) with a gripper, else the last commanded.
     gripper_width: f64,
+    /// The gripper stopped on an object (`GET OBJ` 1 or 2).
+    gripper_object: bool,
+    /// Commands sent (the gripper's registers are read every few).
+    commands: u64,
     heartbeat: i32,
     version: [u32; 4],
 }
@@ -227,7 +232,22 @@ impl LineSocket {
         writeln!(self.writer, "{command}").map_err(|e| TeleopError::Disconnected(format!("{}: {e}", self.peer)))?;
         self.line()
     }
+
+    /// A Robotiq register: `GET NAME` answered `NAME value`.
+    fn register(&mut self, name: &str) -> Result<u8, TeleopError> {
+        let reply = self.ask(&format!("GET {name}"))?;
+        reply
+            .strip_prefix(name)
+            .and_then(|v| v.trim().parse::<u8>().ok())
+            .ok_or_else(|| TeleopError::Protocol {
+                peer: self.peer.clone(),
+                message: format!("'GET {name}' answered '{reply}'"),
+            })
+    }
 }
+
+/// Commands between two reads of the gripper's position and object detection (at 30 Hz: 10 Hz).
+const GRIPPER_READ_EVERY: u64 = 3;
 
 /// Reads packets until one of `kind` arrives (text messages on the way are kept as faults).
 fn expect(stream: &mut TcpStream, kind: u8, peer: &str, faults: &Mutex<Vec<String>>) -> Result<Vec<u8>, TeleopError> {
@@ -445,6 +465,22 @@ impl UrDriver {
                         });
                     }
                 }
+                // Activation takes the gripper a few seconds (it opens and closes once): STA 3
+                // says it is done.
+                let until = Instant::now() + config.timeout.max(Duration::from_secs(5));
+                loop {
+                    let sta = g.register("STA")?;
+                    if sta == 3 {
+                        break;
+                    }
+                    if Instant::now() > until {
+                        return Err(TeleopError::Protocol {
+                            peer: g.peer.clone(),
+                            message: format!("the gripper did not finish activating (STA {sta})"),
+                        });
+                    }
+                    std::thread::sleep(Duration::from_millis(50));
+                }
                 Some(g)
             }
             None => None,
@@ -463,6 +499,8 @@ impl UrDriver {
             gripper,
             gripper_pos: None,
             gripper_width: stroke,
+            gripper_object: false,
+            commands: 0,
             heartbeat: 0,
             version,
         };
@@ -525,7 +563,21 @@ impl UrDriver {
             }
         }
         self.gripper_pos = Some(pos);
-        self.gripper_width = width.clamp(0.0, self.config.stroke);
+        if self.gripper.is_none() {
+            self.gripper_width = width.clamp(0.0, self.config.stroke);
+        }
+        Ok(())
+    }
+
+    /// Reads the gripper's position and object detection (`GET POS`, `GET OBJ`).
+    fn read_gripper(&mut self) -> Result<(), TeleopError> {
+        if let Some(g) = &mut self.gripper {
+            let pos = g.register("POS")?;
+            let obj = g.register("OBJ")?;
+            self.gripper_width = self.config.stroke * (1.0 - f64::from(pos) / 255.0);
+            // 1: stopped on an object while opening, 2: while closing.
+            self.gripper_object = matches!(obj, 1 | 2);
+        }
         Ok(())
     }
 
@@ -563,6 +615,7 @@ impl RobotDriver for UrDriver {
             Some((at, state)) if at.elapsed() <= self.config.stale => {
                 let mut s = state.clone();
                 s.gripper_width = self.gripper_width;
+                s.gripper_object = self.gripper_object;
                 Ok(s)
             }
             Some((at, _)) => Err(TeleopError::Disconnected(format!(
@@ -582,7 +635,12 @@ impl RobotDriver for UrDriver {
             return Err(TeleopError::Disconnected(e));
         }
         self.send(1, command.q)?;
-        self.set_gripper(command.gripper)
+        self.set_gripper(command.gripper)?;
+        self.commands += 1;
+        if self.commands.is_multiple_of(GRIPPER_READ_EVERY) {
+            self.read_gripper()?;
+        }
+        Ok(())
     }
 
     fn stop(&mut self) -> Result<(), TeleopError> {
