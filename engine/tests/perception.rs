@@ -296,7 +296,37 @@ fn the_pipeline_tracks_simulated_clips_and_leaves_bad_ones_aside() {
     let sidecar = p2pt_engine::episode::dataset::read_sidecar(&out).unwrap();
     assert_eq!(sidecar.len(), 2);
     // A rerun skips the finished clips.
-    let again = pipeline::run(&[clips], &options, &pipeline_config, &library(), &out, &NoProgress).unwrap();
+    let again = pipeline::run(
+        &[clips.clone()],
+        &options,
+        &pipeline_config,
+        &library(),
+        &out,
+        &NoProgress,
+    )
+    .unwrap();
     assert_eq!(again.skipped.len(), 2);
     assert!(again.processed.is_empty());
+    // A run interrupted before it wrote the record (here: the record is gone) gets the decisions
+    // of its finished clips back on the rerun, and a person's review stays as it is.
+    let record = out.join("verification.json");
+    std::fs::remove_file(&record).unwrap();
+    let first = sidecar.keys().next().unwrap().clone();
+    p2pt_engine::episode::dataset::set_verification(
+        &out,
+        &first,
+        p2pt_engine::episode::Verification::Rejected,
+        "by hand",
+    )
+    .unwrap();
+    pipeline::run(&[clips], &options, &pipeline_config, &library(), &out, &NoProgress).unwrap();
+    let restored = p2pt_engine::episode::dataset::read_sidecar(&out).unwrap();
+    assert_eq!(restored.len(), 2);
+    assert_eq!(restored[&first].note, "by hand");
+    for (name, entry) in &sidecar {
+        if *name != first {
+            assert_eq!(restored[name].status, entry.status, "{name}");
+            assert_eq!(restored[name].note, entry.note, "{name}");
+        }
+    }
 }

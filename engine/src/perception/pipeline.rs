@@ -417,6 +417,11 @@ pub fn run(
     }
     progress.begin("pixels to poses", files.len() as u64);
     let stop = AtomicBool::new(false);
+    // Each clip's decision goes into the record as soon as the clip is done (one writer at a
+    // time: the record is one file), so a run that is interrupted keeps the decisions of the
+    // clips it finished; a clip read back from an earlier run gets its decision if the record
+    // lacks it.
+    let record = std::sync::Mutex::new(());
     let results: Vec<(PathBuf, ClipResult)> = files
         .par_iter()
         .map(|input| {
@@ -426,6 +431,11 @@ pub fn run(
             } else {
                 process_or_skip(input, options, config, library, out_dir, &cancelled)
             };
+            let result = result.and_then(|(outcome, skipped)| {
+                let _one = record.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+                record_decision(out_dir, &outcome, skipped)?;
+                Ok((outcome, skipped))
+            });
             if matches!(result, Err(PerceptionError::Cancelled)) {
                 stop.store(true, Ordering::Relaxed);
             }
@@ -446,22 +456,25 @@ pub fn run(
             }),
         }
     }
-    // The decisions, one after the other (the record is one file per folder).
-    let reviewed = crate::episode::dataset::read_sidecar(out_dir)?;
-    for outcome in &report.processed {
-        let Some(name) = outcome.output.file_name().map(|n| n.to_string_lossy().into_owned()) else {
-            continue;
-        };
-        if reviewed
-            .get(&name)
-            .is_some_and(|entry| !entry.note.starts_with("auto:"))
-        {
-            continue;
-        }
-        crate::episode::dataset::set_verification(out_dir, &name, outcome.decision, &outcome.note)?;
-    }
     report.wall_s = started.elapsed().as_secs_f64();
     Ok(report)
+}
+
+/// Writes a clip's automatic decision into the folder's verification record: never over a
+/// person's review; for a clip read back from an earlier run (`skipped`) only when the record
+/// has no entry for it.
+fn record_decision(out_dir: &Path, outcome: &ClipOutcome, skipped: bool) -> Result<(), PerceptionError> {
+    let Some(name) = outcome.output.file_name().map(|n| n.to_string_lossy().into_owned()) else {
+        return Ok(());
+    };
+    let existing = crate::episode::dataset::read_sidecar(out_dir)?;
+    match existing.get(&name) {
+        Some(_) if skipped => return Ok(()),
+        Some(entry) if !entry.note.starts_with("auto:") => return Ok(()),
+        _ => {}
+    }
+    crate::episode::dataset::set_verification(out_dir, &name, outcome.decision, &outcome.note)?;
+    Ok(())
 }
 
 /// A clip's outcome and whether it was read back from an earlier run, or its error.
