@@ -261,15 +261,18 @@ fn the_pipeline_tracks_simulated_clips_and_leaves_bad_ones_aside() {
         mask_from: None,
     };
     let pipeline_config = PipelineConfig::shipped().unwrap();
-    let run = pipeline::run(
-        std::slice::from_ref(&clips),
-        &options,
-        &pipeline_config,
-        &library(),
-        &out,
-        &NoProgress,
-    )
-    .unwrap();
+    let run_once = || {
+        pipeline::run(
+            std::slice::from_ref(&clips),
+            &options,
+            &pipeline_config,
+            &library(),
+            &out,
+            &NoProgress,
+        )
+        .unwrap()
+    };
+    let run = run_once();
     assert_eq!(run.processed.len(), 2, "{:?}", run.failed);
     assert_eq!(run.failed.len(), 1);
     assert!(run.failed[0].error.contains("broken.mcap"), "{}", run.failed[0].error);
@@ -296,15 +299,7 @@ fn the_pipeline_tracks_simulated_clips_and_leaves_bad_ones_aside() {
     let sidecar = p2pt_engine::episode::dataset::read_sidecar(&out).unwrap();
     assert_eq!(sidecar.len(), 2);
     // A rerun skips the finished clips.
-    let again = pipeline::run(
-        &[clips.clone()],
-        &options,
-        &pipeline_config,
-        &library(),
-        &out,
-        &NoProgress,
-    )
-    .unwrap();
+    let again = run_once();
     assert_eq!(again.skipped.len(), 2);
     assert!(again.processed.is_empty());
     // A run interrupted before it wrote the record (here: the record is gone) gets the decisions
@@ -319,7 +314,7 @@ fn the_pipeline_tracks_simulated_clips_and_leaves_bad_ones_aside() {
         "by hand",
     )
     .unwrap();
-    pipeline::run(&[clips], &options, &pipeline_config, &library(), &out, &NoProgress).unwrap();
+    run_once();
     let restored = p2pt_engine::episode::dataset::read_sidecar(&out).unwrap();
     assert_eq!(restored.len(), 2);
     assert_eq!(restored[&first].note, "by hand");
