@@ -119,6 +119,9 @@ pub struct Settings {
     pub teleop_ur_host: String,
     /// Teleop: its ports, RTDE, Dashboard, secondary interface, gripper (0: no gripper).
     pub teleop_ur_ports: [u16; 4],
+    /// Teleop: the UR rig's cameras, comma-separated `NAME=DIR` (an image folder) or
+    /// `NAME=FILE.json` (a V4L2 device's settings), as `p2pt record` takes them.
+    pub teleop_ur_cameras: String,
 }
 
 impl Default for Settings {
@@ -150,6 +153,7 @@ impl Default for Settings {
             teleop_ur: false,
             teleop_ur_host: "127.0.0.1".into(),
             teleop_ur_ports: [30004, 29999, 30002, 63352],
+            teleop_ur_cameras: String::new(),
         }
     }
 }

@@ -167,6 +167,8 @@ pub struct TeleopRun {
     pub gamepad: bool,
     /// A UR controller over RTDE instead of the simulator.
     pub ur: Option<p2pt_engine::teleop::ur::UrConfig>,
+    /// The UR rig's cameras: (name, image folder or V4L2 settings file `*.json`).
+    pub ur_cameras: Vec<(String, PathBuf)>,
 }
 
 impl LiveTeleop {
@@ -189,17 +191,32 @@ impl LiveTeleop {
             safety: SafetyConfig::shipped().map_err(|e| e.to_string())?,
             teleop: TeleopConfig::default(),
             record: RecordOptions {
-                images: run.cameras,
+                images: if run.ur.is_some() {
+                    !run.ur_cameras.is_empty()
+                } else {
+                    run.cameras
+                },
                 ..RecordOptions::default()
             },
             instruction: None,
         };
         let mut rig = match &run.ur {
-            // The real robot's rig: what the controller reports is recorded (the views of
-            // cameras are not recorded from the panel yet: `p2pt record --camera-device`).
+            // The real robot's rig: what the controller reports, and the frames of its cameras.
             Some(ur) => {
+                let mut cameras: Vec<Box<dyn p2pt_engine::teleop::camera::CameraSource>> = Vec::new();
+                for (name, path) in &run.ur_cameras {
+                    if path.extension().is_some_and(|e| e == "json") {
+                        let camera =
+                            p2pt_engine::teleop::v4l2::DeviceCamera::open(name, path).map_err(|e| e.to_string())?;
+                        cameras.push(Box::new(camera));
+                    } else {
+                        let camera = p2pt_engine::teleop::camera::ImageFolderCamera::open(name, path)
+                            .map_err(|e| e.to_string())?;
+                        cameras.push(Box::new(camera));
+                    }
+                }
                 let driver = p2pt_engine::teleop::ur::UrDriver::connect(ur.clone()).map_err(|e| e.to_string())?;
-                SimTeleop::with_ur(assets.clone(), config, driver, Vec::new(), &run.dir).map_err(|e| e.to_string())?
+                SimTeleop::with_ur(assets.clone(), config, driver, cameras, &run.dir).map_err(|e| e.to_string())?
             }
             None => SimTeleop::new(assets.clone(), config, &run.dir).map_err(|e| e.to_string())?,
         };
@@ -602,6 +619,12 @@ impl Workstation {
                         ui.add(egui::DragValue::new(port));
                     }
                 });
+                ui.horizontal(|ui| {
+                    ui.label("cameras").on_hover_text(
+                        "comma-separated NAME=DIR (an image folder) or NAME=FILE.json (a V4L2 device's settings)",
+                    );
+                    ui.text_edit_singleline(&mut self.settings.teleop_ur_cameras);
+                });
             }
             let label = if self.settings.teleop_ur {
                 "Connect the UR10e"
@@ -711,6 +734,27 @@ impl Workstation {
     /// Connects the teleop panel with its settings.
     pub(super) fn connect_teleop(&mut self, ctx: &egui::Context) {
         let tasks = TaskKind::ALL;
+        let mut ur_cameras = Vec::new();
+        if self.settings.teleop_ur {
+            for spec in self
+                .settings
+                .teleop_ur_cameras
+                .split(',')
+                .map(str::trim)
+                .filter(|s| !s.is_empty())
+            {
+                match spec.split_once('=').filter(|(n, p)| !n.is_empty() && !p.is_empty()) {
+                    Some((name, path)) => ur_cameras.push((name.trim().to_owned(), PathBuf::from(path.trim()))),
+                    None => {
+                        self.say(
+                            format!("teleop: camera '{spec}': expected NAME=DIR or NAME=FILE.json"),
+                            true,
+                        );
+                        return;
+                    }
+                }
+            }
+        }
         let run = TeleopRun {
             task: tasks[self.teleop_task.min(tasks.len() - 1)],
             seed: 0,
@@ -735,6 +779,7 @@ impl Workstation {
                     ..p2pt_engine::teleop::ur::UrConfig::default()
                 }
             }),
+            ur_cameras,
         };
         match LiveTeleop::connect(ctx, run) {
             Ok(t) => {
@@ -784,17 +829,36 @@ mod tests {
         .unwrap();
         let p = sim.ports();
         let dir = tempfile::tempdir().unwrap();
-        drive_and_record(dir.path(), |s| Settings {
+        // A camera played from an image folder.
+        let pictures = dir.path().join("front");
+        std::fs::create_dir_all(&pictures).unwrap();
+        for k in 0..2u8 {
+            image::RgbImage::from_pixel(32, 24, image::Rgb([90 * k, 100, 200]))
+                .save(pictures.join(format!("{k:04}.png")))
+                .unwrap();
+        }
+        std::fs::write(
+            pictures.join("intrinsics.json"),
+            r#"{"fx": 30, "fy": 30, "cx": 16, "cy": 12}"#,
+        )
+        .unwrap();
+        let saved = drive_and_record(dir.path(), |s| Settings {
             teleop_ur: true,
             teleop_ur_host: "127.0.0.1".into(),
             teleop_ur_ports: [p.rtde, p.dashboard, p.secondary, p.gripper],
+            teleop_ur_cameras: format!("front={}", pictures.display()),
             ..s
         });
+        let reader = p2pt_engine::episode::EpisodeReader::open(&saved).unwrap();
+        assert!(
+            reader.records_on("/camera/front/image").count() >= 40,
+            "the camera's pictures are in the episode"
+        );
     }
 
     /// Connects the panel with `settings` at start-up, holds R (up) through one 1.5 s take and
     /// checks the take: listed by the browser, the TCP rose.
-    fn drive_and_record(dir: &std::path::Path, settings: impl FnOnce(Settings) -> Settings) {
+    fn drive_and_record(dir: &std::path::Path, settings: impl FnOnce(Settings) -> Settings) -> std::path::PathBuf {
         let out = dir.join("teleop");
         let ctx = egui::Context::default();
         let settings = settings(Settings {
@@ -870,5 +934,6 @@ mod tests {
         let z = |q: &Vec<f64>| ik.forward_kinematics(&std::array::from_fn(|i| q[i])).translation().z;
         let rise = z(joints.last().unwrap()) - z(&joints[0]);
         assert!(rise > 0.02, "the TCP rose {rise} m");
+        saved.path.clone()
     }
 }
