@@ -129,6 +129,17 @@ pub enum Destination {
     Viewer(String),
 }
 
+impl Destination {
+    /// How long a recording may take to flush to it: a file as long as it takes, a viewer
+    /// [`STREAM_FLUSH_TIMEOUT`].
+    fn flush_timeout(&self) -> Duration {
+        match self {
+            Self::File(_) => Duration::MAX,
+            Self::Viewer(_) => STREAM_FLUSH_TIMEOUT,
+        }
+    }
+}
+
 impl std::fmt::Display for Destination {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
@@ -354,11 +365,7 @@ pub fn log_path(path: &Path, out: Option<&Path>, connect: Option<String>) -> any
                 e.context(file.display().to_string())
             }
         })?;
-        let timeout = match destination {
-            Destination::File(_) => Duration::MAX,
-            Destination::Viewer(_) => STREAM_FLUSH_TIMEOUT,
-        };
-        rec.flush_with_timeout(timeout)
+        rec.flush_with_timeout(destination.flush_timeout())
             .with_context(|| format!("{}: sending to {destination}", file.display()))?;
         drop(rec);
         episodes.push(EpisodeLog {
@@ -458,7 +465,7 @@ fn log_statics(
 /// a batch that finds the queue full is left out of the view (never out of the episode).
 pub struct LiveView {
     destination: Destination,
-    output: Option<Output>,
+    output: Output,
     model: Arc<RobotModel>,
     episode: Option<LiveEpisode>,
     /// Batches left out of the view because its queue was full.
@@ -466,8 +473,8 @@ pub struct LiveView {
 }
 
 struct LiveEpisode {
-    tx: Option<std::sync::mpsc::SyncSender<Vec<Record>>>,
-    thread: Option<std::thread::JoinHandle<anyhow::Result<LogSummary>>>,
+    tx: std::sync::mpsc::SyncSender<Vec<Record>>,
+    thread: std::thread::JoinHandle<anyhow::Result<LogSummary>>,
 }
 
 /// Record batches (control periods) a live episode's queue holds.
@@ -482,7 +489,7 @@ impl LiveView {
             RobotModel::from_urdf_file(&urdf).with_context(|| format!("loading the robot {}", urdf.display()))?;
         Ok(Self {
             destination,
-            output: Some(output),
+            output,
             model: Arc::new(model),
             episode: None,
             dropped: 0,
@@ -503,25 +510,19 @@ impl LiveView {
         first: &[Record],
     ) -> anyhow::Result<()> {
         self.end()?;
-        let Some(output) = &self.output else {
-            return Err(anyhow!("{}: the live view is closed", self.destination));
-        };
         let rec = rerun::RecordingStreamBuilder::new(APPLICATION_ID)
             .recording_name(name)
             .recording_started(i64::try_from(meta.start_unix_ns).unwrap_or(i64::MAX))
             .enabled(true)
             .buffered()?;
-        rec.set_sink(output.sink());
+        rec.set_sink(self.output.sink());
         rec.set_log_time_enabled(false);
         let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<Record>>(LIVE_QUEUE);
         let model = Arc::clone(&self.model);
         let meta = meta.clone();
         let topics: Vec<String> = first.iter().map(Record::topic).collect();
         let cameras: BTreeSet<String> = topics.iter().filter_map(|t| camera_of(t)).collect();
-        let timeout = match self.destination {
-            Destination::File(_) => Duration::MAX,
-            Destination::Viewer(_) => STREAM_FLUSH_TIMEOUT,
-        };
+        let timeout = self.destination.flush_timeout();
         let thread = std::thread::Builder::new()
             .name("rerun live".into())
             .spawn(move || -> anyhow::Result<LogSummary> {
@@ -540,18 +541,15 @@ impl LiveView {
                 Ok(log.summary())
             })
             .context("cannot start the live view's thread")?;
-        self.episode = Some(LiveEpisode {
-            tx: Some(tx),
-            thread: Some(thread),
-        });
+        self.episode = Some(LiveEpisode { tx, thread });
         self.send(first);
         Ok(())
     }
 
     /// Sends one period's records to the episode under way (none: nothing to do).
     pub fn send(&mut self, records: &[Record]) {
-        if let Some(tx) = self.episode.as_ref().and_then(|e| e.tx.as_ref())
-            && tx.try_send(records.to_vec()).is_err()
+        if let Some(episode) = &self.episode
+            && episode.tx.try_send(records.to_vec()).is_err()
         {
             self.dropped += 1;
         }
@@ -559,24 +557,21 @@ impl LiveView {
 
     /// Finishes the episode under way: what it logged, or its error.
     pub fn end(&mut self) -> anyhow::Result<Option<LogSummary>> {
-        let Some(mut episode) = self.episode.take() else {
+        let Some(LiveEpisode { tx, thread }) = self.episode.take() else {
             return Ok(None);
         };
-        drop(episode.tx.take());
-        match episode.thread.take().map(std::thread::JoinHandle::join) {
-            Some(Ok(result)) => result.map(Some),
-            Some(Err(_)) => Err(anyhow!("{}: the live view's thread failed", self.destination)),
-            None => Ok(None),
+        // The thread logs what is queued, then ends with the channel.
+        drop(tx);
+        match thread.join() {
+            Ok(result) => result.map(Some),
+            Err(_) => Err(anyhow!("{}: the live view's thread failed", self.destination)),
         }
     }
 
     /// Finishes the episode under way and the file (or flushes the viewer connection).
     pub fn close(mut self) -> anyhow::Result<()> {
         self.end()?;
-        match self.output.take() {
-            Some(output) => output.close(&self.destination),
-            None => Ok(()),
-        }
+        self.output.close(&self.destination)
     }
 }
 

@@ -358,20 +358,15 @@ pub fn run(args: RecordArgs, quiet: bool) -> Result<(), Failure> {
         };
         let mut cameras: Vec<Box<dyn p2pt_engine::teleop::camera::CameraSource>> = Vec::new();
         for spec in &args.camera_folders {
-            let (name, dir) = spec
-                .split_once('=')
-                .filter(|(n, d)| !n.is_empty() && !d.is_empty())
+            let (name, dir) = p2pt_engine::teleop::camera::named_path(spec)
                 .ok_or_else(|| bad_input(anyhow!("--camera-folder '{spec}': expected NAME=DIR")))?;
-            let camera =
-                p2pt_engine::teleop::camera::ImageFolderCamera::open(name, Path::new(dir)).map_err(bad_input)?;
+            let camera = p2pt_engine::teleop::camera::ImageFolderCamera::open(name, dir).map_err(bad_input)?;
             cameras.push(Box::new(camera));
         }
         for spec in &args.camera_devices {
-            let (name, file) = spec
-                .split_once('=')
-                .filter(|(n, f)| !n.is_empty() && !f.is_empty())
+            let (name, file) = p2pt_engine::teleop::camera::named_path(spec)
                 .ok_or_else(|| bad_input(anyhow!("--camera-device '{spec}': expected NAME=FILE.json")))?;
-            let camera = p2pt_engine::teleop::v4l2::DeviceCamera::open(name, Path::new(file)).map_err(bad_input)?;
+            let camera = p2pt_engine::teleop::v4l2::DeviceCamera::open(name, file).map_err(bad_input)?;
             cameras.push(Box::new(camera));
         }
         let driver = p2pt_engine::teleop::ur::UrDriver::connect(ur).map_err(other)?;

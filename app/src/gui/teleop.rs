@@ -743,8 +743,10 @@ impl Workstation {
                 .map(str::trim)
                 .filter(|s| !s.is_empty())
             {
-                match spec.split_once('=').filter(|(n, p)| !n.is_empty() && !p.is_empty()) {
-                    Some((name, path)) => ur_cameras.push((name.trim().to_owned(), PathBuf::from(path.trim()))),
+                match p2pt_engine::teleop::camera::named_path(spec) {
+                    Some((name, path)) => {
+                        ur_cameras.push((name.trim().to_owned(), PathBuf::from(path.to_string_lossy().trim())))
+                    }
                     None => {
                         self.say(
                             format!("teleop: camera '{spec}': expected NAME=DIR or NAME=FILE.json"),

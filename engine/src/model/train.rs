@@ -277,18 +277,23 @@ pub fn prepare(
     };
     let text = Tensor::stack(&texts.iter().map(|t| pad(t, 2)).collect::<Vec<_>>(), 0);
     let text_mask = Tensor::stack(&masks.iter().map(|t| pad(t, 1)).collect::<Vec<_>>(), 0);
+    // Each category's surface moments once (the library has a tool of every category).
     let library = crate::tool::ToolLibrary::builtin();
-    let moments: Vec<f64> = clips
-        .iter()
-        .flat_map(|c| match library.get(c.category) {
-            Some(tool) => surface_moments(&tool.mesh.sample_surface(2000, 0)),
-            // Not in the library: a 5 cm ball about the origin.
-            None => {
-                let v = 0.05f64.powi(2) / 5.0;
-                [0.0, 0.0, 0.0, v, 0.0, 0.0, 0.0, v, 0.0, 0.0, 0.0, v]
+    let mut by_category: BTreeMap<crate::tool::ToolCategory, [f64; 12]> = BTreeMap::new();
+    let mut moments = Vec::with_capacity(12 * clips.len());
+    for clip in &clips {
+        let m = match by_category.entry(clip.category) {
+            std::collections::btree_map::Entry::Occupied(known) => *known.get(),
+            std::collections::btree_map::Entry::Vacant(new) => {
+                let tool = library.get(clip.category).ok_or_else(|| ModelError::Data {
+                    path: clip.path.clone(),
+                    message: format!("no tool of category {} in the library", clip.category),
+                })?;
+                *new.insert(surface_moments(&tool.mesh.sample_surface(2000, 0)))
             }
-        })
-        .collect();
+        };
+        moments.extend(m);
+    }
     let moments = Tensor::from_slice(&moments).view([-1, 12]).to_kind(Kind::Float);
     let span = (config.steps() * config.stride) as usize;
     let past = ((config.history - 1) * config.stride) as usize;

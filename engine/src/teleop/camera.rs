@@ -47,11 +47,40 @@ pub struct ImageFolderCamera {
     next: usize,
 }
 
-fn bad(path: &Path, message: impl Into<String>) -> TeleopError {
+/// A settings error naming its file.
+pub(super) fn bad(path: &Path, message: impl Into<String>) -> TeleopError {
     TeleopError::Config {
         origin: path.display().to_string(),
         message: message.into(),
     }
+}
+
+/// A camera argument `NAME=PATH` (`p2pt record --camera-folder/--camera-device`, the app's
+/// panel): the name and the path, both non-empty.
+pub fn named_path(spec: &str) -> Option<(&str, &Path)> {
+    spec.split_once('=')
+        .filter(|(name, path)| !name.is_empty() && !path.is_empty())
+        .map(|(name, path)| (name, Path::new(path)))
+}
+
+/// The camera of a calibration file `origin`: its focal lengths must be positive, and its
+/// `world_from_camera` (16 numbers, row-major; identity when absent) a rigid pose. Errors name
+/// the file and the field.
+pub(super) fn calibrated_camera(
+    origin: &Path,
+    intrinsics: Intrinsics,
+    world_from_camera: Option<&[f64]>,
+) -> Result<Camera, TeleopError> {
+    for (field, v) in [("fx", intrinsics.fx), ("fy", intrinsics.fy)] {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(bad(origin, format!("field '{field}' must be positive, got {v}")));
+        }
+    }
+    let world_from_camera = match world_from_camera {
+        Some(values) => Pose::from_vec16(values).map_err(|e| bad(origin, format!("field 'world_from_camera': {e}")))?,
+        None => Pose::identity(),
+    };
+    Ok(Camera::new(intrinsics, world_from_camera))
 }
 
 impl ImageFolderCamera {
@@ -82,33 +111,24 @@ impl ImageFolderCamera {
             source,
         })?;
         let c: FolderCalibration = serde_json::from_str(&text).map_err(|e| bad(&calibration_path, e.to_string()))?;
-        for (field, v) in [("fx", c.fx), ("fy", c.fy)] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(bad(
-                    &calibration_path,
-                    format!("field '{field}' must be positive, got {v}"),
-                ));
-            }
-        }
         let (width, height) = image::image_dimensions(&first).map_err(|e| bad(&first, e.to_string()))?;
-        let world_from_camera = match &c.world_from_camera {
-            Some(values) => Pose::from_vec16(values)
-                .map_err(|e| bad(&calibration_path, format!("field 'world_from_camera': {e}")))?,
-            None => Pose::identity(),
-        };
-        let intrinsics = Intrinsics {
-            width,
-            height,
-            fx: c.fx,
-            fy: c.fy,
-            cx: c.cx,
-            cy: c.cy,
-            distortion: Vec::new(),
-        };
+        let camera = calibrated_camera(
+            &calibration_path,
+            Intrinsics {
+                width,
+                height,
+                fx: c.fx,
+                fy: c.fy,
+                cx: c.cx,
+                cy: c.cy,
+                distortion: Vec::new(),
+            },
+            c.world_from_camera.as_deref(),
+        )?;
         let depth_dir = Some(dir.join("depth")).filter(|d| d.is_dir());
         Ok(Self {
             name: name.to_owned(),
-            camera: Camera::new(intrinsics, world_from_camera),
+            camera,
             files,
             depth_dir,
             next: 0,

@@ -21,7 +21,7 @@ use std::time::Duration;
 
 use super::TeleopError;
 use super::control::TeleopKey;
-use super::input::{AnalogInput, AnalogSample};
+use super::input::{AnalogInput, AnalogSample, past_dead_zone};
 
 /// A pad's buttons, in gilrs' standard layout.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -123,13 +123,10 @@ impl PadState {
 /// Sticks' dead zone (share of full deflection): a released stick rests a little off centre.
 pub const DEADZONE: f64 = 0.12;
 
+/// Past the dead zone, squared (sign kept) for fine control near the centre.
 fn shaped(v: f64) -> f64 {
-    if !v.is_finite() || v.abs() < DEADZONE {
-        return 0.0;
-    }
-    // Past the dead zone, rescaled to reach 1, and squared for fine control near the centre.
-    let m = ((v.abs() - DEADZONE) / (1.0 - DEADZONE)).min(1.0);
-    v.signum() * m * m
+    let m = past_dead_zone(v, DEADZONE);
+    m * m.abs()
 }
 
 /// The twist of a pad's state (the d-pad's roll comes as held keys, not here).

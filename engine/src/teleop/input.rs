@@ -37,6 +37,16 @@ pub trait AnalogInput: Send {
     fn poll(&mut self) -> AnalogSample;
 }
 
+/// An axis value `v` (full deflection ±1) through a dead zone of `zone`: 0 inside it (and for a
+/// value that is not finite), then rescaled so that it starts at 0 and reaches ±1 at full
+/// deflection (clipped there).
+pub fn past_dead_zone(v: f64, zone: f64) -> f64 {
+    if !v.is_finite() || v.abs() < zone {
+        return 0.0;
+    }
+    v.signum() * ((v.abs() - zone) / (1.0 - zone).max(1e-9)).min(1.0)
+}
+
 /// How a device's six axes become a twist.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -72,12 +82,7 @@ impl AxisMapping {
         std::array::from_fn(|i| {
             let (axis, sign) = self.axes[i];
             let v = raw.get(axis).copied().unwrap_or(0.0) / self.full_scale.max(1e-9);
-            if !v.is_finite() || v.abs() < self.deadzone {
-                return 0.0;
-            }
-            // Rescaled past the deadzone, so the output starts at 0 and reaches 1 at full scale.
-            let magnitude = ((v.abs() - self.deadzone) / (1.0 - self.deadzone).max(1e-9)).min(1.0);
-            sign * v.signum() * magnitude
+            sign * past_dead_zone(v, self.deadzone)
         })
     }
 

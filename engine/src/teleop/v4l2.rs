@@ -22,11 +22,10 @@ use std::time::Duration;
 use serde::Deserialize;
 
 use crate::episode::Intrinsics;
-use crate::pose::Pose;
 use crate::render::{Camera, Frame};
 
 use super::TeleopError;
-use super::camera::CameraSource;
+use super::camera::{CameraSource, bad, calibrated_camera};
 
 /// A device camera's settings file.
 #[derive(Debug, Clone, Deserialize, PartialEq)]
@@ -65,25 +64,20 @@ fn millimetre() -> f64 {
     0.001
 }
 
-fn bad(origin: &Path, message: impl Into<String>) -> TeleopError {
-    TeleopError::Config {
-        origin: origin.display().to_string(),
-        message: message.into(),
-    }
-}
-
 impl DeviceCameraConfig {
-    /// Reads and checks a settings file; errors name the file and the field.
-    pub fn read(path: &Path) -> Result<Self, TeleopError> {
+    /// Reads and checks a settings file: the settings and the camera they describe. Errors name
+    /// the file and the field.
+    pub fn read(path: &Path) -> Result<(Self, Camera), TeleopError> {
         let text = std::fs::read_to_string(path).map_err(|source| TeleopError::Io {
             path: path.to_owned(),
             source,
         })?;
         let c: Self = serde_json::from_str(&text).map_err(|e| bad(path, e.to_string()))?;
-        for (field, v) in [("fx", c.fx), ("fy", c.fy), ("depth_scale", c.depth_scale)] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(bad(path, format!("field '{field}' must be positive, got {v}")));
-            }
+        if !(c.depth_scale.is_finite() && c.depth_scale > 0.0) {
+            return Err(bad(
+                path,
+                format!("field 'depth_scale' must be positive, got {}", c.depth_scale),
+            ));
         }
         if c.width == 0 || c.height == 0 || c.fps == 0 {
             return Err(bad(path, "fields 'width', 'height' and 'fps' must be at least 1"));
@@ -97,31 +91,20 @@ impl DeviceCameraConfig {
                 ),
             ));
         }
-        if let Some(v) = &c.world_from_camera {
-            Pose::from_vec16(v).map_err(|e| bad(path, format!("field 'world_from_camera': {e}")))?;
-        }
-        Ok(c)
-    }
-
-    /// The camera it describes.
-    pub fn camera(&self) -> Camera {
-        let world_from_camera = self
-            .world_from_camera
-            .as_deref()
-            .and_then(|v| Pose::from_vec16(v).ok())
-            .unwrap_or_else(Pose::identity);
-        Camera::new(
+        let camera = calibrated_camera(
+            path,
             Intrinsics {
-                width: self.width,
-                height: self.height,
-                fx: self.fx,
-                fy: self.fy,
-                cx: self.cx,
-                cy: self.cy,
+                width: c.width,
+                height: c.height,
+                fx: c.fx,
+                fy: c.fy,
+                cx: c.cx,
+                cy: c.cy,
                 distortion: Vec::new(),
             },
-            world_from_camera,
-        )
+            c.world_from_camera.as_deref(),
+        )?;
+        Ok((c, camera))
     }
 }
 
@@ -267,7 +250,7 @@ impl DeviceCamera {
     /// size asked in a format above (errors name the device and what it offered).
     pub fn open(name: &str, config_path: &Path) -> Result<Self, TeleopError> {
         use v4l::video::Capture;
-        let config = DeviceCameraConfig::read(config_path)?;
+        let (config, camera) = DeviceCameraConfig::read(config_path)?;
         let dev_err = |what: &str, e: std::io::Error| bad(&config.device, format!("{what}: {e}"));
         let device = v4l::Device::with_path(&config.device).map_err(|e| dev_err("cannot open the video device", e))?;
         let mut wanted = device.format().map_err(|e| dev_err("cannot read its format", e))?;
@@ -337,7 +320,7 @@ impl DeviceCamera {
             .map_err(|e| TeleopError::Disconnected(format!("{label}: cannot start its capture: {e}")))?;
         Ok(Self {
             name: name.to_owned(),
-            camera: config.camera(),
+            camera,
             format,
             latest,
         })
@@ -425,7 +408,7 @@ mod tests {
         write(
             r#"{"device": "/nonexistent/video7", "width": 640, "height": 480, "fx": 600, "fy": 600, "cx": 320, "cy": 240}"#,
         );
-        let c = DeviceCameraConfig::read(&path).unwrap();
+        let (c, _) = DeviceCameraConfig::read(&path).unwrap();
         assert_eq!((c.fps, c.depth_scale), (30, 0.001));
         let e = DeviceCamera::open("front", &path).unwrap_err().to_string();
         assert!(
