@@ -15,7 +15,8 @@ command -v unzip >/dev/null || need+=(unzip)
 # libudev for gilrs (gamepads in teleop); libclang for bindgen, which generates the v4l crate's
 # V4L2 bindings (live cameras) from the kernel headers.
 pkg-config --exists libudev 2>/dev/null || need+=(libudev-dev)
-ls /usr/lib/llvm-*/lib/libclang*.so* >/dev/null 2>&1 || need+=(libclang-dev)
+# (libclang-cpp, which some images ship alone, is not what bindgen loads.)
+ls /usr/lib/llvm-*/lib/libclang.so* /usr/lib/llvm-*/lib/libclang-[0-9]*.so* >/dev/null 2>&1 || need+=(libclang-dev)
 # Software Vulkan (lavapipe) for wgpu; GL (llvmpipe) and the X libraries winit/eframe load.
 ls /usr/share/vulkan/icd.d/lvp_icd*.json >/dev/null 2>&1 || need+=(mesa-vulkan-drivers libvulkan1)
 for lib in libEGL_mesa.so.0 libxkbcommon-x11.so.0 libXcursor.so.1 libXrandr.so.2 libXi.so.6 libX11-xcb.so.1 libwayland-client.so.0; do

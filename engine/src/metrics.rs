@@ -111,6 +111,19 @@ pub fn rotation_error_deg(pred: &Pose, gt: &Pose) -> f64 {
     cos.acos().to_degrees()
 }
 
+/// Symmetry-aware rotation and translation error (deg, m): `re` and `te` against the `gt·S`
+/// nearest `pred` in rotation (`gt` itself when `symmetry_transforms` is empty). A tool whose
+/// symmetry axis misses its origin (a rolling pin flipped end for end) moves its origin under
+/// `S`: its plain `te` counts the flip, this one does not.
+pub fn pose_error_sym(pred: &Pose, gt: &Pose, symmetry_transforms: &[Pose]) -> (f64, f64) {
+    let nearest = symmetry_transforms
+        .iter()
+        .map(|s| gt * s)
+        .min_by(|a, b| rotation_error_deg(pred, a).total_cmp(&rotation_error_deg(pred, b)))
+        .unwrap_or(*gt);
+    (rotation_error_deg(pred, &nearest), translation_error(pred, &nearest))
+}
+
 /// Symmetry-aware rotation error (deg): `min_S re(pred, gt·S)` over `symmetry_transforms`
 /// (identity alone when empty). Never larger than [`rotation_error_deg`] when the list contains
 /// the identity, as [`crate::symmetry::Symmetry::transformations`] always does.
@@ -325,6 +338,10 @@ pub struct PoseErrors {
     pub rotation_error_sym_deg: Vec<f64>,
     /// BOP `te` per frame (m).
     pub translation_error_m: Vec<f64>,
+    /// Symmetry-aware `te` per frame (m): against the symmetric equivalent of the ground truth
+    /// nearest in rotation ([`pose_error_sym`]). Empty in reports written before it existed.
+    #[serde(default)]
+    pub translation_error_sym_m: Vec<f64>,
     /// [`auc`] of the ADD errors.
     pub auc_add: f64,
     /// [`auc`] of the ADD-S errors.
@@ -381,6 +398,9 @@ pub fn evaluate_sequence(
             .map(|(p, g)| rotation_error_sym_deg(p, g, symmetry_transforms))
             .collect(),
         translation_error_m: pairs().map(|(p, g)| translation_error(p, g)).collect(),
+        translation_error_sym_m: pairs()
+            .map(|(p, g)| pose_error_sym(p, g, symmetry_transforms).1)
+            .collect(),
         auc_max_threshold_m,
     })
 }
@@ -821,6 +841,27 @@ mod tests {
         let json = serde_json::to_value(&e).unwrap();
         assert_eq!(json["add_m"].as_array().unwrap().len(), 2);
         assert!(json["auc_add_s"].is_number());
+    }
+
+    #[test]
+    fn symmetric_translation_error_ignores_a_flip_about_an_offset_axis() {
+        // A two-fold symmetry about the z axis through (0.1, 0, 0): flipping moves the origin
+        // 0.2 m, yet the tool looks the same.
+        let sym = crate::symmetry::Symmetry::discrete_about([0.0, 0.0, 1.0], [0.1, 0.0, 0.0], 2)
+            .unwrap()
+            .transformations(0.1)
+            .unwrap();
+        let gt = Pose::identity();
+        let flipped = gt * sym[1];
+        assert!((translation_error(&flipped, &gt) - 0.2).abs() < 1e-12);
+        let (re, te) = pose_error_sym(&flipped, &gt, &sym);
+        assert!(re < 1e-6 && te < 1e-12, "{re} {te}");
+        // A real offset still counts, and no symmetry means the plain errors.
+        let moved = Pose::from_translation(0.0, 0.03, 0.0) * flipped;
+        assert!((pose_error_sym(&moved, &gt, &sym).1 - 0.03).abs() < 1e-12);
+        assert!((pose_error_sym(&flipped, &gt, &[]).1 - 0.2).abs() < 1e-12);
+        let e = evaluate_sequence(&[flipped], &[gt], &square(), &sym, 0.1).unwrap();
+        assert!(e.translation_error_sym_m[0] < 1e-12 && (e.translation_error_m[0] - 0.2).abs() < 1e-12);
     }
 
     #[test]

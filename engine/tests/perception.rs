@@ -259,6 +259,7 @@ fn the_pipeline_tracks_simulated_clips_and_leaves_bad_ones_aside() {
         mesh: MeshSource::Template(None),
         camera: None,
         mask_from: None,
+        import: Default::default(),
     };
     let pipeline_config = PipelineConfig::shipped().unwrap();
     let run_once = || {

@@ -10,8 +10,9 @@ use serde::Serialize;
 use p2pt_engine::mesh::LengthUnit;
 use p2pt_engine::outputs;
 use p2pt_engine::perception::PerceptionError;
+use p2pt_engine::perception::import::Pinhole;
 use p2pt_engine::perception::mesh::MeshSource;
-use p2pt_engine::perception::pipeline::{self, CategoryRow, PipelineConfig, PipelineReport, RunOptions};
+use p2pt_engine::perception::pipeline::{self, CategoryRow, ImportOptions, PipelineConfig, PipelineReport, RunOptions};
 use p2pt_engine::tool::{ToolCategory, ToolLibrary};
 
 use super::output::{Failure, bad_input, other, output_failure, print_json};
@@ -31,10 +32,12 @@ pub enum PipelineCommand {
 /// Arguments of `pipeline run`.
 #[derive(Debug, Args)]
 pub struct RunArgs {
-    /// Episodes (.mcap) or folders of episodes.
+    /// Episodes (.mcap), folders of episodes, BOP scenes (scene_camera.json, rgb/, depth/;
+    /// or a BOP split folder of scenes) or folders of PNG/JPEG images.
     #[arg(required = true)]
     pub inputs: Vec<PathBuf>,
-    /// Tool category of the mesh template (default: each clip's own category).
+    /// Tool category of the mesh template (default: each clip's own category); BOP scenes and
+    /// image folders need it (or --prompt) for their episode's metadata.
     #[arg(long)]
     pub tool: Option<ToolCategory>,
     /// The tool in words ("the hammer"): mapped to a tool category like --tool.
@@ -46,9 +49,21 @@ pub struct RunArgs {
     /// Unit of the --mesh file's coordinates: m, cm, mm or in (BOP models are mm).
     #[arg(long, default_value = "m", value_parser = parse_unit)]
     pub mesh_unit: LengthUnit,
-    /// Masks made elsewhere instead of the built-in segmenter: <dir>/<frame:06>.png, nonzero = tool.
+    /// Masks made elsewhere instead of the built-in segmenter, nonzero = tool: <dir>/<frame:06>.png
+    /// for episodes, the colour image's file name for BOP scenes and image folders.
     #[arg(long)]
     pub mask_from: Option<PathBuf>,
+    /// Intrinsics of an image folder: fx,fy,cx,cy in pixels, or a JSON file (fx, fy, cx, cy or
+    /// BOP's cam_K).
+    #[arg(long, value_parser = parse_intrinsics)]
+    pub intrinsics: Option<Pinhole>,
+    /// The tool's object id in a BOP scene's scene_gt.json, scored as ground truth (default: the
+    /// scene's only object).
+    #[arg(long)]
+    pub object_id: Option<u32>,
+    /// Frame rate of BOP scenes and image folders (Hz).
+    #[arg(long, default_value_t = 30.0)]
+    pub fps: f64,
     /// Camera to track in (default: the first with images).
     #[arg(long)]
     pub camera: Option<String>,
@@ -86,6 +101,10 @@ fn parse_unit(text: &str) -> Result<LengthUnit, String> {
         .into_iter()
         .find(|u| u.symbol() == text)
         .ok_or_else(|| format!("'{text}' is not a unit: m, cm, mm or in"))
+}
+
+fn parse_intrinsics(text: &str) -> Result<Pinhole, String> {
+    Pinhole::parse(text).map_err(|e| e.to_string())
 }
 
 /// The folder default outputs go into.
@@ -159,9 +178,23 @@ pub fn pipeline_report(args: &RunArgs, quiet: bool) -> Result<(PipelineReport, P
         mesh,
         camera: args.camera.clone(),
         mask_from: args.mask_from.clone(),
+        import: ImportOptions {
+            tool: category,
+            fps: Some(args.fps),
+            object_id: args.object_id,
+            intrinsics: args.intrinsics,
+        },
     };
     // Everything the user named is checked before any work: inputs, mesh, masks.
     let files = pipeline::expand_inputs(&args.inputs).map_err(perception_error)?;
+    if category.is_none()
+        && let Some(folder) = files.iter().find(|f| matches!(f, pipeline::Input::Import { .. }))
+    {
+        return Err(bad_input(anyhow!(
+            "{}: a BOP scene or image folder names no tool category: give --tool or --prompt",
+            folder.source().display()
+        )));
+    }
     let library = ToolLibrary::try_builtin().map_err(other)?;
     if let MeshSource::File { .. } = &options.mesh {
         options
@@ -176,7 +209,7 @@ pub fn pipeline_report(args: &RunArgs, quiet: bool) -> Result<(PipelineReport, P
     }
     let out = out_folder(args.out.as_ref(), "run")?;
     let progress = TerminalProgress::new(quiet || args.json);
-    let report = pipeline::run(&files, &options, &config, &library, &out, &progress).map_err(perception_error)?;
+    let report = pipeline::run(&args.inputs, &options, &config, &library, &out, &progress).map_err(perception_error)?;
     Ok((report, out))
 }
 
@@ -278,6 +311,9 @@ fn run_bench(args: BenchArgs, quiet: bool) -> Result<(), Failure> {
         mesh: None,
         mesh_unit: LengthUnit::Metre,
         mask_from: None,
+        intrinsics: None,
+        object_id: None,
+        fps: 30.0,
         camera: None,
         out: Some(out.clone()),
         config: args.config.clone(),

@@ -12,9 +12,11 @@
 //!
 //! [`qc`] turns per-frame quality into an accept / review / reject decision, and [`pipeline`]
 //! runs the stages over episodes and writes `/camera/<name>/mask`, `/tool/pose` and `/quality`.
-//! [`clip`] reads the frames the stages work on.
+//! [`clip`] reads the frames the stages work on; [`import`] turns BOP scenes and image folders
+//! into episodes.
 
 pub mod clip;
+pub mod import;
 pub mod mesh;
 pub mod pipeline;
 pub mod qc;

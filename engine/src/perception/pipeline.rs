@@ -31,6 +31,9 @@ use crate::tool::{ToolCategory, ToolLibrary};
 
 use super::PerceptionError;
 use super::clip::Clip;
+use super::import::{
+    ImportSettings, Imported, InputKind, Pinhole, bop_scenes, import_bop_scene, import_image_folder, to_bop,
+};
 use super::mesh::{MeshSource, ToolModel};
 use super::qc::{ClipQuality, FrameQuality, QcThresholds, fill_jitter, median};
 use super::segment::{DepthSegmenter, DepthSegmenterConfig, Mask, MaskFolder, Segmenter};
@@ -89,8 +92,64 @@ pub struct RunOptions {
     pub mesh: MeshSource,
     /// The camera to track in (the first with images when `None`).
     pub camera: Option<String>,
-    /// Masks made elsewhere (`<dir>/<frame:06>.png`) instead of the built-in segmenter.
+    /// Masks made elsewhere (`<dir>/<frame name>.png`: `<index:06>` for an episode's frames, the
+    /// source image's name for imported ones) instead of the built-in segmenter.
     pub mask_from: Option<PathBuf>,
+    /// How BOP scenes and image folders are imported.
+    pub import: ImportOptions,
+}
+
+/// How inputs other than episodes (BOP scenes, image folders) are imported
+/// ([`super::import`]); they are written to `<out>/imported/<name>.mcap` first.
+#[derive(Debug, Clone, Default)]
+pub struct ImportOptions {
+    /// The tool category their episodes record (required: such inputs name none).
+    pub tool: Option<ToolCategory>,
+    /// Frame rate (Hz; 30 when `None`).
+    pub fps: Option<f64>,
+    /// The tool's BOP object id (the scene's only object when `None`).
+    pub object_id: Option<u32>,
+    /// An image folder's intrinsics.
+    pub intrinsics: Option<Pinhole>,
+}
+
+/// One input of a run.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Input {
+    /// An episode.
+    Episode(PathBuf),
+    /// A BOP scene or an image folder, imported before it is tracked.
+    Import {
+        /// The folder.
+        source: PathBuf,
+        /// Which of the two.
+        kind: InputKind,
+    },
+}
+
+impl Input {
+    /// The file or folder the user named.
+    pub fn source(&self) -> &Path {
+        match self {
+            Input::Episode(path) => path,
+            Input::Import { source, .. } => source,
+        }
+    }
+
+    /// The episode the stages read: the input itself, or where its import goes in `out_dir`.
+    pub fn episode(&self, out_dir: &Path) -> PathBuf {
+        match self {
+            Input::Episode(path) => path.clone(),
+            Input::Import { source, .. } => out_dir.join("imported").join(format!("{}.mcap", folder_name(source))),
+        }
+    }
+}
+
+fn folder_name(path: &Path) -> String {
+    let path = std::path::absolute(path).unwrap_or_else(|_| path.to_owned());
+    path.file_name()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "scene".into())
 }
 
 /// Seconds each stage took on a clip.
@@ -140,7 +199,7 @@ pub struct ClipErrors {
     pub mean_add_s_m: f64,
     /// Median symmetry-aware rotation error (deg).
     pub median_rotation_error_sym_deg: f64,
-    /// Median translation error (m).
+    /// Median symmetry-aware translation error (m).
     pub median_translation_error_m: f64,
 }
 
@@ -331,13 +390,15 @@ pub fn score(clip: &Clip, tracked: &TrackedClip, tool: &ToolModel) -> Result<Opt
     Ok(Some(ClipErrors {
         mean_add_s_m: errors.add_s_m.iter().sum::<f64>() / errors.add_s_m.len() as f64,
         median_rotation_error_sym_deg: median(&errors.rotation_error_sym_deg),
-        median_translation_error_m: median(&errors.translation_error_m),
+        median_translation_error_m: median(&errors.translation_error_sym_m),
         errors,
     }))
 }
 
-/// The episodes named by `inputs`: files as they are, folders by their `*.mcap` (sorted).
-pub fn expand_inputs(inputs: &[PathBuf]) -> Result<Vec<PathBuf>, PerceptionError> {
+/// The inputs named by `inputs`: files as episodes; a folder by its episodes (`*.mcap`,
+/// sorted), else as a BOP scene (`scene_camera.json` and `rgb/`), else by the BOP scenes in it
+/// (a BOP split such as `test/`), else as a folder of images.
+pub fn expand_inputs(inputs: &[PathBuf]) -> Result<Vec<Input>, PerceptionError> {
     let mut out = Vec::new();
     for input in inputs {
         if input.is_dir() {
@@ -350,15 +411,28 @@ pub fn expand_inputs(inputs: &[PathBuf]) -> Result<Vec<PathBuf>, PerceptionError
                 .filter(|p| p.extension().is_some_and(|x| x == "mcap") && p.is_file())
                 .collect();
             files.sort();
-            if files.is_empty() {
-                return Err(PerceptionError::BadInput {
-                    path: input.clone(),
-                    message: "no episodes (*.mcap) in this folder".into(),
-                });
+            if !files.is_empty() {
+                out.extend(files.into_iter().map(Input::Episode));
+                continue;
             }
-            out.extend(files);
+            let import = |source: PathBuf, kind| Input::Import { source, kind };
+            match InputKind::of(input) {
+                Some(kind @ (InputKind::BopScene | InputKind::ImageFolder)) => out.push(import(input.clone(), kind)),
+                _ => {
+                    let scenes = bop_scenes(input);
+                    if scenes.is_empty() {
+                        return Err(PerceptionError::BadInput {
+                            path: input.clone(),
+                            message:
+                                "no episodes (*.mcap), BOP scenes (scene_camera.json and rgb/) or images in this folder"
+                                    .into(),
+                        });
+                    }
+                    out.extend(scenes.into_iter().map(|s| import(s, InputKind::BopScene)));
+                }
+            }
         } else if input.is_file() {
-            out.push(input.clone());
+            out.push(Input::Episode(input.clone()));
         } else {
             return Err(PerceptionError::BadInput {
                 path: input.clone(),
@@ -405,9 +479,9 @@ pub fn run(
     })?;
     let mut names = BTreeMap::new();
     for f in &files {
-        if let Some(earlier) = names.insert(stem(f), f.clone()) {
+        if let Some(earlier) = names.insert(stem(&f.episode(out_dir)), f.source().to_owned()) {
             return Err(PerceptionError::BadInput {
-                path: f.clone(),
+                path: f.source().to_owned(),
                 message: format!(
                     "has the same name as {}: their outputs would collide",
                     earlier.display()
@@ -440,7 +514,7 @@ pub fn run(
                 stop.store(true, Ordering::Relaxed);
             }
             progress.advance(1);
-            (input.clone(), result)
+            (input.source().to_owned(), result)
         })
         .collect();
     progress.end();
@@ -480,17 +554,19 @@ fn record_decision(out_dir: &Path, outcome: &ClipOutcome, skipped: bool) -> Resu
 /// A clip's outcome and whether it was read back from an earlier run, or its error.
 type ClipResult = Result<(ClipOutcome, bool), PerceptionError>;
 
-/// The clip's outcome: read back when an earlier run finished it (`true`), else processed.
+/// The clip's outcome: read back when an earlier run finished it (`true`), else processed
+/// (imported first when it is not an episode).
 fn process_or_skip(
-    input: &Path,
+    input: &Input,
     options: &RunOptions,
     config: &PipelineConfig,
     library: &ToolLibrary,
     out_dir: &Path,
     cancelled: &dyn Fn() -> bool,
 ) -> ClipResult {
-    let summary = summary_path(out_dir, input);
-    let output = output_file(out_dir, input, ".mcap");
+    let episode = input.episode(out_dir);
+    let summary = summary_path(out_dir, &episode);
+    let output = output_file(out_dir, &episode, ".mcap");
     if summary.is_file() && output.is_file() {
         let text = std::fs::read_to_string(&summary).map_err(|source| PerceptionError::Io {
             path: summary.clone(),
@@ -510,15 +586,79 @@ fn process_or_skip(
             })?;
         }
     }
-    let result = process(input, options, config, library, out_dir, cancelled);
+    let imported = match input {
+        Input::Episode(_) => None,
+        Input::Import { source, kind } => Some(import(source, *kind, options, &episode)?),
+    };
+    let result = process(
+        &episode,
+        imported.as_ref(),
+        options,
+        config,
+        library,
+        out_dir,
+        cancelled,
+    );
     if result.is_err() && output.exists() {
         let _ = std::fs::remove_file(&output);
     }
     Ok((result?, false))
 }
 
+/// Imports a BOP scene or image folder into `episode` (over a partial earlier import).
+fn import(source: &Path, kind: InputKind, options: &RunOptions, episode: &Path) -> Result<Imported, PerceptionError> {
+    let what = match kind {
+        InputKind::BopScene => "a BOP scene",
+        _ => "a folder of images",
+    };
+    let tool = match (options.import.tool, &options.mesh) {
+        (Some(tool), _) | (None, &MeshSource::Template(Some(tool))) => tool,
+        (None, _) => {
+            return Err(PerceptionError::BadInput {
+                path: source.to_owned(),
+                message: format!(
+                    "{what} names no tool category: give --tool or --prompt (the categories are {})",
+                    ToolCategory::ALL
+                        .iter()
+                        .map(|c| c.name())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
+            });
+        }
+    };
+    let settings = ImportSettings {
+        tool,
+        instruction: String::new(),
+        fps: options.import.fps.unwrap_or(30.0),
+        object_id: options.import.object_id,
+        intrinsics: options.import.intrinsics,
+    };
+    if let Some(dir) = episode.parent() {
+        std::fs::create_dir_all(dir).map_err(|source| PerceptionError::Io {
+            path: dir.to_owned(),
+            source,
+        })?;
+    }
+    if episode.exists() {
+        std::fs::remove_file(episode).map_err(|source| PerceptionError::Io {
+            path: episode.to_owned(),
+            source,
+        })?;
+    }
+    let result = match kind {
+        InputKind::BopScene => import_bop_scene(source, &settings, episode),
+        _ => import_image_folder(source, &settings, episode),
+    };
+    if result.is_err() && episode.exists() {
+        let _ = std::fs::remove_file(episode);
+    }
+    result
+}
+
 fn process(
     input: &Path,
+    imported: Option<&Imported>,
     options: &RunOptions,
     config: &PipelineConfig,
     library: &ToolLibrary,
@@ -529,20 +669,23 @@ fn process(
     let clip = Clip::read(input, options.camera.as_deref())?;
     let read_s = started.elapsed().as_secs_f64();
     let tool = options.mesh.load(library, clip.meta.tool)?;
+    if !clip.has_depth() {
+        return Err(PerceptionError::BadInput {
+            path: input.to_owned(),
+            message: format!(
+                "camera '{}' has no depth on every frame: the built-in segmenter and tracker need depth \
+                 (RGB-only tracking is not built yet)",
+                clip.camera
+            ),
+        });
+    }
+    let frame_names = match imported {
+        Some(i) if i.frame_names.len() == clip.frames.len() => i.frame_names.clone(),
+        _ => MaskFolder::numbered(clip.frames.len()),
+    };
     let mut segmenter: Box<dyn Segmenter> = match &options.mask_from {
-        Some(dir) => Box::new(MaskFolder::new(dir, MaskFolder::numbered(clip.frames.len()))?),
-        None => {
-            if !clip.has_depth() {
-                return Err(PerceptionError::BadInput {
-                    path: input.to_owned(),
-                    message: format!(
-                        "camera '{}' has no depth on every frame: the built-in segmenter and tracker need depth",
-                        clip.camera
-                    ),
-                });
-            }
-            Box::new(DepthSegmenter::new(config.segment.clone())?)
-        }
+        Some(dir) => Box::new(MaskFolder::new(dir, frame_names.clone())?),
+        None => Box::new(DepthSegmenter::new(config.segment.clone())?),
     };
     let mut tracked = track_clip(&clip, &tool, segmenter.as_mut(), config, cancelled)?;
     tracked.times.read_s = read_s;
@@ -550,8 +693,19 @@ fn process(
     let started = Instant::now();
     let output = output_file(out_dir, input, ".mcap");
     write_episode(&clip, &tracked, &output)?;
+    // BOP keys are frame ids: an imported BOP scene's own ids, else the frame index.
+    let keys: Vec<u64> = frame_names
+        .iter()
+        .enumerate()
+        .map(|(i, name)| match imported {
+            Some(_) => name.parse().unwrap_or(i as u64),
+            None => i as u64,
+        })
+        .collect();
     write_scene_gt(
         &output_file(out_dir, input, ".scene_gt.json"),
+        &keys,
+        imported.and_then(|i| i.object_id).unwrap_or(1),
         &tracked.camera_from_tool,
     )?;
     crate::mesh::write_obj(&tool.mesh, output_file(out_dir, input, ".tool.obj"))?;
@@ -663,26 +817,21 @@ struct SceneGt {
     cam_t_m2c: [f64; 3],
 }
 
-/// Writes `camera_from_tool` per frame in BOP's `scene_gt.json` layout (object id 1).
-pub fn write_scene_gt(path: &Path, camera_from_tool: &[Pose]) -> Result<(), PerceptionError> {
+/// Writes `camera_from_tool` per frame in BOP's `scene_gt.json` layout, keyed by `frame_ids`
+/// (one per pose), as object `obj_id`.
+pub fn write_scene_gt(
+    path: &Path,
+    frame_ids: &[u64],
+    obj_id: u32,
+    camera_from_tool: &[Pose],
+) -> Result<(), PerceptionError> {
     let mut entries = BTreeMap::new();
-    for (i, pose) in camera_from_tool.iter().enumerate() {
-        let r = pose.rotation_matrix();
-        let t = pose.translation() * 1e3;
+    for (&i, pose) in frame_ids.iter().zip(camera_from_tool) {
+        let (cam_r_m2c, cam_t_m2c) = to_bop(pose);
         let entry = SceneGt {
-            obj_id: 1,
-            cam_r_m2c: [
-                r[(0, 0)],
-                r[(0, 1)],
-                r[(0, 2)],
-                r[(1, 0)],
-                r[(1, 1)],
-                r[(1, 2)],
-                r[(2, 0)],
-                r[(2, 1)],
-                r[(2, 2)],
-            ],
-            cam_t_m2c: [t.x, t.y, t.z],
+            obj_id,
+            cam_r_m2c,
+            cam_t_m2c,
         };
         entries.insert(i, vec![entry]);
     }
@@ -763,7 +912,12 @@ fn row(category: ToolCategory, clips: &[&ClipOutcome], paper: Option<f64>) -> Re
             add_s.extend(&e.errors.add_s_m);
             add.extend(&e.errors.add_m);
             rot.extend(&e.errors.rotation_error_sym_deg);
-            trans.extend(&e.errors.translation_error_m);
+            // Symmetry-aware where the report has it (older reports have only the plain one).
+            if e.errors.translation_error_sym_m.is_empty() {
+                trans.extend(&e.errors.translation_error_m);
+            } else {
+                trans.extend(&e.errors.translation_error_sym_m);
+            }
         }
     }
     let rejected = count(Verification::Rejected);

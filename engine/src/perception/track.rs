@@ -7,8 +7,15 @@
 //!   few point-to-plane ICP steps; the best ones are rendered, refined further and scored by
 //!   render-and-compare; the best score wins.
 //! - **Tracking**: from the previous pose, point-to-plane ICP with projective data association
-//!   (each visible model point meets the observed point at its pixel), visibility from a render
-//!   of the model at the current estimate, Huber weights, a shrinking association gate.
+//!   (each visible model point meets the observed point at its pixel; an observation well in
+//!   front of the model point is an occluder, e.g. the hand, and is skipped), visibility from a
+//!   render of the model at the current estimate, Geman–McClure weights, a shrinking association
+//!   gate. A contour term joins it: the model's outline points (visible, surface seen edge-on)
+//!   are pulled onto the observed outline through a distance transform of the candidate mask's
+//!   boundary pixels. Depth alone cannot hold a flat tool that slides in its own plane; its
+//!   outline can.
+//! - **Ranking**: a hypothesis that explains fewer than 20 pixels, or under a tenth of what it
+//!   renders, ranks below every hypothesis that does not ([`Comparison::rank`]).
 //! - **Scoring** ([`Comparison`]): the model rendered at the pose against the observed depth,
 //!   pixel by pixel: matched, occluded (something in front, e.g. the hand), unknown (no depth),
 //!   or a violation (the observation sees *through* where the model would be).
@@ -44,7 +51,8 @@ pub struct TrackerConfig {
     pub track_iterations: usize,
     /// Association gate of the first ICP step and of the last (m); it shrinks in between.
     pub gate_m: [f64; 2],
-    /// Huber threshold of the point-to-plane residuals (m).
+    /// Scale of the robust (Geman–McClure) kernel of the residuals (m); at least a quarter of
+    /// the current gate is used.
     pub huber_m: f64,
     /// Render-and-compare: observed and rendered depth agree within this (m).
     pub match_tolerance_m: f64,
@@ -66,6 +74,10 @@ pub struct TrackerConfig {
     pub retry_after_frames: usize,
     /// Evenly spaced frames of a clip registered to choose the one the track starts from.
     pub anchor_frames: usize,
+    /// Weight of the contour term in ICP (0 turns it off): the model's outline points are
+    /// pulled onto the observed outline (depth edges), which point-to-plane alone cannot do for
+    /// a flat tool sliding in its own plane.
+    pub edge_weight: f64,
 }
 
 impl Default for TrackerConfig {
@@ -86,6 +98,7 @@ impl Default for TrackerConfig {
             finalists: 4,
             retry_after_frames: 10,
             anchor_frames: 6,
+            edge_weight: 1.0,
         }
     }
 }
@@ -121,6 +134,9 @@ impl TrackerConfig {
                 self.match_tolerance_m.to_string(),
                 "must be in (0, 0.2) m",
             );
+        }
+        if !(self.edge_weight >= 0.0 && self.edge_weight <= 100.0) {
+            return bad("track.edge_weight", self.edge_weight.to_string(), "must be in [0, 100]");
         }
         if !(0.0..1.0).contains(&self.lost_confidence) {
             return bad(
@@ -199,6 +215,18 @@ impl Comparison {
     /// minus three times the outline pixels where the observed surface carries on.
     pub fn score(&self) -> f64 {
         self.explained - 2.0 * self.violations as f64 - 0.05 * self.occluded as f64 - 3.0 * self.continued as f64
+    }
+
+    /// [`Comparison::score`] for choosing among poses, with every pose that explains next to
+    /// nothing (fewer than 20 matched pixels, or under a tenth of what it covers) ranked below
+    /// every pose that does: a model pushed behind the table or out of the image has no
+    /// violations, so its plain score beats a near miss's.
+    pub fn rank(&self) -> f64 {
+        if self.matched < 20 || self.matched * 10 < self.rendered {
+            self.score() - 1e9
+        } else {
+            self.score()
+        }
     }
 
     /// Matched pixels over matched and violating ones.
@@ -303,6 +331,75 @@ impl Segments {
     }
 }
 
+/// The distance (px) from every pixel to the nearest observed outline pixel: a candidate pixel
+/// with depth on the near side of an edge (a 4-neighbour off the candidates, without depth, or
+/// farther than the match tolerance). The image border is not an outline.
+#[derive(Debug, Clone, Default)]
+struct EdgeField {
+    width: usize,
+    height: usize,
+    /// Row-major distances; empty when the frame has no outline pixel.
+    distance: Vec<f32>,
+}
+
+impl EdgeField {
+    fn of(frame: &Observation, candidates: &Mask, w: usize, h: usize, tolerance: f32) -> EdgeField {
+        let mut edges = image::GrayImage::new(w as u32, h as u32);
+        let mut any = false;
+        for v in 0..h {
+            for u in 0..w {
+                if !candidates.get(u, v) {
+                    continue;
+                }
+                let Some(z) = frame.depth_at(w, u, v) else { continue };
+                let outline = [(-1i64, 0i64), (1, 0), (0, -1), (0, 1)].iter().any(|&(du, dv)| {
+                    let (nu, nv) = (u as i64 + du, v as i64 + dv);
+                    if nu < 0 || nv < 0 || nu >= w as i64 || nv >= h as i64 {
+                        return false;
+                    }
+                    let (nu, nv) = (nu as usize, nv as usize);
+                    !candidates.get(nu, nv) || frame.depth_at(w, nu, nv).is_none_or(|n| n > z + tolerance)
+                });
+                if outline {
+                    edges.put_pixel(u as u32, v as u32, image::Luma([255]));
+                    any = true;
+                }
+            }
+        }
+        if !any {
+            return EdgeField::default();
+        }
+        let squared = imageproc::distance_transform::euclidean_squared_distance_transform(&edges);
+        EdgeField {
+            width: w,
+            height: h,
+            distance: squared.pixels().map(|p| p.0[0].sqrt() as f32).collect(),
+        }
+    }
+
+    /// The distance at `(u, v)` (bilinear) and its gradient (central differences half a pixel
+    /// either side); `None` near the border or without an outline.
+    fn sample(&self, u: f64, v: f64) -> Option<(f64, f64, f64)> {
+        let (w, h) = (self.width as f64, self.height as f64);
+        if self.distance.is_empty() || !(u >= 1.0 && v >= 1.0 && u <= w - 2.0 && v <= h - 2.0) {
+            return None;
+        }
+        let at = |u: f64, v: f64| {
+            let (u0, v0) = (u.floor(), v.floor());
+            let (fu, fv) = (u - u0, v - v0);
+            let i = v0 as usize * self.width + u0 as usize;
+            let d = |j: usize| f64::from(self.distance.get(j).copied().unwrap_or(0.0));
+            (1.0 - fv) * ((1.0 - fu) * d(i) + fu * d(i + 1))
+                + fv * ((1.0 - fu) * d(i + self.width) + fu * d(i + self.width + 1))
+        };
+        Some((
+            at(u, v),
+            at(u + 0.5, v) - at(u - 0.5, v),
+            at(u, v + 0.5) - at(u, v - 0.5),
+        ))
+    }
+}
+
 /// The model as the tracker uses it.
 #[derive(Debug, Clone)]
 struct Model {
@@ -335,6 +432,8 @@ pub struct Tracker {
     cooldown: usize,
     /// The current frame's segments, for [`Comparison::explained`].
     segments: Segments,
+    /// The current frame's outline distances, for the contour term of ICP.
+    edges: EdgeField,
     /// The pose `frame` holds the render of.
     rendered: Option<Pose>,
 }
@@ -435,6 +534,7 @@ impl Tracker {
             previous: None,
             cooldown: 0,
             segments: Segments::default(),
+            edges: EdgeField::default(),
             rendered: None,
         })
     }
@@ -462,6 +562,7 @@ impl Tracker {
         self.check_frame(frame, candidates)?;
         let (w, h) = (self.intrinsics.width as usize, self.intrinsics.height as usize);
         self.segments = Segments::of(frame, candidates, w, h);
+        self.edges = EdgeField::of(frame, candidates, w, h, self.config.match_tolerance_m as f32);
         let mut registered = false;
         let (mut pose, mut comparison) = match self.previous {
             Some(previous) => {
@@ -477,7 +578,7 @@ impl Tracker {
         self.cooldown = self.cooldown.saturating_sub(1);
         if !registered && comparison.confidence() < self.config.lost_confidence && self.cooldown == 0 {
             let (again, again_comparison) = self.register_segmented(frame, candidates)?;
-            if again_comparison.score() > comparison.score() {
+            if again_comparison.rank() > comparison.rank() {
                 pose = again;
                 comparison = again_comparison;
                 registered = true;
@@ -531,6 +632,7 @@ impl Tracker {
         self.check_frame(frame, candidates)?;
         let (w, h) = (self.intrinsics.width as usize, self.intrinsics.height as usize);
         self.segments = Segments::of(frame, candidates, w, h);
+        self.edges = EdgeField::of(frame, candidates, w, h, self.config.match_tolerance_m as f32);
         self.register_segmented(frame, candidates)
     }
 
@@ -570,6 +672,7 @@ impl Tracker {
                             candidates,
                             &pose,
                             indices,
+                            &self.model.rims[view],
                             gate,
                             150,
                             Association::Nearest(&tree),
@@ -594,21 +697,24 @@ impl Tracker {
                 self.config.track_iterations,
                 Association::Nearest(&tree),
             )?;
+            // Then a few projective steps: the nearest observed point pulls a thin tool toward
+            // whatever is beside it (the hand), the point at its pixel does not.
+            let pose = self.refine(frame, candidates, pose, self.config.track_iterations / 2)?;
             let comparison = self.compare(frame, &pose)?;
             medium.push((pose, comparison));
         }
-        medium.sort_by(|a, b| b.1.score().total_cmp(&a.1.score()));
+        medium.sort_by(|a, b| b.1.rank().total_cmp(&a.1.rank()));
         // Fine: the finalists refined further; the best score wins.
         let mut best: Option<(Pose, Comparison)> = None;
         for (pose, before) in medium.into_iter().take(self.config.finalists) {
             let refined = self.refine(frame, candidates, pose, self.config.track_iterations)?;
             let after = self.compare(frame, &refined)?;
-            let (pose, comparison) = if after.score() >= before.score() {
+            let (pose, comparison) = if after.rank() >= before.rank() {
                 (refined, after)
             } else {
                 (pose, before)
             };
-            if best.as_ref().is_none_or(|(_, b)| comparison.score() > b.score()) {
+            if best.as_ref().is_none_or(|(_, b)| comparison.rank() > b.rank()) {
                 best = Some((pose, comparison));
             }
         }
@@ -709,6 +815,7 @@ impl Tracker {
             if visible.len() < 6 {
                 break;
             }
+            let rims = self.outline_points(&pose, &visible);
             for _ in 0..per_round {
                 if done >= iterations {
                     break;
@@ -719,6 +826,7 @@ impl Tracker {
                     candidates,
                     &pose,
                     &visible,
+                    &rims,
                     gate,
                     self.config.max_points,
                     association,
@@ -762,8 +870,48 @@ impl Tracker {
         Ok(visible)
     }
 
-    /// One Gauss–Newton point-to-plane step over the points `indices` (at most `max_points`,
-    /// evenly spread), associations farther than `gate` dropped; `None` when too few remain.
+    /// Of the `visible` model points at `pose`, those on its outline: their normal nearly
+    /// perpendicular to the line of sight (a curved surface seen edge-on), or their pixel on the
+    /// boundary of the model's silhouette in the render at `pose` (the rim of a flat face: a
+    /// blade, a box). Call it after [`Tracker::visible_points`] at the same pose.
+    fn outline_points(&self, pose: &Pose, visible: &[usize]) -> Vec<usize> {
+        let rotation = pose.rotation_matrix();
+        let k = &self.intrinsics;
+        let (w, h) = (k.width as usize, k.height as usize);
+        let mask = self.frame.mask();
+        let covered = |u: i64, v: i64| {
+            u >= 0
+                && v >= 0
+                && (u as usize) < w
+                && (v as usize) < h
+                && mask[v as usize * w + u as usize] == TOOL_INSTANCE
+        };
+        visible
+            .iter()
+            .copied()
+            .filter(|&i| {
+                let s = &self.model.samples[i];
+                let c = pose.transform_point(&s.point);
+                let n = rotation * s.normal;
+                if n.dot(&c.coords).abs() < 0.3 * c.coords.norm() {
+                    return true;
+                }
+                let (u, v) = (
+                    (k.fx * c.x / c.z + k.cx).round() as i64,
+                    (k.fy * c.y / c.z + k.cy).round() as i64,
+                );
+                covered(u, v)
+                    && [(-1, 0), (1, 0), (0, -1), (0, 1)]
+                        .iter()
+                        .any(|(du, dv)| !covered(u + du, v + dv))
+            })
+            .collect()
+    }
+
+    /// One Gauss–Newton step over the points `indices` (point-to-plane, at most `max_points`,
+    /// evenly spread) and the outline points `rims` (their image distance to the observed
+    /// outline, in metres at their depth, weighted by [`TrackerConfig::edge_weight`]);
+    /// associations farther than `gate` dropped; `None` when too few remain.
     #[allow(clippy::too_many_arguments)]
     fn icp_step(
         &self,
@@ -771,6 +919,7 @@ impl Tracker {
         candidates: &Mask,
         pose: &Pose,
         indices: &[usize],
+        rims: &[usize],
         gate: f64,
         max_points: usize,
         association: Association<'_>,
@@ -783,6 +932,12 @@ impl Tracker {
         let mut jtr = Vector6::<f64>::zeros();
         let mut used = 0usize;
         let huber = self.config.huber_m;
+        // The robust scale follows the gate: wide while the pose is far off, the Huber threshold
+        // at the end.
+        let sigma = huber.max(0.25 * gate);
+        // How far in front of a model point the observation may be and still be its surface
+        // (the tool has moved toward the camera), rather than an occluder.
+        let occluder = (0.5 * gate).max(self.config.match_tolerance_m);
         for &i in indices.iter().step_by(stride) {
             let s = &self.model.samples[i];
             let c = pose.transform_point(&s.point);
@@ -800,6 +955,10 @@ impl Tracker {
                         continue;
                     }
                     let Some(z) = frame.depth_at(w, u, v) else { continue };
+                    // Something in front of the model point (the hand): not its partner.
+                    if c.z - f64::from(z) > occluder {
+                        continue;
+                    }
                     back_project(k, u, v, f64::from(z))
                 }
                 Association::Nearest(tree) => match tree.nearest_neighbor([c.x, c.y, c.z]) {
@@ -813,12 +972,49 @@ impl Tracker {
             }
             let n = rotation * s.normal;
             let r = diff.dot(&n);
-            let weight = if r.abs() <= huber { 1.0 } else { huber / r.abs() };
+            let weight = robust(r, sigma);
             let jr = c.coords.cross(&n);
             let j = Vector6::new(jr.x, jr.y, jr.z, n.x, n.y, n.z);
             jtj += weight * j * j.transpose();
             jtr += weight * j * r;
             used += 1;
+        }
+        let edge_weight = self.config.edge_weight;
+        if edge_weight > 0.0 && !rims.is_empty() {
+            let focal = 0.5 * (k.fx + k.fy);
+            let tolerance = self.config.match_tolerance_m;
+            let stride = rims.len().div_ceil(max_points.div_ceil(2)).max(1);
+            for &i in rims.iter().step_by(stride) {
+                let c = pose.transform_point(&self.model.samples[i].point);
+                if c.z <= 1e-3 {
+                    continue;
+                }
+                let (u, v) = (k.fx * c.x / c.z + k.cx, k.fy * c.y / c.z + k.cy);
+                let Some((d, du, dv)) = self.edges.sample(u, v) else {
+                    continue;
+                };
+                // An outline behind something (the hand) says nothing about where it lies.
+                if frame
+                    .depth_at(w, u.round() as usize, v.round() as usize)
+                    .is_some_and(|z| f64::from(z) < c.z - tolerance)
+                {
+                    continue;
+                }
+                let scale = c.z / focal;
+                let r = d * scale;
+                if r > gate {
+                    continue;
+                }
+                let du_dc = Vector3::new(k.fx / c.z, 0.0, -k.fx * c.x / (c.z * c.z));
+                let dv_dc = Vector3::new(0.0, k.fy / c.z, -k.fy * c.y / (c.z * c.z));
+                let a = (du_dc * du + dv_dc * dv) * scale;
+                let weight = edge_weight * robust(r, sigma);
+                let jr = c.coords.cross(&a);
+                let j = Vector6::new(jr.x, jr.y, jr.z, a.x, a.y, a.z);
+                jtj += weight * j * j.transpose();
+                jtr += weight * j * r;
+                used += 1;
+            }
         }
         if used < 6 {
             return None;
@@ -848,10 +1044,12 @@ impl Tracker {
         Some(Pose::from_parts(translation, dr * pose.rotation()))
     }
 
-    /// The point-space twin of [`Comparison::score`] for the coarse stage: the points `indices`
-    /// that land on an observed point within the match tolerance, each weighted by how much of
-    /// its observed segment the model would cover, minus twice those that would sit in front of
-    /// what the camera sees through them.
+    /// The point-space counterpart of [`Comparison::score`] for the coarse stage: the points
+    /// `indices` that land on an observed point within the match tolerance, each weighted by how
+    /// much of its observed segment the model would cover, minus half those that would sit in
+    /// front of what the camera sees through them and a quarter of those hidden behind it. The
+    /// penalties are milder than the full score's: a coarse pose is a few millimetres off, and
+    /// for a thin tool that alone puts many of its points in front of the table.
     fn point_score(&self, frame: &Observation, pose: &Pose, indices: &[usize]) -> f64 {
         let k = &self.intrinsics;
         let (w, h) = (k.width as usize, k.height as usize);
@@ -883,7 +1081,11 @@ impl Tracker {
                     _ => score += 0.25,
                 }
             } else if dz > tol {
-                score -= 2.0;
+                score -= 0.5;
+            } else {
+                // Behind what the camera sees: hidden, so no evidence either way, but a pose
+                // hidden entirely (behind the table) must not beat one that explains something.
+                score -= 0.25;
             }
         }
         // Matched samples weighted by the share of their segment the model would cover, from
@@ -1066,6 +1268,13 @@ impl Tracker {
     }
 }
 
+/// Geman–McClure weight of a residual `r` at scale `sigma`: 1 for small residuals, falling to
+/// nothing for large ones, so that an occluder or a neighbouring object cannot pull the model.
+fn robust(r: f64, sigma: f64) -> f64 {
+    let x = r / sigma;
+    1.0 / (1.0 + x * x).powi(2)
+}
+
 /// `a` at step 0 to `b` at the last of `n` steps.
 fn lerp(a: f64, b: f64, i: usize, n: usize) -> f64 {
     if n <= 1 {
@@ -1106,6 +1315,111 @@ fn interleave<T: Clone>(items: &mut Vec<T>) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A bar (12 × 5 × 1.2 cm: a bar of soap, a brush's back) slid 8 mm and 4° along the
+    /// table from where it is seen. Point-to-plane on its top face cannot see that slide (every
+    /// point still lies on the observed face); with the contour term — the model's outline onto
+    /// the observed one — the same steps pull it back: the edge field, its gradient and the
+    /// Jacobian point the right way.
+    #[test]
+    fn the_outline_pulls_back_a_slide_the_face_cannot_see() {
+        let k = Intrinsics::d435(320, 240);
+        let tool = ToolModel {
+            origin: "bar".into(),
+            category: None,
+            mesh: crate::mesh::primitives::box_mesh([0.12, 0.05, 0.012]).unwrap(),
+            symmetry: Default::default(),
+        };
+        let camera = Camera::look_at(
+            k.clone(),
+            Point3::new(-0.45, 0.0, 0.55),
+            Point3::new(0.0, 0.0, 0.0),
+            Vector3::z(),
+        )
+        .unwrap();
+        let world_from_tool = Pose::from_parts(
+            Vector3::new(0.02, 0.01, 0.03),
+            UnitQuaternion::from_euler_angles(0.0, 0.0, 0.6),
+        );
+        let mut scene = Scene::new();
+        let table = crate::mesh::primitives::box_mesh([1.6, 1.6, 0.04]).unwrap();
+        scene
+            .add(&table, Pose::from_translation(0.0, 0.0, -0.02), 2, [120, 110, 100])
+            .unwrap();
+        scene.add(&tool.mesh, world_from_tool, 1, [200, 60, 40]).unwrap();
+        let mut frame = Frame::new(k.width, k.height);
+        Renderer::new().render(&scene, &camera, &mut frame).unwrap();
+        let observation = Observation {
+            t: 0.0,
+            rgb: frame.rgb().to_vec(),
+            depth: Some(frame.depth().to_vec()),
+            world_from_camera: Some(camera.world_from_camera),
+        };
+        let mask = Mask {
+            width: frame.width(),
+            height: frame.height(),
+            data: frame.mask().iter().map(|&id| id == 1).collect(),
+        };
+        let camera_from_world = camera.world_from_camera.inverse();
+        let truth = camera_from_world * world_from_tool;
+        let slid = Pose::from_parts(
+            Vector3::new(0.006, 0.005, 0.0),
+            UnitQuaternion::from_euler_angles(0.0, 0.0, 4f64.to_radians()),
+        ) * world_from_tool;
+        let points = tool.mesh.sample_surface(300, 5);
+        let error = |pose: &Pose| crate::metrics::add(pose, &truth, &points).unwrap();
+        let start = camera_from_world * slid;
+
+        let mut errors = Vec::new();
+        for edge_weight in [0.0, 1.0] {
+            let config = TrackerConfig {
+                edge_weight,
+                ..TrackerConfig::default()
+            };
+            let mut tracker = Tracker::new(&tool, &k, config).unwrap();
+            let (w, h) = (k.width as usize, k.height as usize);
+            tracker.edges = EdgeField::of(&observation, &mask, w, h, tracker.config.match_tolerance_m as f32);
+            let mut pose = start;
+            for step in 0..12 {
+                let visible = tracker.visible_points(&pose).unwrap();
+                let rims = tracker.outline_points(&pose, &visible);
+                assert!(rims.len() > 20, "{} outline points", rims.len());
+                // The top face only (normal along the tool's z).
+                let face: Vec<usize> = visible
+                    .iter()
+                    .copied()
+                    .filter(|&i| tracker.model.samples[i].normal.z > 0.99)
+                    .collect();
+                let gate = lerp(0.03, 0.008, step, 12);
+                pose = tracker
+                    .icp_step(
+                        &observation,
+                        &mask,
+                        &pose,
+                        &face,
+                        &rims,
+                        gate,
+                        500,
+                        Association::Projective,
+                    )
+                    .expect("enough points");
+            }
+            errors.push(error(&pose));
+        }
+        let start = error(&start);
+        assert!(
+            errors[0] > 0.7 * start,
+            "the face alone moved ADD {:.1} mm → {:.1} mm: the slide is not unobservable to it",
+            start * 1e3,
+            errors[0] * 1e3
+        );
+        assert!(
+            errors[1] < 0.25 * start,
+            "with the outline ADD {:.1} mm → {:.1} mm",
+            start * 1e3,
+            errors[1] * 1e3
+        );
+    }
 
     #[test]
     fn fibonacci_points_are_unit_and_spread() {
