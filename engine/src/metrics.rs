@@ -116,12 +116,15 @@ pub fn rotation_error_deg(pred: &Pose, gt: &Pose) -> f64 {
 /// symmetry axis misses its origin (a rolling pin flipped end for end) moves its origin under
 /// `S`: its plain `te` counts the flip, this one does not.
 pub fn pose_error_sym(pred: &Pose, gt: &Pose, symmetry_transforms: &[Pose]) -> (f64, f64) {
-    let nearest = symmetry_transforms
+    let (re, nearest) = symmetry_transforms
         .iter()
-        .map(|s| gt * s)
-        .min_by(|a, b| rotation_error_deg(pred, a).total_cmp(&rotation_error_deg(pred, b)))
-        .unwrap_or(*gt);
-    (rotation_error_deg(pred, &nearest), translation_error(pred, &nearest))
+        .map(|s| {
+            let equivalent = gt * s;
+            (rotation_error_deg(pred, &equivalent), equivalent)
+        })
+        .min_by(|a, b| a.0.total_cmp(&b.0))
+        .unwrap_or_else(|| (rotation_error_deg(pred, gt), *gt));
+    (re, translation_error(pred, &nearest))
 }
 
 /// Symmetry-aware rotation error (deg): `min_S re(pred, gt·S)` over `symmetry_transforms`
@@ -385,6 +388,9 @@ pub fn evaluate_sequence(
     let tree = KdTree::new(model_points);
     let pairs = || preds.iter().zip(gts);
     let add_m: Vec<f64> = pairs().map(|(p, g)| add_unchecked(p, g, model_points)).collect();
+    // One search over the symmetric equivalents per frame gives both symmetry-aware errors.
+    let (rotation_error_sym_deg, translation_error_sym_m): (Vec<f64>, Vec<f64>) =
+        pairs().map(|(p, g)| pose_error_sym(p, g, symmetry_transforms)).unzip();
     let add_s_m: Vec<f64> = pairs()
         .map(|(p, g)| add_s_unchecked(&tree, p, g, model_points))
         .collect();
@@ -394,13 +400,9 @@ pub fn evaluate_sequence(
         add_m,
         add_s_m,
         rotation_error_deg: pairs().map(|(p, g)| rotation_error_deg(p, g)).collect(),
-        rotation_error_sym_deg: pairs()
-            .map(|(p, g)| rotation_error_sym_deg(p, g, symmetry_transforms))
-            .collect(),
+        rotation_error_sym_deg,
         translation_error_m: pairs().map(|(p, g)| translation_error(p, g)).collect(),
-        translation_error_sym_m: pairs()
-            .map(|(p, g)| pose_error_sym(p, g, symmetry_transforms).1)
-            .collect(),
+        translation_error_sym_m,
         auc_max_threshold_m,
     })
 }

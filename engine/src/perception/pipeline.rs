@@ -693,14 +693,12 @@ fn process(
     let started = Instant::now();
     let output = output_file(out_dir, input, ".mcap");
     write_episode(&clip, &tracked, &output)?;
-    // BOP keys are frame ids: an imported BOP scene's own ids, else the frame index.
+    // BOP keys are frame ids: the frame's name when it is a number (an imported BOP scene's own
+    // ids, an episode's `<index:06>`), else its index.
     let keys: Vec<u64> = frame_names
         .iter()
         .enumerate()
-        .map(|(i, name)| match imported {
-            Some(_) => name.parse().unwrap_or(i as u64),
-            None => i as u64,
-        })
+        .map(|(i, name)| name.parse().unwrap_or(i as u64))
         .collect();
     write_scene_gt(
         &output_file(out_dir, input, ".scene_gt.json"),
