@@ -74,6 +74,85 @@ fn shapes_and_the_untrained_prediction_is_the_current_pose() {
     assert!(out.frames.allclose(&out_y.frames, 1e-5, 1e-5, false));
 }
 
+/// The robust motion prior recovers the gains of a linear extrapolation that generated the
+/// targets (a different one per entry, damped over the steps, with a little noise and a few
+/// tracker jumps), and the model's prediction is then that extrapolation.
+#[test]
+fn the_motion_prior_recovers_a_linear_extrapolation() {
+    tch::manual_seed(1);
+    let config = WorldModelConfig {
+        history: 3,
+        ..small_config()
+    };
+    let vs = nn::VarStore::new(Device::Cpu);
+    let model = WorldModel::new(&vs.root(), config, SHAPE).unwrap();
+    let n = 400;
+    let mut x = input(n);
+    x.pose = Tensor::randn([n, 48], (Kind::Float, Device::Cpu));
+    // Entry 15 never moves (the pose's last row).
+    let _ = x.pose.narrow(1, 31, 1).fill_(0.0);
+    let _ = x.pose.narrow(1, 47, 1).fill_(0.0);
+    let entry = Tensor::arange(16, (Kind::Float, Device::Cpu)) / 16.0;
+    let (m1, m2) = (x.pose.narrow(1, 16, 16), x.pose.narrow(1, 32, 16));
+    let current = x.pose.narrow(1, 0, 16);
+    let targets: Vec<Tensor> = (1..=3)
+        .map(|k| {
+            let k = k as f64;
+            // Gains g1 = 0.9 − 0.1 k + 0.2·entry, g2 = −0.3 + 0.1·entry: a damped, smoothed velocity.
+            let g1 = (&entry * 0.2) + (0.9 - 0.1 * k);
+            let g2 = (&entry * 0.1) - 0.3;
+            &current + (&m1 * &g1 + &m2 * &g2) * k
+        })
+        .collect();
+    let targets = Tensor::stack(&targets, 1);
+    let noisy = &targets + Tensor::randn([n, 3, 16], (Kind::Float, Device::Cpu)) * 1e-3;
+    // One window in 25 has a tracker's jump at the current frame: every motion entry shows it,
+    // the future does not carry it on. Least squares would shrink the gains towards zero.
+    let jumped = Tensor::arange_start_step(0, n, 25, (Kind::Int64, Device::Cpu));
+    let clean = Tensor::ones([n], (Kind::Bool, Device::Cpu)).index_fill(0, &jumped, 0);
+    let _ = x
+        .pose
+        .narrow(1, 16, 32)
+        .index_add_(0, &jumped, &Tensor::full([16, 32], 30.0, (Kind::Float, Device::Cpu)));
+    let _ = x.pose.narrow(1, 31, 1).fill_(0.0);
+    let _ = x.pose.narrow(1, 47, 1).fill_(0.0);
+    let fit = model.fit_motion_prior(&x.pose, &noisy).unwrap().unwrap();
+    assert!(fit.mse.is_finite());
+    // The jumps, and only they, are marked.
+    let jumps = fit.jumps(&x.pose, &noisy);
+    let marked: Vec<i64> = (0..n).filter(|&s| jumps[s as usize]).collect();
+    assert_eq!(marked, (0..n).step_by(25).collect::<Vec<_>>());
+    model.set_motion_prior(&fit).unwrap();
+    let out = tch::no_grad(|| model.forward(&x, false));
+    let err = (&out.poses - &targets)
+        .abs()
+        .index_select(0, &clean.nonzero().squeeze_dim(1));
+    let err = err.max().double_value(&[]);
+    assert!(
+        err < 5e-3,
+        "largest error of the fitted prediction on the ordinary windows {err}"
+    );
+    // Mis-shaped inputs are refused, naming what is wrong.
+    let e = model.fit_motion_prior(&x.pose.narrow(1, 0, 32), &noisy).unwrap_err();
+    assert!(e.to_string().contains("pose inputs"), "{e}");
+    // Without a history there is nothing to fit.
+    let vs1 = nn::VarStore::new(Device::Cpu);
+    let plain = WorldModel::new(
+        &vs1.root(),
+        WorldModelConfig {
+            history: 1,
+            ..small_config()
+        },
+        SHAPE,
+    )
+    .unwrap();
+    assert!(
+        plain
+            .fit_motion_prior(&x.pose.narrow(1, 0, 16), &noisy)
+            .unwrap()
+            .is_none()
+    );
+}
 /// The point loss in closed form equals the mean squared distance of the tool's points moved
 /// by the two poses, measured point by point.
 #[test]
@@ -269,6 +348,11 @@ fn trains_resumes_round_trips_and_beats_the_constant_pose_on_held_out_clips() {
     let count = Count(Default::default());
     let report = train(&request, &NoProgress, &count).unwrap();
     assert_eq!(report.info.step, 120);
+    // The motion prior was fitted first (there is no validation split to score it on).
+    assert!(report.info.prior_fit_loss.is_some_and(f64::is_finite));
+    assert!(report.info.prior_val_pose_loss.is_none());
+    let (_, prior) = load(&run.join("prior.safetensors"), Device::Cpu).unwrap();
+    assert_eq!(prior.step, 0);
     assert_eq!(count.0.load(std::sync::atomic::Ordering::Relaxed), 120);
     let csv = std::fs::read_to_string(run.join("scalars.csv")).unwrap();
     assert_eq!(csv.lines().count(), 121);

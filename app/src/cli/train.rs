@@ -71,6 +71,17 @@ pub struct WorldModelArgs {
     /// or `points` (mean squared distance of the tool's surface points, cm², what ADD scores).
     #[arg(long, default_value = "entries")]
     pub pose_loss: PoseLoss,
+    /// Start from the constant pose instead of fitting the motion gains to the training windows
+    /// by least squares first (the fitted linear extrapolation of the pose history; needs
+    /// `--history` ≥ 2).
+    #[arg(long)]
+    pub no_motion_prior: bool,
+    /// Dropout in the transformer (default: the config's).
+    #[arg(long)]
+    pub dropout: Option<f64>,
+    /// AdamW decoupled weight decay.
+    #[arg(long)]
+    pub weight_decay: Option<f64>,
     /// Image encoders, comma-separated: tiny, dinov2:<dir>, siglip:<dir> (the paper: both).
     #[arg(long, default_value = "tiny")]
     pub image_encoders: String,
@@ -181,10 +192,14 @@ fn run_world_model(args: WorldModelArgs, quiet: bool) -> Result<(), Failure> {
     if let Some(h) = args.history {
         config.history = h;
     }
+    if let Some(d) = args.dropout {
+        config.dropout = d;
+    }
     let mut tc = TrainConfig {
         seed: args.seed,
         ema: args.ema,
         pose_loss: args.pose_loss,
+        motion_prior: !args.no_motion_prior,
         selection: Selection {
             include_unreviewed: args.include_unreviewed,
         },
@@ -198,6 +213,9 @@ fn run_world_model(args: WorldModelArgs, quiet: bool) -> Result<(), Failure> {
     }
     if let Some(lr) = args.lr {
         tc.lr = lr;
+    }
+    if let Some(wd) = args.weight_decay {
+        tc.weight_decay = wd;
     }
     let fresh = args.out.as_ref().is_none_or(|d| !d.exists());
     let out = match &args.out {
@@ -289,6 +307,22 @@ fn print_train(r: &TrainReport) {
             s.val_pose_loss
                 .map(|v| format!(", validation pose loss {v:.4e}"))
                 .unwrap_or_default()
+        );
+    }
+    if let Some(fit) = info.prior_fit_loss {
+        println!(
+            "  motion prior (robust fit to the training windows, prior.safetensors): pose loss {fit:.4e}{}; left out as tracker jumps {} training, {} validation windows",
+            info.prior_val_pose_loss
+                .map(|v| format!(", validation pose loss {v:.4e}"))
+                .unwrap_or_default(),
+            info.jump_windows.0,
+            info.jump_windows.1
+        );
+    }
+    if let Some(v) = info.best_val_pose_loss {
+        println!(
+            "  best validation pose loss {v:.4e} at step {} (model.safetensors; the constant pose: {:.4e})",
+            info.best_step, r.val_constant_pose_loss
         );
     }
     println!(

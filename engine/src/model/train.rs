@@ -60,6 +60,12 @@ pub struct TrainConfig {
     pub frame_jitter: f64,
     /// What the pose loss (and so the validation loss that picks the best step) measures.
     pub pose_loss: PoseLoss,
+    /// Before the first step of a new run (with a pose history), fit the motion gains robustly
+    /// to the training windows ([`WorldModel::fit_motion_prior`]), so that training starts from
+    /// a linear extrapolation of the pose history instead of the constant pose and that start is
+    /// the first candidate for the best validation step; and leave out of training and
+    /// validation the windows that prior marks as tracker jumps.
+    pub motion_prior: bool,
     /// Clip selection.
     pub selection: Selection,
 }
@@ -81,6 +87,7 @@ impl Default for TrainConfig {
             pose_noise: 0.02,
             frame_jitter: 0.2,
             pose_loss: PoseLoss::default(),
+            motion_prior: true,
             selection: Selection::default(),
         }
     }
@@ -122,6 +129,9 @@ impl TrainConfig {
             && !(0.0..1.0).contains(&d)
         {
             return bad("ema", d.to_string(), "must be in [0, 1)");
+        }
+        if !(0.0..1.0).contains(&self.weight_decay) {
+            return bad("weight_decay", self.weight_decay.to_string(), "must be in [0, 1)");
         }
         if !(0.0..0.9).contains(&self.val_fraction) {
             return bad("val_fraction", self.val_fraction.to_string(), "must be in [0, 0.9)");
@@ -509,6 +519,16 @@ pub struct RunInfo {
     /// The step of those weights (without a validation split: the last saved step).
     #[serde(default)]
     pub best_step: usize,
+    /// The fitted motion prior's pose loss (entries' MSE) on the training windows, when fitted.
+    #[serde(default)]
+    pub prior_fit_loss: Option<f64>,
+    /// The fitted motion prior's validation pose loss (step 0), when fitted and validated.
+    #[serde(default)]
+    pub prior_val_pose_loss: Option<f64>,
+    /// Training and validation windows the motion prior marked as tracker jumps and left out
+    /// ([`super::world::MotionFit::jumps`]).
+    #[serde(default)]
+    pub jump_windows: (usize, usize),
 }
 
 /// What [`train`] reports at the end.
@@ -565,6 +585,12 @@ pub fn model_path(run: &Path) -> PathBuf {
     run.join("model.safetensors")
 }
 
+/// The fitted motion prior alone, before any training step (a world-model checkpoint like
+/// [`model_path`]'s, for `p2pt eval world-model --run <run>/prior.safetensors`).
+pub fn prior_path(run: &Path) -> PathBuf {
+    run.join("prior.safetensors")
+}
+
 /// The constant-pose prediction's pose loss over (at most 512 of) `windows`: the level a model
 /// must get below to predict anything.
 fn constant_pose_loss(data: &Prepared, windows: &[usize], config: &WorldModelConfig, loss: PoseLoss) -> f64 {
@@ -576,6 +602,26 @@ fn constant_pose_loss(data: &Prepared, windows: &[usize], config: &WorldModelCon
     let batch = data.batch(&chosen, config, None, Device::Cpu);
     let current = batch.input.pose.narrow(1, 0, 16).unsqueeze(1).expand_as(&batch.poses);
     data.metric(&batch, loss).loss(&current, &batch.poses).double_value(&[])
+}
+
+/// The pose inputs `[N, 16·history]` and normalized pose targets `[N, H−1, 16]` of `windows`,
+/// without augmentation, on the CPU.
+fn training_poses(data: &Prepared, windows: &[usize], config: &WorldModelConfig) -> (Tensor, Tensor) {
+    if windows.is_empty() {
+        let f = (Kind::Float, Device::Cpu);
+        return (
+            Tensor::zeros([0, 16 * config.history], f),
+            Tensor::zeros([0, config.steps(), 16], f),
+        );
+    }
+    let (inputs, targets): (Vec<Tensor>, Vec<Tensor>) = windows
+        .chunks(512)
+        .map(|chunk| {
+            let batch = data.batch(chunk, config, None, Device::Cpu);
+            (batch.input.pose, batch.poses)
+        })
+        .unzip();
+    (Tensor::cat(&inputs, 0), Tensor::cat(&targets, 0))
 }
 
 /// Validation pose loss over (at most 512 of) `windows`.
@@ -704,6 +750,9 @@ pub fn train(
         wall_s: 0.0,
         best_val_pose_loss: None,
         best_step: 0,
+        prior_fit_loss: None,
+        prior_val_pose_loss: None,
+        jump_windows: (0, 0),
     };
     let mut resumed_from = 0;
     if let Some((tensors, old, _)) = resumed {
@@ -722,6 +771,8 @@ pub fn train(
         info.wall_s = old.wall_s;
         info.best_val_pose_loss = old.best_val_pose_loss;
         info.best_step = old.best_step;
+        info.prior_fit_loss = old.prior_fit_loss;
+        info.prior_val_pose_loss = old.prior_val_pose_loss;
     }
     std::fs::create_dir_all(&request.out).map_err(ModelError::io(&request.out))?;
     let (mut csv, csv_path) = super::optim::scalars_csv(
@@ -746,6 +797,50 @@ pub fn train(
         super::optim::save_run(&request.out, vs, opt, &metadata(info), inference, &json)
     };
     let mut best_val = info.best_val_pose_loss.unwrap_or(f64::INFINITY);
+    if tc.motion_prior {
+        // The fit is a function of the data alone, so a resumed run finds the same jumps.
+        let (inputs, targets) = training_poses(&data, &train_w, cfg);
+        if let Some(fit) = model.fit_motion_prior(&inputs, &targets)? {
+            let (val_inputs, val_targets) = training_poses(&data, &val_w, cfg);
+            let keep = |set: &[usize], jumps: &[bool]| -> Vec<usize> {
+                set.iter().zip(jumps).filter(|(_, j)| !**j).map(|(w, _)| *w).collect()
+            };
+            let kept_train = keep(&train_w, &fit.jumps(&inputs, &targets));
+            let kept_val = keep(&val_w, &fit.jumps(&val_inputs, &val_targets));
+            info.jump_windows = (train_w.len() - kept_train.len(), val_w.len() - kept_val.len());
+            if kept_train.is_empty() {
+                return Err(ModelError::Data {
+                    path: request.data.clone(),
+                    message: format!(
+                        "all {} training windows look like tracker jumps to the motion prior",
+                        train_w.len()
+                    ),
+                });
+            }
+            (train_w, val_w) = (kept_train, kept_val);
+            tracing::info!(
+                "motion prior fitted on {} training windows (pose loss {:.4e}); left out as tracker jumps: {} training, {} validation windows",
+                inputs.size()[0],
+                fit.mse,
+                info.jump_windows.0,
+                info.jump_windows.1
+            );
+            if resumed_from == 0 {
+                model.set_motion_prior(&fit)?;
+                info.prior_fit_loss = Some(fit.mse);
+                if !val_w.is_empty() {
+                    let v = validate(&model, &data, &val_w, cfg, tc.pose_loss, device);
+                    info.prior_val_pose_loss = Some(v);
+                    best_val = v;
+                    info.best_val_pose_loss = Some(v);
+                    info.best_step = 0;
+                    save(&info, &opt, &vs, true)?;
+                }
+                // The prior alone, so that evaluation can show what the transformer adds to it.
+                super::store::write_tensors(&prior_path(&request.out), &opt.inference(), &metadata(&info))?;
+            }
+        }
+    }
     let mut rng = ChaCha8Rng::seed_from_u64(tc.seed ^ (resumed_from as u64).wrapping_mul(0x9E37_79B9));
     let start = Instant::now();
     let wall_before = info.wall_s;

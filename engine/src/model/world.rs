@@ -38,6 +38,13 @@ fn one() -> i64 {
 /// order 1 that the optimizer would otherwise move by at most `lr` per step).
 pub const VELOCITY_GAIN_SCALE: f64 = 10.0;
 
+/// Reweighted least-squares solves of the motion prior's robust fit ([`WorldModel::fit_motion_prior`]).
+const ROBUST_ROUNDS: usize = 8;
+
+/// Scale of the Cauchy weights over the residuals' robust standard deviation (95 % efficiency
+/// on Gaussian residuals).
+const CAUCHY_C: f64 = 2.385;
+
 /// Size of a world model.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -441,6 +448,218 @@ impl WorldModel {
         let frame = output.frames.mse_loss(frames, tch::Reduction::Mean);
         let total = &pose + &frame * self.config.frame_weight;
         (total, pose, frame)
+    }
+
+    /// Fits the motion gains `g_{k,j}` to `pose_inputs` (`[N, 16·history]`, as
+    /// [`WorldInput::pose`]) and their normalized targets (`[N, H−1, 16]`), for a new model,
+    /// whose pose head (and so the transformer's correction) starts at zero. The gains
+    /// are separable per step and pose entry, so this is one `(n−1)`-unknown regression per step
+    /// and entry, robust: iteratively reweighted least squares with Cauchy weights, started at
+    /// constant velocity. Plain least
+    /// squares is not enough on tracked poses: a tracker's occasional jump (a re-registration, a
+    /// flip between symmetric poses) is a huge "motion" that the future does not continue, and a
+    /// few of them outweigh thousands of ordinary windows and pull every gain towards zero (on
+    /// the tracked clips of docs/world-model.md the least-squares prior extrapolated translation
+    /// so little that constant velocity beat it at every step up to k = 7). A small ridge (10⁻⁴
+    /// of the normal matrix's mean diagonal) keeps entries that never move (the pose's last row)
+    /// at 0. The fitted predictor is a robust linear extrapolation from the pose history, a
+    /// family both baselines are near members of (constant pose: all gains 0; constant velocity:
+    /// `g_{k,1} = 1`); the transformer then learns what it misses.
+    ///
+    /// Returns the fit (set it with [`WorldModel::set_motion_prior`]), or `None` without a pose
+    /// history (`history = 1`: no gains to fit).
+    pub fn fit_motion_prior(&self, pose_inputs: &Tensor, targets: &Tensor) -> Result<Option<MotionFit>, ModelError> {
+        if self.velocity_gain.is_none() {
+            return Ok(None);
+        }
+        let steps = self.config.steps() as usize;
+        let earlier = (self.config.history - 1) as usize;
+        let n = pose_inputs.size()[0] as usize;
+        let shape_error = |what: &str, got: Vec<i64>, want: String| ModelError::Config {
+            origin: "motion prior".into(),
+            field: what.into(),
+            value: format!("{got:?}"),
+            reason: format!("expected shape {want}"),
+        };
+        if pose_inputs.size() != [n as i64, 16 * self.config.history] {
+            return Err(shape_error(
+                "pose inputs",
+                pose_inputs.size(),
+                format!("[N, {}]", 16 * self.config.history),
+            ));
+        }
+        if targets.size() != [n as i64, steps as i64, 16] {
+            return Err(shape_error("targets", targets.size(), format!("[{n}, {steps}, 16]")));
+        }
+        if n == 0 {
+            return Ok(Some(MotionFit {
+                gains: vec![0.0; steps * 16 * earlier],
+                scale: vec![0.0; steps * 16],
+                mse: f64::NAN,
+                steps,
+                earlier,
+            }));
+        }
+        // What the gains must explain: the target minus the current pose (the transformer's
+        // correction is zero on a new model, whose pose head starts at zero).
+        let residual = targets - pose_inputs.narrow(1, 0, 16).unsqueeze(1);
+        let motion = doubles(&pose_inputs.narrow(1, 16, 16 * earlier as i64)); // [N, (n−1)·16]
+        let residual = doubles(&residual); // [N, steps, 16]
+        let width = 16 * earlier;
+        let mut gains = vec![0f64; steps * width];
+        let mut scales = vec![0f64; steps * 16];
+        let mut sse = 0.0;
+        let mut weights = vec![1.0f64; n];
+        let mut abs = vec![0.0f64; n];
+        for a in 0..16 {
+            let x = |s: usize, j: usize| motion[s * width + j * 16 + a];
+            for k in 0..steps {
+                let kk = (k + 1) as f64;
+                let y = |s: usize| residual[(s * steps + k) * 16 + a];
+                // Start at constant velocity (g_1 = 1): there a tracker's jump, a motion the
+                // future does not continue, has a large residual and gets a small weight.
+                // (Least squares as a start would not see it: the jumps pull its gains to
+                // zero, where their residuals look ordinary.)
+                let mut g = nalgebra::DVector::<f64>::zeros(earlier);
+                g[0] = 1.0;
+                for _ in 0..ROBUST_ROUNDS {
+                    // Cauchy weights at the residuals' robust scale (1.4826 · median |r|).
+                    for (s, r) in abs.iter_mut().enumerate() {
+                        *r = (y(s) - (0..earlier).map(|j| kk * g[j] * x(s, j)).sum::<f64>()).abs();
+                    }
+                    let mut sorted = abs.clone();
+                    sorted.sort_by(f64::total_cmp);
+                    let scale = 1.4826 * sorted[n / 2] * CAUCHY_C + 1e-12;
+                    for (w, r) in weights.iter_mut().zip(&abs) {
+                        *w = 1.0 / (1.0 + (r / scale).powi(2));
+                    }
+                    // Weighted normal equations of y ≈ k·Σ_j g_j x_j.
+                    let mut lhs = nalgebra::DMatrix::<f64>::zeros(earlier, earlier);
+                    let mut rhs = nalgebra::DVector::<f64>::zeros(earlier);
+                    for (s, &w) in weights.iter().enumerate() {
+                        for i in 0..earlier {
+                            rhs[i] += w * kk * x(s, i) * y(s);
+                            for j in 0..earlier {
+                                lhs[(i, j)] += w * kk * kk * x(s, i) * x(s, j);
+                            }
+                        }
+                    }
+                    let ridge = 1e-4 * lhs.trace() / earlier as f64 + 1e-12;
+                    for j in 0..earlier {
+                        lhs[(j, j)] += ridge;
+                    }
+                    g = lhs.cholesky().map(|c| c.solve(&rhs)).unwrap_or_else(|| rhs * 0.0);
+                }
+                for (s, r) in abs.iter_mut().enumerate() {
+                    *r = (y(s) - (0..earlier).map(|j| kk * g[j] * x(s, j)).sum::<f64>()).abs();
+                }
+                sse += abs.iter().map(|r| r * r).sum::<f64>();
+                let mut sorted = abs.clone();
+                sorted.sort_by(f64::total_cmp);
+                scales[k * 16 + a] = sorted[(n * 9) / 10];
+                for j in 0..earlier {
+                    gains[k * width + j * 16 + a] = g[j];
+                }
+            }
+        }
+        Ok(Some(MotionFit {
+            gains,
+            scale: scales,
+            mse: sse / (n * steps * 16) as f64,
+            steps,
+            earlier,
+        }))
+    }
+
+    /// Sets the motion gains to a fit's (of this model's config).
+    pub fn set_motion_prior(&self, fit: &MotionFit) -> Result<(), ModelError> {
+        let Some(gain) = &self.velocity_gain else {
+            return Ok(());
+        };
+        if fit.steps as i64 != self.config.steps() || fit.earlier as i64 != self.config.history - 1 {
+            return Err(ModelError::Config {
+                origin: "motion prior".into(),
+                field: "steps/history".into(),
+                value: format!("{}/{}", fit.steps, fit.earlier + 1),
+                reason: format!(
+                    "the model has {} steps and history {}",
+                    self.config.steps(),
+                    self.config.history
+                ),
+            });
+        }
+        let stored: Vec<f32> = fit.gains.iter().map(|g| (g / VELOCITY_GAIN_SCALE) as f32).collect();
+        let values = Tensor::from_slice(&stored)
+            .view([fit.steps as i64, 16 * fit.earlier as i64])
+            .to_device(gain.device());
+        let mut target = gain.shallow_clone();
+        tch::no_grad(|| target.copy_(&values));
+        Ok(())
+    }
+}
+
+/// A tensor's values, flattened, as f64 on the CPU (empty when it cannot be read).
+fn doubles(t: &Tensor) -> Vec<f64> {
+    Vec::<f64>::try_from(
+        t.to_device(tch::Device::Cpu)
+            .to_kind(Kind::Double)
+            .contiguous()
+            .view([-1]),
+    )
+    .unwrap_or_default()
+}
+
+/// Residuals beyond this many times the 90th percentile of the motion prior's |residual| (at
+/// that step and entry) mark a window as a tracker's jump ([`MotionFit::jumps`]). Not a multiple
+/// of the median: on tracked clips the tool rests in most windows, and ten medians flagged half
+/// of them, every window with a real change of speed.
+pub const JUMP_SPREADS: f64 = 5.0;
+
+/// A fitted motion prior ([`WorldModel::fit_motion_prior`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct MotionFit {
+    /// Gains `g_{k,j}` per step, earlier pose and entry, `[steps, n−1, 16]` (not divided by
+    /// [`VELOCITY_GAIN_SCALE`]).
+    pub gains: Vec<f64>,
+    /// The 90th percentile of the fit's |residual| per step and entry, `[steps, 16]`,
+    /// normalized units.
+    pub scale: Vec<f64>,
+    /// The fit's mean squared residual over the normalized entries.
+    pub mse: f64,
+    steps: usize,
+    earlier: usize,
+}
+
+impl MotionFit {
+    /// Which windows the prior cannot explain at all: some step and entry off its prediction by
+    /// more than [`JUMP_SPREADS`] times the 90th percentile of the residuals there. On tracked
+    /// poses these are the tracker's jumps (a re-registration, a flip between symmetric poses, a
+    /// slip for a few frames) in the history or in the future: tracking errors, not tool motion,
+    /// which a pose loss of squares would otherwise spend itself on.
+    pub fn jumps(&self, pose_inputs: &Tensor, targets: &Tensor) -> Vec<bool> {
+        let n = pose_inputs.size()[0] as usize;
+        let width = 16 * self.earlier;
+        let current = doubles(&pose_inputs.narrow(1, 0, 16));
+        let motion = doubles(&pose_inputs.narrow(1, 16, width as i64));
+        let target = doubles(targets);
+        if current.len() != n * 16 || motion.len() != n * width || target.len() != n * self.steps * 16 {
+            return vec![false; n];
+        }
+        (0..n)
+            .map(|s| {
+                (0..self.steps).any(|k| {
+                    let kk = (k + 1) as f64;
+                    (0..16).any(|a| {
+                        let predicted = current[s * 16 + a]
+                            + (0..self.earlier)
+                                .map(|j| kk * self.gains[k * width + j * 16 + a] * motion[s * width + j * 16 + a])
+                                .sum::<f64>();
+                        let r = (target[(s * self.steps + k) * 16 + a] - predicted).abs();
+                        r > JUMP_SPREADS * self.scale[k * 16 + a] + 1e-6
+                    })
+                })
+            })
+            .collect()
     }
 }
 
