@@ -71,9 +71,9 @@ pub struct WorldModelArgs {
     /// or `points` (mean squared distance of the tool's surface points, cm², what ADD scores).
     #[arg(long, default_value = "entries")]
     pub pose_loss: PoseLoss,
-    /// Start from the constant pose instead of fitting the motion gains to the training windows
-    /// by least squares first (the fitted linear extrapolation of the pose history; needs
-    /// `--history` ≥ 2).
+    /// Start from the constant pose and train on every window, instead of first fitting the
+    /// motion gains robustly to the training windows (a linear extrapolation of the pose history;
+    /// needs `--history` ≥ 2) and leaving out the windows that fit marks as tracker jumps.
     #[arg(long)]
     pub no_motion_prior: bool,
     /// Dropout in the transformer (default: the config's).

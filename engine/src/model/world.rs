@@ -520,16 +520,18 @@ impl WorldModel {
                 // future does not continue, has a large residual and gets a small weight.
                 // (Least squares as a start would not see it: the jumps pull its gains to
                 // zero, where their residuals look ordinary.)
+                let residuals = |g: &nalgebra::DVector<f64>, out: &mut [f64]| {
+                    for (s, r) in out.iter_mut().enumerate() {
+                        *r = (y(s) - (0..earlier).map(|j| kk * g[j] * x(s, j)).sum::<f64>()).abs();
+                    }
+                };
                 let mut g = nalgebra::DVector::<f64>::zeros(earlier);
                 g[0] = 1.0;
                 for _ in 0..ROBUST_ROUNDS {
                     // Cauchy weights at the residuals' robust scale (1.4826 · median |r|).
-                    for (s, r) in abs.iter_mut().enumerate() {
-                        *r = (y(s) - (0..earlier).map(|j| kk * g[j] * x(s, j)).sum::<f64>()).abs();
-                    }
-                    let mut sorted = abs.clone();
-                    sorted.sort_by(f64::total_cmp);
-                    let scale = 1.4826 * sorted[n / 2] * CAUCHY_C + 1e-12;
+                    residuals(&g, &mut abs);
+                    let median = crate::perception::qc::median(abs.clone()).unwrap_or(0.0);
+                    let scale = 1.4826 * median * CAUCHY_C + 1e-12;
                     for (w, r) in weights.iter_mut().zip(&abs) {
                         *w = 1.0 / (1.0 + (r / scale).powi(2));
                     }
@@ -550,9 +552,7 @@ impl WorldModel {
                     }
                     g = lhs.cholesky().map(|c| c.solve(&rhs)).unwrap_or_else(|| rhs * 0.0);
                 }
-                for (s, r) in abs.iter_mut().enumerate() {
-                    *r = (y(s) - (0..earlier).map(|j| kk * g[j] * x(s, j)).sum::<f64>()).abs();
-                }
+                residuals(&g, &mut abs);
                 sse += abs.iter().map(|r| r * r).sum::<f64>();
                 let mut sorted = abs.clone();
                 sorted.sort_by(f64::total_cmp);
