@@ -393,6 +393,59 @@ fn trains_resumes_round_trips_and_beats_the_constant_pose_on_held_out_clips() {
         last.constant_pose.add_s_cm
     );
 
+    // With a validation split and an EMA: the prior checkpoint holds the fitted gains (the EMA
+    // restarts at them), and the best weights are saved blended per step with that prior, no
+    // farther from the validation targets than unblended (blend 1 is one of the candidates).
+    let run_val = tmp.path().join("run_val");
+    let with_val = TrainConfig {
+        steps: 40,
+        val_every: 20,
+        val_fraction: 0.5,
+        ema: Some(0.9),
+        ..request.train.clone()
+    };
+    let report = train(
+        &RunRequest {
+            out: run_val.clone(),
+            resume: false,
+            train: with_val,
+            ..request.clone()
+        },
+        &NoProgress,
+        &count,
+    )
+    .unwrap();
+    let info = &report.info;
+    assert!(!info.val_clips.is_empty() && !info.train_clips.is_empty());
+    let (prior_model, _) = load(&run_val.join("prior.safetensors"), Device::Cpu).unwrap();
+    let vars = prior_model.vs.variables();
+    let gain = &vars["velocity_gain"];
+    assert!(
+        gain.abs().max().double_value(&[]) > 1e-3,
+        "the prior checkpoint lost its gains"
+    );
+    let drift = (gain - &vars["prior_gain"]).abs().max().double_value(&[]);
+    assert!(
+        drift < 1e-6,
+        "prior gains differ from the gains in the prior checkpoint ({drift})"
+    );
+    let blend = info.blend.clone().expect("blend fitted");
+    assert_eq!(blend.len(), 3);
+    assert!(blend.iter().all(|b| (0.0..=1.0).contains(b)), "{blend:?}");
+    let (plain, blended) = info.val_distance_cm.unwrap();
+    assert!(plain.is_finite() && plain > 0.0, "{plain}");
+    assert!(
+        blended <= plain * (1.0 + 1e-6),
+        "blended {blended} cm vs unblended {plain} cm"
+    );
+    assert!(info.blended_val_pose_loss.is_some_and(f64::is_finite));
+    let (saved, _) = load(&run_val, Device::Cpu).unwrap();
+    let saved_blend = saved.model.blend();
+    assert!(
+        saved_blend.iter().zip(&blend).all(|(a, b)| (a - b).abs() < 1e-6),
+        "{saved_blend:?} vs {blend:?}"
+    );
+
     // A corrupt checkpoint is refused naming the file.
     let bytes = std::fs::read(model_path(&run)).unwrap();
     std::fs::write(model_path(&run), &bytes[..bytes.len() / 3]).unwrap();

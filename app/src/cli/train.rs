@@ -76,6 +76,10 @@ pub struct WorldModelArgs {
     /// needs `--history` ≥ 2) and leaving out the windows that fit marks as tracker jumps.
     #[arg(long)]
     pub no_motion_prior: bool,
+    /// Keep the trained model's prediction at every step as trained, instead of blending it per
+    /// step with the motion prior's (the weight fitted on the validation windows after training).
+    #[arg(long)]
+    pub no_blend: bool,
     /// Dropout in the transformer (default: the config's).
     #[arg(long)]
     pub dropout: Option<f64>,
@@ -200,6 +204,7 @@ fn run_world_model(args: WorldModelArgs, quiet: bool) -> Result<(), Failure> {
         ema: args.ema,
         pose_loss: args.pose_loss,
         motion_prior: !args.no_motion_prior,
+        blend: !args.no_blend,
         selection: Selection {
             include_unreviewed: args.include_unreviewed,
         },
@@ -323,6 +328,15 @@ fn print_train(r: &TrainReport) {
         println!(
             "  best validation pose loss {v:.4e} at step {} (model.safetensors; the constant pose: {:.4e})",
             info.best_step, r.val_constant_pose_loss
+        );
+    }
+    if let (Some(blend), Some(v), Some((plain, blended))) =
+        (&info.blend, info.blended_val_pose_loss, info.val_distance_cm)
+    {
+        let shown: Vec<String> = blend.iter().map(|b| format!("{b:.2}")).collect();
+        println!(
+            "  blended per step with the motion prior (the trained model's share, fitted on the validation windows): [{}]; validation surface-point distance {plain:.4} cm unblended, {blended:.4} cm blended; pose loss {v:.4e}",
+            shown.join(" ")
         );
     }
     println!(

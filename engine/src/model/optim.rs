@@ -83,6 +83,17 @@ impl AdamW {
         });
     }
 
+    /// Restarts the EMA at the current parameters (after they were set other than by a step).
+    pub(crate) fn resync_ema(&mut self) {
+        if let Some((_, shadow)) = &mut self.ema {
+            tch::no_grad(|| {
+                for (s, p) in shadow.iter_mut().zip(&self.params) {
+                    s.copy_(p);
+                }
+            });
+        }
+    }
+
     pub(crate) fn zero_grad(&mut self) {
         for p in &mut self.params {
             p.zero_grad();
@@ -119,6 +130,32 @@ impl AdamW {
             })?;
         }
         Ok(())
+    }
+
+    /// Runs `f` with the inference weights in the parameters (the EMA shadow when on), so that
+    /// what is validated is what [`AdamW::inference`] saves; the parameters are restored after.
+    pub(crate) fn with_inference<R>(&self, f: impl FnOnce() -> R) -> R {
+        let Some((_, shadow)) = &self.ema else {
+            return f();
+        };
+        let kept: Vec<Tensor> = tch::no_grad(|| {
+            self.params
+                .iter()
+                .zip(shadow)
+                .map(|(p, s)| {
+                    let kept = p.detach().copy();
+                    p.shallow_clone().copy_(s);
+                    kept
+                })
+                .collect()
+        });
+        let out = f();
+        tch::no_grad(|| {
+            for (p, k) in self.params.iter().zip(&kept) {
+                p.shallow_clone().copy_(k);
+            }
+        });
+        out
     }
 
     /// Inference weights: the EMA shadow when on, else the parameters.

@@ -583,7 +583,8 @@ pub fn train_policy(
         opt.step(step, lr, tc.weight_decay);
         let done = step + 1;
         let val = if done % tc.val_every.max(1) == 0 || done == tc.steps {
-            Some(validate(&expert, diffusion, &data, &val_s, device)?)
+            // The weights validated are the ones saved (the EMA's, when on).
+            Some(opt.with_inference(|| validate(&expert, diffusion, &data, &val_s, device))?)
         } else {
             None
         };

@@ -25,7 +25,7 @@ use super::world::{
 use crate::progress::Progress;
 
 /// Format tag of world-model checkpoints.
-pub const FORMAT: &str = "p2pt-world-model/1";
+pub const FORMAT: &str = "p2pt-world-model/2";
 
 /// Settings of a training run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -66,6 +66,13 @@ pub struct TrainConfig {
     /// the first candidate for the best validation step; and leave out of training and
     /// validation the windows that prior marks as tracker jumps.
     pub motion_prior: bool,
+    /// After training, fit per future step how much of the trained model's change to the
+    /// motion prior's prediction to keep (`poses = prior + blend ⊙ change`, a grid of 21
+    /// values in [0, 1]) to the validation windows — the lowest mean surface-point distance —
+    /// and save the best weights with it: at the steps where the transformer does not beat
+    /// the prior on clips it never trained on, the model falls back on the prior. Needs a
+    /// validation split; off (or without one) the weights are kept as trained (blend 1).
+    pub blend: bool,
     /// Clip selection.
     pub selection: Selection,
 }
@@ -88,6 +95,7 @@ impl Default for TrainConfig {
             frame_jitter: 0.2,
             pose_loss: PoseLoss::default(),
             motion_prior: true,
+            blend: true,
             selection: Selection::default(),
         }
     }
@@ -529,6 +537,17 @@ pub struct RunInfo {
     /// ([`super::world::MotionFit::jumps`]).
     #[serde(default)]
     pub jump_windows: (usize, usize),
+    /// The per-step blend fitted on the validation windows after training
+    /// ([`TrainConfig::blend`]), saved in `model.safetensors`.
+    #[serde(default)]
+    pub blend: Option<Vec<f64>>,
+    /// The validation pose loss of the best weights with that blend.
+    #[serde(default)]
+    pub blended_val_pose_loss: Option<f64>,
+    /// The mean surface-point distance (cm, [`PoseMetric::distance_per_step`]) of the best
+    /// weights on the validation windows, unblended and blended: what the blend minimises.
+    #[serde(default)]
+    pub val_distance_cm: Option<(f64, f64)>,
 }
 
 /// What [`train`] reports at the end.
@@ -652,6 +671,75 @@ fn validate(
     total / n
 }
 
+/// Grid points over [0, 1] of the per-step blend [`fit_blend`] searches.
+const BLEND_GRID: usize = 20;
+
+/// The per-step blend of `model`'s change to its motion prior (`prior + a·change`, `a` on a
+/// grid over [0, 1]) with the lowest mean surface-point distance on `windows` (all of them;
+/// [`PoseMetric::distance_per_step`]), and the pose loss (`loss`) with it. The distance, not
+/// the squared loss training minimises: in the squared loss the few windows with large errors
+/// decide, where the transformer's correction helps most, while ADD's mean, what evaluation
+/// reports, counts every window by its distance.
+fn fit_blend(
+    model: &WorldModel,
+    data: &Prepared,
+    windows: &[usize],
+    config: &WorldModelConfig,
+    loss: PoseLoss,
+    device: Device,
+) -> BlendFit {
+    let steps = config.steps() as usize;
+    let cells = (BLEND_GRID + 1) * steps;
+    // Per grid point and step: summed distance, summed pose loss.
+    let (mut distance, mut pose) = (vec![0.0; cells], vec![0.0; cells]);
+    let mut n = 0.0;
+    let values = |t: Tensor| Vec::<f64>::try_from(t.to_kind(Kind::Double)).unwrap_or_default();
+    tch::no_grad(|| {
+        for chunk in windows.chunks(128) {
+            let batch = data.batch(chunk, config, None, device);
+            let out = model.forward(&batch.input, false);
+            let points = data.metric(&batch, PoseLoss::Points);
+            let metric = data.metric(&batch, loss);
+            let w = chunk.len() as f64;
+            for g in 0..=BLEND_GRID {
+                let pred = &out.prior + &out.change * (g as f64 / BLEND_GRID as f64);
+                let d = values(points.distance_per_step(&pred, &batch.poses));
+                let p = values(metric.per_step(&pred, &batch.poses));
+                for k in 0..steps.min(d.len()).min(p.len()) {
+                    distance[g * steps + k] += d[k] * w;
+                    pose[g * steps + k] += p[k] * w;
+                }
+            }
+            n += w;
+        }
+    });
+    let n = n.max(1.0);
+    let mean = |v: &[f64], g: usize| (0..steps).map(|k| v[g * steps + k]).sum::<f64>() / (n * steps.max(1) as f64);
+    let chosen: Vec<usize> = (0..steps)
+        .map(|k| {
+            (0..=BLEND_GRID)
+                .min_by(|&a, &b| distance[a * steps + k].total_cmp(&distance[b * steps + k]))
+                .unwrap_or(BLEND_GRID)
+        })
+        .collect();
+    let at =
+        |v: &[f64]| chosen.iter().enumerate().map(|(k, &g)| v[g * steps + k]).sum::<f64>() / (n * steps.max(1) as f64);
+    BlendFit {
+        blend: chosen.iter().map(|&g| g as f64 / BLEND_GRID as f64).collect(),
+        pose_loss: at(&pose),
+        distance_cm: at(&distance),
+        unblended_distance_cm: mean(&distance, BLEND_GRID),
+    }
+}
+
+/// What [`fit_blend`] found.
+struct BlendFit {
+    blend: Vec<f64>,
+    pose_loss: f64,
+    distance_cm: f64,
+    unblended_distance_cm: f64,
+}
+
 /// Trains a world model (or continues one with [`RunRequest::resume`]).
 pub fn train(
     request: &RunRequest,
@@ -753,6 +841,9 @@ pub fn train(
         prior_fit_loss: None,
         prior_val_pose_loss: None,
         jump_windows: (0, 0),
+        blend: None,
+        blended_val_pose_loss: None,
+        val_distance_cm: None,
     };
     let mut resumed_from = 0;
     if let Some((tensors, old, _)) = resumed {
@@ -827,6 +918,7 @@ pub fn train(
             );
             if resumed_from == 0 {
                 model.set_motion_prior(&fit)?;
+                opt.resync_ema();
                 info.prior_fit_loss = Some(fit.mse);
                 if !val_w.is_empty() {
                     let v = validate(&model, &data, &val_w, cfg, tc.pose_loss, device);
@@ -869,7 +961,7 @@ pub fn train(
         opt.step(step, lr, tc.weight_decay);
         let done = step + 1;
         let val = (done % tc.val_every.max(1) == 0 || done == tc.steps)
-            .then(|| validate(&model, &data, &val_w, cfg, tc.pose_loss, device));
+            .then(|| opt.with_inference(|| validate(&model, &data, &val_w, cfg, tc.pose_loss, device)));
         let scalars = Scalars {
             step: done,
             loss: loss.double_value(&[]),
@@ -924,6 +1016,38 @@ pub fn train(
     if resumed_from >= tc.steps {
         info.step = resumed_from;
         save(&info, &opt, &vs, false)?;
+    }
+    // The best weights, blended per step with their motion prior on the validation windows
+    // (or, with `blend` off or no validation split, kept as trained: blend 1, also over a blend
+    // an earlier run of the same folder fitted).
+    let path = model_path(&request.out);
+    if path.is_file() {
+        let (tensors, _) = read_tensors(&path)?;
+        let mut best_vs = nn::VarStore::new(device);
+        let best = WorldModel::new(&best_vs.root(), cfg.clone(), shape)?;
+        load_tensors_strict(&mut best_vs, &path, tensors, &LoadOptions::default())?;
+        if tc.blend && !val_w.is_empty() {
+            let fit = fit_blend(&best, &data, &val_w, cfg, tc.pose_loss, device);
+            best.set_blend(&fit.blend)?;
+            tracing::info!(
+                "blend with the motion prior per step: {:?} (validation distance {:.4} cm, unblended {:.4} cm)",
+                fit.blend,
+                fit.distance_cm,
+                fit.unblended_distance_cm
+            );
+            info.blend = Some(fit.blend);
+            info.blended_val_pose_loss = Some(fit.pose_loss);
+            info.val_distance_cm = Some((fit.unblended_distance_cm, fit.distance_cm));
+        } else {
+            best.set_blend(&vec![1.0; cfg.steps() as usize])?;
+            (info.blend, info.blended_val_pose_loss, info.val_distance_cm) = (None, None, None);
+        }
+        let mut weights: Vec<(String, Tensor)> = best_vs.variables().into_iter().collect();
+        weights.sort_by(|a, b| a.0.cmp(&b.0));
+        super::store::write_tensors(&path, &weights, &metadata(&info))?;
+        let json = serde_json::to_string_pretty(&info).unwrap_or_default();
+        let run_json = request.out.join("run.json");
+        crate::outputs::write_atomic(&run_json, json.as_bytes())?;
     }
     Ok(TrainReport {
         run: request.out.clone(),

@@ -16,7 +16,10 @@
 //! change also has a learned linear term over the past motion,
 //! `k · Σ_j g_{k,j} ⊙ (p_t − p_{t−j·s})` for j = 1 … n − 1, per step k and pose entry (g starts
 //! at 0): how far the tool carries on, and how the earlier poses smooth out the tracker's noise
-//! in that motion, is learned per step; the transformer adds the rest. `D_frame` predicts the
+//! in that motion, is learned per step; the transformer adds the rest. The prediction is
+//! `prior + blend ⊙ change`: `prior` the motion prior as fitted before training (its gains kept
+//! apart, untrained), `change` all that training changed in it, `blend` one weight per step, 1 in
+//! training and fitted on the validation clips afterwards. `D_frame` predicts the
 //! *frozen feature* of the
 //! future frame (the image encoders' pooled tokens), not its pixels: it is what the cache holds,
 //! it is what the paper's frame head supervises the latents with, and it costs a few hundred
@@ -231,8 +234,14 @@ pub struct WorldInput {
 pub struct WorldOutput {
     /// `[B, H−1, width]` pose latents Z^pose.
     pub pose_latents: Tensor,
-    /// `[B, H−1, 16]` normalized predicted poses.
+    /// `[B, H−1, 16]` normalized predicted poses: `prior + blend ⊙ change`.
     pub poses: Tensor,
+    /// `[B, H−1, 16]` the fitted motion prior's prediction alone (with its gains as fitted,
+    /// before training; the constant pose without one).
+    pub prior: Tensor,
+    /// `[B, H−1, 16]` what the trained model changes in it (the transformer's correction and
+    /// the gains' drift in training), before the per-step [blend](WorldModel::set_blend).
+    pub change: Tensor,
     /// `[B, H−1, Di]` normalized predicted frozen features of the future frames.
     pub frames: Tensor,
 }
@@ -257,6 +266,8 @@ pub struct WorldModel {
     pose_head: nn::Sequential,
     frame_head: nn::Sequential,
     velocity_gain: Option<Tensor>,
+    prior_gain: Option<Tensor>,
+    blend: Tensor,
 }
 
 impl WorldModel {
@@ -319,8 +330,16 @@ impl WorldModel {
                 nn::Init::Const(0.0),
             )
         });
+        // The gains as the motion prior fitted them, kept apart (not trained), and the per-step
+        // weight of the trained model against that prior, 1 in training and fitted afterwards
+        // on the validation windows ([`WorldModel::set_blend`]).
+        let prior_gain =
+            (config.history >= 2).then(|| p.zeros_no_train("prior_gain", &[steps, 16 * (config.history - 1)]));
+        let blend = p.ones_no_train("blend", &[steps]);
         Ok(Self {
             velocity_gain,
+            prior_gain,
+            blend,
             config,
             shape,
             image_proj,
@@ -416,21 +435,34 @@ impl WorldModel {
         let queries = x.narrow(1, context, 2 * steps).view([b, steps, 2, d]);
         let pose_latents = queries.select(2, 0);
         let vis_latents = queries.select(2, 1);
-        let current = input.pose.narrow(1, 0, 16);
-        let mut poses = current.unsqueeze(1) + pose_latents.apply(&self.pose_head);
-        if let Some(gain) = &self.velocity_gain {
+        let current = input.pose.narrow(1, 0, 16).unsqueeze(1);
+        let carried = |gain: &Option<Tensor>| -> Option<Tensor> {
+            let gain = gain.as_ref()?;
             let k = Tensor::arange_start(1, steps + 1, (Kind::Float, device));
             let earlier = self.config.history - 1;
             let motion = input.pose.narrow(1, 16, 16 * earlier).unsqueeze(1); // [B, 1, 16·(n−1)]
-            let carried = ((k.view([steps, 1]) * gain * VELOCITY_GAIN_SCALE).unsqueeze(0) * motion)
-                .view([b, steps, earlier, 16])
-                .sum_dim_intlist(2, false, Kind::Float);
-            poses = &poses + carried;
+            Some(
+                ((k.view([steps, 1]) * gain * VELOCITY_GAIN_SCALE).unsqueeze(0) * motion)
+                    .view([b, steps, earlier, 16])
+                    .sum_dim_intlist(2, false, Kind::Float),
+            )
+        };
+        let prior = match carried(&self.prior_gain) {
+            Some(c) => &current + c,
+            None => current.expand([b, steps, 16], false),
+        };
+        let mut full = &current + pose_latents.apply(&self.pose_head);
+        if let Some(c) = carried(&self.velocity_gain) {
+            full += c;
         }
+        let change = full - &prior;
+        let poses = &prior + &change * self.blend.view([1, steps, 1]);
         let frames = vis_latents.apply(&self.frame_head);
         WorldOutput {
             pose_latents,
             poses,
+            prior,
+            change,
             frames,
         }
     }
@@ -571,7 +603,7 @@ impl WorldModel {
         }))
     }
 
-    /// Sets the motion gains to a fit's (of this model's config).
+    /// Sets the motion gains, and the prior's own copy of them, to a fit's (of this model's config).
     pub fn set_motion_prior(&self, fit: &MotionFit) -> Result<(), ModelError> {
         let Some(gain) = &self.velocity_gain else {
             return Ok(());
@@ -592,8 +624,33 @@ impl WorldModel {
         let values = Tensor::from_slice(&stored)
             .view([fit.steps as i64, 16 * fit.earlier as i64])
             .to_device(gain.device());
-        let mut target = gain.shallow_clone();
-        tch::no_grad(|| target.copy_(&values));
+        tch::no_grad(|| {
+            for t in [Some(gain), self.prior_gain.as_ref()].into_iter().flatten() {
+                t.shallow_clone().copy_(&values);
+            }
+        });
+        Ok(())
+    }
+
+    /// The per-step weight of the trained model against the motion prior,
+    /// `poses = prior + blend ⊙ change` (1 everywhere in training).
+    pub fn blend(&self) -> Vec<f64> {
+        doubles(&self.blend)
+    }
+
+    /// Sets the per-step blend ([`WorldModel::blend`]); one finite value per future step.
+    pub fn set_blend(&self, values: &[f64]) -> Result<(), ModelError> {
+        if values.len() as i64 != self.config.steps() || values.iter().any(|v| !v.is_finite()) {
+            return Err(ModelError::Config {
+                origin: "world-model blend".into(),
+                field: "blend".into(),
+                value: format!("{values:?}"),
+                reason: format!("needs {} finite values, one per future step", self.config.steps()),
+            });
+        }
+        let stored: Vec<f32> = values.iter().map(|&v| v as f32).collect();
+        let values = Tensor::from_slice(&stored).to_device(self.blend.device());
+        tch::no_grad(|| self.blend.shallow_clone().copy_(&values));
         Ok(())
     }
 }
@@ -713,31 +770,56 @@ pub enum PoseMetric {
 }
 
 impl PoseMetric {
-    /// The loss of `pred` against `target` (both `[B, S, 16]`, normalized).
+    /// The loss of `pred` against `target` (both `[B, S, 16]`, normalized): the mean of
+    /// [`PoseMetric::per_step`].
     pub fn loss(&self, pred: &Tensor, target: &Tensor) -> Tensor {
+        self.per_step(pred, target).mean(Kind::Float)
+    }
+
+    /// The loss of each of the `S` steps, `[S]` (a mean over the batch).
+    pub fn per_step(&self, pred: &Tensor, target: &Tensor) -> Tensor {
         match self {
-            Self::Entries => pred.mse_loss(target, tch::Reduction::Mean),
-            Self::Points { std, moments } => {
-                // With ΔR, Δt the error of the pose in metres, the squared distance of a point x
-                // is |ΔR x + Δt|²; over the surface it averages to
-                // |Δt|² + 2 Δt·(ΔR m) + tr(ΔR M ΔRᵀ), exactly, from the moments m and M.
-                let size = pred.size();
-                let (b, s) = (size[0], size[1]);
-                let d = ((pred - target) * std.to_device(pred.device())).view([b, s, 4, 4]);
-                let rows = d.narrow(2, 0, 3);
-                let dr = rows.narrow(3, 0, 3);
-                let dt = rows.select(3, 3);
-                let moments = moments.to_device(pred.device());
-                let m = moments.narrow(1, 0, 3).view([b, 1, 3, 1]);
-                let second = moments.narrow(1, 3, 9).view([b, 1, 3, 3]);
-                let drm = dr.matmul(&m).squeeze_dim(-1);
-                let quad = (dr.matmul(&second) * &dr).sum_dim_intlist([-1, -2].as_slice(), false, Kind::Float);
-                let err = (&dt * &dt).sum_dim_intlist(-1, false, Kind::Float)
-                    + (&dt * drm).sum_dim_intlist(-1, false, Kind::Float) * 2.0
-                    + quad;
-                err.mean(Kind::Float) * 1e4
-            }
+            Self::Entries => (pred - target).square().mean_dim([0, 2].as_slice(), false, Kind::Float),
+            Self::Points { .. } => self.squared_distance(pred, target).mean_dim(0, false, Kind::Float),
         }
+    }
+
+    /// Per step, `[S]`, the mean over the batch of each sample's root-mean-square distance (cm)
+    /// between the tool's surface points moved by `pred` and by `target`: an error on the scale
+    /// of ADD's, in which every sample counts by its distance rather than by its square.
+    /// [`PoseMetric::Entries`] has no tool to measure with: its root-mean-square entry error.
+    pub fn distance_per_step(&self, pred: &Tensor, target: &Tensor) -> Tensor {
+        let squared = match self {
+            Self::Entries => (pred - target).square().mean_dim(-1, false, Kind::Float),
+            Self::Points { .. } => self.squared_distance(pred, target),
+        };
+        squared.clamp_min(0.0).sqrt().mean_dim(0, false, Kind::Float)
+    }
+
+    /// `[B, S]` each sample's mean squared surface-point distance (cm²); zeros for
+    /// [`PoseMetric::Entries`].
+    fn squared_distance(&self, pred: &Tensor, target: &Tensor) -> Tensor {
+        let size = pred.size();
+        let (b, s) = (size[0], size[1]);
+        let Self::Points { std, moments } = self else {
+            return Tensor::zeros([b, s], (Kind::Float, pred.device()));
+        };
+        // With ΔR, Δt the error of the pose in metres, the squared distance of a point x is
+        // |ΔR x + Δt|²; over the surface it averages to |Δt|² + 2 Δt·(ΔR m) + tr(ΔR M ΔRᵀ),
+        // exactly, from the moments m and M.
+        let d = ((pred - target) * std.to_device(pred.device())).view([b, s, 4, 4]);
+        let rows = d.narrow(2, 0, 3);
+        let dr = rows.narrow(3, 0, 3);
+        let dt = rows.select(3, 3);
+        let moments = moments.to_device(pred.device());
+        let m = moments.narrow(1, 0, 3).view([b, 1, 3, 1]);
+        let second = moments.narrow(1, 3, 9).view([b, 1, 3, 3]);
+        let drm = dr.matmul(&m).squeeze_dim(-1);
+        let quad = (dr.matmul(&second) * &dr).sum_dim_intlist([-1, -2].as_slice(), false, Kind::Float);
+        let err = (&dt * &dt).sum_dim_intlist(-1, false, Kind::Float)
+            + (&dt * drm).sum_dim_intlist(-1, false, Kind::Float) * 2.0
+            + quad;
+        err * 1e4
     }
 }
 
