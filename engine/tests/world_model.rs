@@ -153,6 +153,60 @@ fn the_motion_prior_recovers_a_linear_extrapolation() {
             .is_none()
     );
 }
+/// The per-step blend weighs the trained model's change against the motion prior as fitted:
+/// at 0 a step predicts what the prior alone does however far training moved the gains and the
+/// head, at 1 what the trained model does, in between the straight line between them.
+#[test]
+fn the_blend_falls_back_on_the_fitted_prior_step_by_step() {
+    tch::manual_seed(5);
+    let config = WorldModelConfig {
+        history: 3,
+        ..small_config()
+    };
+    let n = 64;
+    let mut x = input(n);
+    x.pose = Tensor::randn([n, 48], (Kind::Float, Device::Cpu));
+    let targets = x.pose.narrow(1, 0, 16).unsqueeze(1).repeat([1, 3, 1]) + x.pose.narrow(1, 16, 16).unsqueeze(1) * 0.5;
+    // The prior alone (a fresh model: its head's correction starts at zero).
+    let vs0 = nn::VarStore::new(Device::Cpu);
+    let prior_only = WorldModel::new(&vs0.root(), config.clone(), SHAPE).unwrap();
+    let fit = prior_only.fit_motion_prior(&x.pose, &targets).unwrap().unwrap();
+    prior_only.set_motion_prior(&fit).unwrap();
+    let expected_prior = tch::no_grad(|| prior_only.forward(&x, false)).poses;
+    // A "trained" model: the same prior, then every trainable weight moved.
+    let vs = nn::VarStore::new(Device::Cpu);
+    let model = WorldModel::new(&vs.root(), config, SHAPE).unwrap();
+    model.set_motion_prior(&fit).unwrap();
+    tch::no_grad(|| {
+        for v in vs.trainable_variables() {
+            let _ = v.shallow_clone().g_add_(&(v.randn_like() * 0.05));
+        }
+    });
+    assert_eq!(model.blend(), vec![1.0; 3]);
+    let trained = tch::no_grad(|| model.forward(&x, false));
+    let gap = (&trained.poses - &expected_prior).abs().max().double_value(&[]);
+    assert!(gap > 1e-2, "moving the weights must change the prediction ({gap})");
+    let prior_gap = (&trained.prior - &expected_prior).abs().max().double_value(&[]);
+    assert!(prior_gap < 1e-5, "the prior part moved with training ({prior_gap})");
+    model.set_blend(&[0.0, 0.5, 1.0]).unwrap();
+    let blended = tch::no_grad(|| model.forward(&x, false)).poses;
+    let want = Tensor::stack(
+        &[
+            expected_prior.select(1, 0),
+            (expected_prior.select(1, 1) + trained.poses.select(1, 1)) * 0.5,
+            trained.poses.select(1, 2),
+        ],
+        1,
+    );
+    let err = (&blended - &want).abs().max().double_value(&[]);
+    assert!(err < 1e-5, "blended prediction off by {err}");
+    assert_eq!(model.blend(), vec![0.0, 0.5, 1.0]);
+    // One finite value per step, or a clear error.
+    let e = model.set_blend(&[0.0, 1.0]).unwrap_err();
+    assert!(e.to_string().contains("blend") && e.to_string().contains('3'), "{e}");
+    assert!(model.set_blend(&[0.0, f64::NAN, 1.0]).is_err());
+}
+
 /// The point loss in closed form equals the mean squared distance of the tool's points moved
 /// by the two poses, measured point by point.
 #[test]
@@ -439,12 +493,34 @@ fn trains_resumes_round_trips_and_beats_the_constant_pose_on_held_out_clips() {
         "blended {blended} cm vs unblended {plain} cm"
     );
     assert!(info.blended_val_pose_loss.is_some_and(f64::is_finite));
-    let (saved, _) = load(&run_val, Device::Cpu).unwrap();
+    let (saved, saved_info) = load(&run_val, Device::Cpu).unwrap();
     let saved_blend = saved.model.blend();
     assert!(
         saved_blend.iter().zip(&blend).all(|(a, b)| (a - b).abs() < 1e-6),
         "{saved_blend:?} vs {blend:?}"
     );
+    // The model file's record is that of its own weights' step, with the blend.
+    assert_eq!(saved_info.step, info.best_step);
+    assert_eq!(saved_info.blend.as_ref(), Some(&blend));
+    // Resumed (already finished) with the blend off: the weights are kept as trained.
+    let kept = train(
+        &RunRequest {
+            out: run_val.clone(),
+            resume: true,
+            train: TrainConfig {
+                blend: false,
+                ..report.info.train.clone()
+            },
+            ..request.clone()
+        },
+        &NoProgress,
+        &count,
+    )
+    .unwrap();
+    assert_eq!(kept.resumed_from, 40);
+    assert!(kept.info.blend.is_none() && kept.info.val_distance_cm.is_none());
+    let (unblended, _) = load(&run_val, Device::Cpu).unwrap();
+    assert_eq!(unblended.model.blend(), vec![1.0; 3]);
 
     // A corrupt checkpoint is refused naming the file.
     let bytes = std::fs::read(model_path(&run)).unwrap();

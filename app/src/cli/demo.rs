@@ -219,6 +219,9 @@ fn demo_world_model(
             selection: Selection {
                 include_unreviewed: true,
             },
+            // The demo evaluates on its validation clips: a blend fitted on them would be
+            // scored on the clips it was chosen on.
+            blend: false,
             ..train::TrainConfig::default()
         },
         image_encoders: vec![EncoderSpec::Tiny],

@@ -80,6 +80,10 @@ pub struct WorldModelArgs {
     /// step with the motion prior's (the weight fitted on the validation windows after training).
     #[arg(long)]
     pub no_blend: bool,
+    /// Mixed precision on CUDA (float16 autocast with dynamic loss scaling); no effect on the
+    /// CPU. Not yet run on a GPU by the project.
+    #[arg(long)]
+    pub autocast: bool,
     /// Dropout in the transformer (default: the config's).
     #[arg(long)]
     pub dropout: Option<f64>,
@@ -205,6 +209,7 @@ fn run_world_model(args: WorldModelArgs, quiet: bool) -> Result<(), Failure> {
         pose_loss: args.pose_loss,
         motion_prior: !args.no_motion_prior,
         blend: !args.no_blend,
+        autocast: args.autocast,
         selection: Selection {
             include_unreviewed: args.include_unreviewed,
         },

@@ -94,6 +94,11 @@ impl AdamW {
         }
     }
 
+    /// The parameters, in the optimizer's order.
+    pub(crate) fn params(&self) -> &[Tensor] {
+        &self.params
+    }
+
     pub(crate) fn zero_grad(&mut self) {
         for p in &mut self.params {
             p.zero_grad();
@@ -177,6 +182,67 @@ impl AdamW {
     }
 }
 
+/// Dynamic loss scaling for float16 autocast: the loss is multiplied by `scale` before the
+/// backward pass so that small gradients do not underflow in half precision, and the gradients
+/// are divided by it before clipping and the step. A step whose gradients came out non-finite is
+/// skipped and the scale halved; after [`LossScale::GROWTH_INTERVAL`] good steps in a row it is
+/// doubled. Off, the scale is 1 and nothing is checked.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LossScale {
+    enabled: bool,
+    scale: f64,
+    good_steps: usize,
+}
+
+impl LossScale {
+    /// The first scale.
+    pub const START: f64 = 65536.0;
+    /// Good steps in a row before the scale doubles.
+    pub const GROWTH_INTERVAL: usize = 2000;
+
+    /// A loss scale, on or off.
+    pub fn new(enabled: bool) -> Self {
+        Self {
+            enabled,
+            scale: if enabled { Self::START } else { 1.0 },
+            good_steps: 0,
+        }
+    }
+
+    /// What to multiply the loss by before the backward pass.
+    pub fn scale(&self) -> f64 {
+        self.scale
+    }
+
+    /// Divides the gradients of `params` by the scale and says whether they are all finite
+    /// (the step is to be taken); adjusts the scale. Off: true, gradients untouched.
+    pub fn unscale(&mut self, params: &[Tensor]) -> bool {
+        if !self.enabled {
+            return true;
+        }
+        let inverse = 1.0 / self.scale;
+        let finite = tch::no_grad(|| {
+            let mut finite = true;
+            for g in params.iter().map(Tensor::grad).filter(Tensor::defined) {
+                let _ = g.shallow_clone().g_mul_scalar_(inverse);
+                finite &= bool::try_from(g.isfinite().all()).unwrap_or(false);
+            }
+            finite
+        });
+        if finite {
+            self.good_steps += 1;
+            if self.good_steps >= Self::GROWTH_INTERVAL {
+                self.scale *= 2.0;
+                self.good_steps = 0;
+            }
+        } else {
+            self.scale = (self.scale / 2.0).max(1.0);
+            self.good_steps = 0;
+        }
+        finite
+    }
+}
+
 /// CRC-32 over the names and fingerprints of a run's training files (the data hash both runs
 /// record).
 pub(crate) fn data_hash(files: &[std::path::PathBuf]) -> Result<String, ModelError> {
@@ -243,4 +309,37 @@ pub(crate) fn save_run(
     }
     crate::outputs::write_atomic(&out.join("run.json"), info_json.as_bytes())?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_loss_scale_unscales_skips_non_finite_steps_and_grows() {
+        let mut p = Tensor::ones([3], (Kind::Float, tch::Device::Cpu)).set_requires_grad(true);
+        let mut scale = LossScale::new(true);
+        (&p * 2.0 * scale.scale()).sum(Kind::Float).backward();
+        assert!(scale.unscale(std::slice::from_ref(&p)));
+        let g = Vec::<f32>::try_from(p.grad()).unwrap();
+        assert_eq!(g, vec![2.0; 3], "gradients divided back by the scale");
+        // An overflow: the step is skipped and the scale halved.
+        p.zero_grad();
+        (&p * f64::INFINITY).sum(Kind::Float).backward();
+        assert!(!scale.unscale(std::slice::from_ref(&p)));
+        assert_eq!(scale.scale(), LossScale::START / 2.0);
+        // Good steps in a row double it.
+        for _ in 0..LossScale::GROWTH_INTERVAL {
+            p.zero_grad();
+            p.sum(Kind::Float).backward();
+            assert!(scale.unscale(std::slice::from_ref(&p)));
+        }
+        assert_eq!(scale.scale(), LossScale::START);
+        // Off: scale 1, gradients untouched, every step taken.
+        let mut off = LossScale::new(false);
+        p.zero_grad();
+        (&p * f64::INFINITY).sum(Kind::Float).backward();
+        assert_eq!(off.scale(), 1.0);
+        assert!(off.unscale(std::slice::from_ref(&p)));
+    }
 }

@@ -73,6 +73,11 @@ pub struct TrainConfig {
     /// the prior on clips it never trained on, the model falls back on the prior. Needs a
     /// validation split; off (or without one) the weights are kept as trained (blend 1).
     pub blend: bool,
+    /// Mixed precision on CUDA: the forward pass and the loss under float16 autocast
+    /// (`tch::autocast`), the backward pass with dynamic loss scaling
+    /// ([`super::optim::LossScale`]). No effect on the CPU (libtorch's CPU autocast is not worth
+    /// it at these sizes); not yet run on a GPU by the project.
+    pub autocast: bool,
     /// Clip selection.
     pub selection: Selection,
 }
@@ -96,6 +101,7 @@ impl Default for TrainConfig {
             pose_loss: PoseLoss::default(),
             motion_prior: true,
             blend: true,
+            autocast: false,
             selection: Selection::default(),
         }
     }
@@ -643,7 +649,13 @@ fn training_poses(data: &Prepared, windows: &[usize], config: &WorldModelConfig)
     (Tensor::cat(&inputs, 0), Tensor::cat(&targets, 0))
 }
 
-/// Validation pose loss over (at most 512 of) `windows`.
+/// The validation windows scored: every `⌊len / 512⌋`-th of `windows` (all of them below 1,024).
+fn validation_subset(windows: &[usize]) -> Vec<usize> {
+    let step = (windows.len() / 512).max(1);
+    windows.iter().step_by(step).copied().collect()
+}
+
+/// Validation pose loss over [`validation_subset`] of `windows`.
 fn validate(
     model: &WorldModel,
     data: &Prepared,
@@ -655,8 +667,7 @@ fn validate(
     if windows.is_empty() {
         return f64::NAN;
     }
-    let step = (windows.len() / 512).max(1);
-    let chosen: Vec<usize> = windows.iter().step_by(step).copied().collect();
+    let chosen = validation_subset(windows);
     let mut total = 0.0;
     let mut n = 0.0;
     tch::no_grad(|| {
@@ -671,12 +682,12 @@ fn validate(
     total / n
 }
 
-/// Grid points over [0, 1] of the per-step blend [`fit_blend`] searches.
+/// Intervals of the grid over [0, 1] (21 points) the per-step blend [`fit_blend`] searches.
 const BLEND_GRID: usize = 20;
 
 /// The per-step blend of `model`'s change to its motion prior (`prior + a·change`, `a` on a
-/// grid over [0, 1]) with the lowest mean surface-point distance on `windows` (all of them;
-/// [`PoseMetric::distance_per_step`]), and the pose loss (`loss`) with it. The distance, not
+/// grid over [0, 1]) with the lowest mean surface-point distance on the [`validation_subset`] of
+/// `windows` ([`PoseMetric::distance_per_step`]), and the pose loss (`loss`) with it. The distance, not
 /// the squared loss training minimises: in the squared loss the few windows with large errors
 /// decide, where the transformer's correction helps most, while ADD's mean, what evaluation
 /// reports, counts every window by its distance.
@@ -687,15 +698,27 @@ fn fit_blend(
     config: &WorldModelConfig,
     loss: PoseLoss,
     device: Device,
-) -> BlendFit {
+) -> Result<BlendFit, ModelError> {
     let steps = config.steps() as usize;
     let cells = (BLEND_GRID + 1) * steps;
     // Per grid point and step: summed distance, summed pose loss.
     let (mut distance, mut pose) = (vec![0.0; cells], vec![0.0; cells]);
     let mut n = 0.0;
-    let values = |t: Tensor| Vec::<f64>::try_from(t.to_kind(Kind::Double)).unwrap_or_default();
-    tch::no_grad(|| {
-        for chunk in windows.chunks(128) {
+    let values = |t: Tensor| -> Result<Vec<f64>, ModelError> {
+        let v = Vec::<f64>::try_from(t.to_kind(Kind::Double))?;
+        if v.len() == steps {
+            Ok(v)
+        } else {
+            Err(ModelError::Config {
+                origin: "world-model blend".into(),
+                field: "steps".into(),
+                value: v.len().to_string(),
+                reason: format!("the per-step errors have {} values, the model {steps} steps", v.len()),
+            })
+        }
+    };
+    tch::no_grad(|| -> Result<(), ModelError> {
+        for chunk in validation_subset(windows).chunks(128) {
             let batch = data.batch(chunk, config, None, device);
             let out = model.forward(&batch.input, false);
             let points = data.metric(&batch, PoseLoss::Points);
@@ -703,16 +726,17 @@ fn fit_blend(
             let w = chunk.len() as f64;
             for g in 0..=BLEND_GRID {
                 let pred = &out.prior + &out.change * (g as f64 / BLEND_GRID as f64);
-                let d = values(points.distance_per_step(&pred, &batch.poses));
-                let p = values(metric.per_step(&pred, &batch.poses));
-                for k in 0..steps.min(d.len()).min(p.len()) {
+                let d = values(points.distance_per_step(&pred, &batch.poses))?;
+                let p = values(metric.per_step(&pred, &batch.poses))?;
+                for k in 0..steps {
                     distance[g * steps + k] += d[k] * w;
                     pose[g * steps + k] += p[k] * w;
                 }
             }
             n += w;
         }
-    });
+        Ok(())
+    })?;
     let n = n.max(1.0);
     let mean = |v: &[f64], g: usize| (0..steps).map(|k| v[g * steps + k]).sum::<f64>() / (n * steps.max(1) as f64);
     let chosen: Vec<usize> = (0..steps)
@@ -724,12 +748,12 @@ fn fit_blend(
         .collect();
     let at =
         |v: &[f64]| chosen.iter().enumerate().map(|(k, &g)| v[g * steps + k]).sum::<f64>() / (n * steps.max(1) as f64);
-    BlendFit {
+    Ok(BlendFit {
         blend: chosen.iter().map(|&g| g as f64 / BLEND_GRID as f64).collect(),
         pose_loss: at(&pose),
         distance_cm: at(&distance),
         unblended_distance_cm: mean(&distance, BLEND_GRID),
-    }
+    })
 }
 
 /// What [`fit_blend`] found.
@@ -763,6 +787,7 @@ pub fn train(
     )?;
     let checkpoint = checkpoint_path(&request.out);
     let resumed = if request.resume && checkpoint.is_file() {
+        check_checkpoint(&checkpoint)?;
         let (tensors, meta) = read_tensors(&checkpoint)?;
         let info: RunInfo = metadata_json(&checkpoint, &meta, "run")?;
         let normalization: Normalization = metadata_json(&checkpoint, &meta, "normalization")?;
@@ -864,6 +889,10 @@ pub fn train(
         info.best_step = old.best_step;
         info.prior_fit_loss = old.prior_fit_loss;
         info.prior_val_pose_loss = old.prior_val_pose_loss;
+        // What model.safetensors holds until a better step replaces it.
+        info.blend = old.blend;
+        info.blended_val_pose_loss = old.blended_val_pose_loss;
+        info.val_distance_cm = old.val_distance_cm;
     }
     std::fs::create_dir_all(&request.out).map_err(ModelError::io(&request.out))?;
     let (mut csv, csv_path) = super::optim::scalars_csv(
@@ -934,6 +963,11 @@ pub fn train(
         }
     }
     let mut rng = ChaCha8Rng::seed_from_u64(tc.seed ^ (resumed_from as u64).wrapping_mul(0x9E37_79B9));
+    let autocast = tc.autocast && device.is_cuda();
+    if tc.autocast && !autocast {
+        tracing::warn!("autocast needs a CUDA device: training on {device:?} in float32");
+    }
+    let mut loss_scale = super::optim::LossScale::new(autocast);
     let start = Instant::now();
     let wall_before = info.wall_s;
     let mut last = None;
@@ -951,14 +985,28 @@ pub fn train(
             .map(|_| train_w[rng.random_range(0..train_w.len())])
             .collect();
         let batch = data.batch(&chosen, cfg, Some((&mut rng, tc)), device);
-        let out = model.forward(&batch.input, true);
         let metric = data.metric(&batch, tc.pose_loss);
-        let (loss, pose_loss, frame_loss) = model.loss(&out, &batch.poses, &batch.frames, &metric);
+        let (loss, pose_loss, frame_loss) = tch::autocast(autocast, || {
+            let out = model.forward(&batch.input, true);
+            model.loss(&out, &batch.poses, &batch.frames, &metric)
+        });
         opt.zero_grad();
-        loss.backward();
+        if autocast {
+            (&loss * loss_scale.scale()).backward();
+        } else {
+            loss.backward();
+        }
+        let finite = loss_scale.unscale(opt.params());
         let grad_norm = opt.clip(tc.grad_clip);
         let lr = tc.lr_at(step);
-        opt.step(step, lr, tc.weight_decay);
+        if finite {
+            opt.step(step, lr, tc.weight_decay);
+        } else {
+            tracing::debug!(
+                "step {step} skipped: gradients overflowed at loss scale {}",
+                loss_scale.scale() * 2.0
+            );
+        }
         let done = step + 1;
         let val = (done % tc.val_every.max(1) == 0 || done == tc.steps)
             .then(|| opt.with_inference(|| validate(&model, &data, &val_w, cfg, tc.pose_loss, device)));
@@ -1002,6 +1050,8 @@ pub fn train(
                 best_val = v;
                 info.best_val_pose_loss = Some(v);
                 info.best_step = done;
+                // The new best weights are saved unblended (the blend is fitted at the end).
+                (info.blend, info.blended_val_pose_loss, info.val_distance_cm) = (None, None, None);
                 true
             }
             _ => false,
@@ -1022,12 +1072,14 @@ pub fn train(
     // an earlier run of the same folder fitted).
     let path = model_path(&request.out);
     if path.is_file() {
-        let (tensors, _) = read_tensors(&path)?;
+        let (tensors, meta) = read_tensors(&path)?;
+        // The file's own record (the step of its weights), with the blend added.
+        let mut saved: RunInfo = metadata_json(&path, &meta, "run")?;
         let mut best_vs = nn::VarStore::new(device);
         let best = WorldModel::new(&best_vs.root(), cfg.clone(), shape)?;
         load_tensors_strict(&mut best_vs, &path, tensors, &LoadOptions::default())?;
         if tc.blend && !val_w.is_empty() {
-            let fit = fit_blend(&best, &data, &val_w, cfg, tc.pose_loss, device);
+            let fit = fit_blend(&best, &data, &val_w, cfg, tc.pose_loss, device)?;
             best.set_blend(&fit.blend)?;
             tracing::info!(
                 "blend with the motion prior per step: {:?} (validation distance {:.4} cm, unblended {:.4} cm)",
@@ -1042,12 +1094,13 @@ pub fn train(
             best.set_blend(&vec![1.0; cfg.steps() as usize])?;
             (info.blend, info.blended_val_pose_loss, info.val_distance_cm) = (None, None, None);
         }
+        (saved.blend, saved.blended_val_pose_loss, saved.val_distance_cm) =
+            (info.blend.clone(), info.blended_val_pose_loss, info.val_distance_cm);
         let mut weights: Vec<(String, Tensor)> = best_vs.variables().into_iter().collect();
         weights.sort_by(|a, b| a.0.cmp(&b.0));
-        super::store::write_tensors(&path, &weights, &metadata(&info))?;
-        let json = serde_json::to_string_pretty(&info).unwrap_or_default();
-        let run_json = request.out.join("run.json");
-        crate::outputs::write_atomic(&run_json, json.as_bytes())?;
+        super::store::write_tensors(&path, &weights, &metadata(&saved))?;
+        // The checkpoint and run.json record the blend too (a resumed run starts from them).
+        save(&info, &opt, &vs, false)?;
     }
     Ok(TrainReport {
         run: request.out.clone(),

@@ -852,5 +852,9 @@ pub fn pose_input(current: &Tensor, earlier: &[Tensor]) -> Tensor {
 
 /// Parameters of a store (all of them).
 pub fn parameter_count(vs: &nn::VarStore) -> i64 {
-    vs.variables().values().map(Tensor::numel).map(|n| n as i64).sum()
+    vs.trainable_variables()
+        .iter()
+        .map(Tensor::numel)
+        .map(|n| n as i64)
+        .sum()
 }
