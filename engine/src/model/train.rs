@@ -705,7 +705,7 @@ fn fit_blend(
     let (mut distance, mut pose) = (vec![0.0; cells], vec![0.0; cells]);
     let mut n = 0.0;
     let values = |t: Tensor| -> Result<Vec<f64>, ModelError> {
-        let v = Vec::<f64>::try_from(t.to_kind(Kind::Double))?;
+        let v = super::world::doubles(&t);
         if v.len() == steps {
             Ok(v)
         } else {

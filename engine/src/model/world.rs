@@ -436,13 +436,14 @@ impl WorldModel {
         let pose_latents = queries.select(2, 0);
         let vis_latents = queries.select(2, 1);
         let current = input.pose.narrow(1, 0, 16).unsqueeze(1);
+        // The motion since each earlier pose and the step numbers, once for both gain sets.
+        let earlier = self.config.history - 1;
+        let motion = input.pose.narrow(1, 16, 16 * earlier).unsqueeze(1); // [B, 1, 16·(n−1)]
+        let k = Tensor::arange_start(1, steps + 1, (Kind::Float, device)).view([steps, 1]) * VELOCITY_GAIN_SCALE;
         let carried = |gain: &Option<Tensor>| -> Option<Tensor> {
             let gain = gain.as_ref()?;
-            let k = Tensor::arange_start(1, steps + 1, (Kind::Float, device));
-            let earlier = self.config.history - 1;
-            let motion = input.pose.narrow(1, 16, 16 * earlier).unsqueeze(1); // [B, 1, 16·(n−1)]
             Some(
-                ((k.view([steps, 1]) * gain * VELOCITY_GAIN_SCALE).unsqueeze(0) * motion)
+                ((&k * gain).unsqueeze(0) * &motion)
                     .view([b, steps, earlier, 16])
                     .sum_dim_intlist(2, false, Kind::Float),
             )
@@ -656,7 +657,7 @@ impl WorldModel {
 }
 
 /// A tensor's values, flattened, as f64 on the CPU (empty when it cannot be read).
-fn doubles(t: &Tensor) -> Vec<f64> {
+pub(crate) fn doubles(t: &Tensor) -> Vec<f64> {
     Vec::<f64>::try_from(
         t.to_device(tch::Device::Cpu)
             .to_kind(Kind::Double)
