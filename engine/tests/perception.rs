@@ -326,3 +326,47 @@ fn the_pipeline_tracks_simulated_clips_and_leaves_bad_ones_aside() {
         }
     }
 }
+
+/// A brush held in a hand, seen with the forearm that holds it (a simulated human clip on which
+/// the tracker once fitted the brush to the forearm: registration's nearest-point ICP pulled the
+/// model points hidden in the hand onto the hand in front of them).
+#[test]
+fn a_held_tool_is_found_beside_the_arm_that_holds_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let clips = dir.path().join("clips");
+    let config = p2pt_engine::sim::human::HumanClipConfig {
+        duration_s: [1.0, 1.0],
+        ..Default::default()
+    };
+    let mut clip = p2pt_engine::sim::human::generate_clip(&library(), ToolCategory::Brush, 7_000_025, &config).unwrap();
+    p2pt_engine::sim::human::write_clip(&mut clip, &clips).unwrap();
+    let options = RunOptions {
+        mesh: MeshSource::Template(None),
+        camera: None,
+        mask_from: None,
+        import: Default::default(),
+    };
+    let out = dir.path().join("tracked");
+    let run = pipeline::run(
+        std::slice::from_ref(&clips),
+        &options,
+        &PipelineConfig::shipped().unwrap(),
+        &library(),
+        &out,
+        &NoProgress,
+    )
+    .unwrap();
+    assert_eq!(run.processed.len(), 1, "{:?}", run.failed);
+    let errors = run.processed[0].errors.as_ref().unwrap();
+    let median = {
+        let mut e = errors.errors.add_s_m.clone();
+        e.sort_by(f64::total_cmp);
+        e[e.len() / 2]
+    };
+    assert!(
+        errors.errors.auc_add_s > 0.9,
+        "ADD-S AUC {:.3}, median ADD-S {:.1} mm",
+        errors.errors.auc_add_s,
+        median * 1e3
+    );
+}

@@ -4,7 +4,9 @@
 //!   hypotheses — [`TrackerConfig::views`] viewpoints on a Fibonacci sphere times
 //!   [`TrackerConfig::in_plane`] rotations about the optical axis (FoundationPose samples
 //!   42 × 6 = 252 the same way) — placed at seed points of the candidate mask, each refined by a
-//!   few point-to-plane ICP steps; the best ones are rendered, refined further and scored by
+//!   few point-to-plane ICP steps (nearest observed point; a model point with an observation
+//!   well in front of it at its pixel, the hand holding the tool, is skipped: its nearest point
+//!   would be the hand's); the best ones are rendered, refined further and scored by
 //!   render-and-compare; the best score wins.
 //! - **Tracking**: from the previous pose, point-to-plane ICP with projective data association
 //!   (each visible model point meets the observed point at its pixel; an observation well in
@@ -961,10 +963,25 @@ impl Tracker {
                     }
                     back_project(k, u, v, f64::from(z))
                 }
-                Association::Nearest(tree) => match tree.nearest_neighbor([c.x, c.y, c.z]) {
-                    Some(q) => Point3::new(q[0], q[1], q[2]),
-                    None => continue,
-                },
+                Association::Nearest(tree) => {
+                    // Hidden behind something at its pixel (the hand holding it): the nearest
+                    // observed point is the occluder's, which pulls the model toward the camera
+                    // and onto the hand.
+                    let (u, v) = ((k.fx * c.x / c.z + k.cx).round(), (k.fy * c.y / c.z + k.cy).round());
+                    if u >= 0.0
+                        && v >= 0.0
+                        && (u as usize) < w
+                        && frame
+                            .depth_at(w, u as usize, v as usize)
+                            .is_some_and(|z| c.z - f64::from(z) > occluder)
+                    {
+                        continue;
+                    }
+                    match tree.nearest_neighbor([c.x, c.y, c.z]) {
+                        Some(q) => Point3::new(q[0], q[1], q[2]),
+                        None => continue,
+                    }
+                }
             };
             let diff = c - q;
             if diff.norm() > gate {
