@@ -72,6 +72,12 @@ fn bench(c: &mut Criterion) {
             clip.meta.tool,
             worst * 1e3
         );
+        assert!(
+            worst < 0.02 && registrations == 0,
+            "{w}x{h}: the tracker lost the tool (worst ADD-S {:.1} mm, {registrations} re-registrations): \
+             its speed here would not be tracking's",
+            worst * 1e3
+        );
         g.throughput(Throughput::Elements(clip.frames.len() as u64));
         g.bench_function(format!("step/{w}x{h}"), |b| {
             b.iter(|| {
