@@ -7,7 +7,9 @@
 //!   few point-to-plane ICP steps (nearest observed point; a model point with an observation
 //!   well in front of it at its pixel, the hand holding the tool, is skipped: its nearest point
 //!   would be the hand's); the best ones are rendered, refined further and scored by
-//!   render-and-compare; the best score wins.
+//!   render-and-compare; the best score wins. A re-registration during a track refines the
+//!   tracked pose alongside its best hypotheses, so a track that is nearly right competes on
+//!   equal terms with poses found afresh.
 //! - **Tracking**: from the previous pose, point-to-plane ICP with projective data association
 //!   (each visible model point meets the observed point at its pixel; an observation well in
 //!   front of the model point is an occluder, e.g. the hand, and is skipped), visibility from a
@@ -574,12 +576,12 @@ impl Tracker {
             }
             None => {
                 registered = true;
-                self.register_segmented(frame, candidates)?
+                self.register_segmented(frame, candidates, None)?
             }
         };
         self.cooldown = self.cooldown.saturating_sub(1);
         if !registered && comparison.confidence() < self.config.lost_confidence && self.cooldown == 0 {
-            let (again, again_comparison) = self.register_segmented(frame, candidates)?;
+            let (again, again_comparison) = self.register_segmented(frame, candidates, Some(pose))?;
             if again_comparison.rank() > comparison.rank() {
                 pose = again;
                 comparison = again_comparison;
@@ -635,14 +637,16 @@ impl Tracker {
         let (w, h) = (self.intrinsics.width as usize, self.intrinsics.height as usize);
         self.segments = Segments::of(frame, candidates, w, h);
         self.edges = EdgeField::of(frame, candidates, w, h, self.config.match_tolerance_m as f32);
-        self.register_segmented(frame, candidates)
+        self.register_segmented(frame, candidates, None)
     }
 
-    /// [`Tracker::register`] on a frame whose segments are computed.
+    /// [`Tracker::register`] on a frame whose segments are computed; `track`, the tracked pose
+    /// of this frame when a track is being re-registered, joins the hypotheses refined in full.
     fn register_segmented(
         &mut self,
         frame: &Observation,
         candidates: &Mask,
+        track: Option<Pose>,
     ) -> Result<(Pose, Comparison), PerceptionError> {
         let seeds = self.seeds(frame, candidates);
         if seeds.is_empty() {
@@ -691,7 +695,7 @@ impl Tracker {
         coarse.sort_by(|a, b| b.0.total_cmp(&a.0));
         // Medium: the best coarse ones refined with rendered visibility and scored in full.
         let mut medium: Vec<(Pose, Comparison)> = Vec::new();
-        for &(_, pose) in coarse.iter().take(self.config.refine_top) {
+        for pose in coarse.iter().take(self.config.refine_top).map(|c| c.1).chain(track) {
             let pose = self.refine_with(
                 frame,
                 candidates,
