@@ -43,24 +43,21 @@ fn bench(c: &mut Criterion) {
         let tool = MeshSource::Template(None).load(&library, clip.meta.tool).unwrap();
         let mut segmenter = DepthSegmenter::new(config.segment.clone()).unwrap();
         segmenter.prepare(&clip.frames, &clip.intrinsics).unwrap();
-        let mut registrations = 0;
         let masks: Vec<_> = clip
             .frames
             .iter()
             .enumerate()
             .map(|(i, f)| segmenter.segment(i, f, &clip.intrinsics).unwrap().0)
             .collect();
-        let ground_truth: Vec<Pose> = clip
-            .frames
-            .iter()
-            .zip(&clip.ground_truth)
-            .map(|(f, gt)| f.world_from_camera.unwrap().inverse() * gt.unwrap())
+        let ground_truth: Vec<Pose> = (0..clip.frames.len())
+            .map(|i| clip.ground_truth_in_camera(i).unwrap())
             .collect();
         let mut tracker = Tracker::new(&tool, &clip.intrinsics, config.track.clone()).unwrap();
         // How well it tracks here, so a faster tracker that loses the tool does not pass unseen.
         tracker.start_from(ground_truth[0]);
         let points = tool.mesh.sample_surface(500, 3);
         let mut worst: f64 = 0.0;
+        let mut registrations = 0;
         for ((frame, mask), gt) in clip.frames.iter().zip(&masks).zip(&ground_truth) {
             let estimate = tracker.step(frame, mask).unwrap();
             registrations += usize::from(estimate.registered);

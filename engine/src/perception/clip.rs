@@ -69,6 +69,21 @@ impl Clip {
         !self.frames.is_empty() && self.frames.iter().all(|f| f.depth.is_some())
     }
 
+    /// Frame `index`'s ground truth as `camera_from_tool` (`None` without one): moved into the
+    /// camera frame when it is given in `world` and the frame carries the camera's pose.
+    pub fn ground_truth_in_camera(&self, index: usize) -> Option<Pose> {
+        let gt = (*self.ground_truth.get(index)?)?;
+        Some(
+            match (
+                &self.frames.get(index)?.world_from_camera,
+                self.ground_truth_frame.as_str(),
+            ) {
+                (Some(world_from_camera), "world") => world_from_camera.inverse() * gt,
+                _ => gt,
+            },
+        )
+    }
+
     /// Reads camera `camera` of the episode at `path` (the first camera with images when `None`).
     /// Refuses clips without frames, without calibration, or whose images, depth and
     /// calibration disagree in size, naming the file and what is wrong.

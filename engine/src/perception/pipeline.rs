@@ -360,16 +360,9 @@ pub fn score(clip: &Clip, tracked: &TrackedClip, tool: &ToolModel) -> Result<Opt
     }
     let mut preds = Vec::new();
     let mut gts = Vec::new();
-    for ((frame, gt), pred) in clip
-        .frames
-        .iter()
-        .zip(&clip.ground_truth)
-        .zip(&tracked.camera_from_tool)
-    {
-        let Some(gt) = gt else { continue };
-        let gt_in_camera = match (&frame.world_from_camera, clip.ground_truth_frame.as_str()) {
-            (Some(world_from_camera), "world") => world_from_camera.inverse() * *gt,
-            _ => *gt,
+    for (index, pred) in tracked.camera_from_tool.iter().enumerate() {
+        let Some(gt_in_camera) = clip.ground_truth_in_camera(index) else {
+            continue;
         };
         preds.push(*pred);
         gts.push(gt_in_camera);

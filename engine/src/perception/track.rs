@@ -950,42 +950,29 @@ impl Tracker {
             if c.z <= 1e-3 {
                 continue;
             }
+            let (u, v) = ((k.fx * c.x / c.z + k.cx).round(), (k.fy * c.y / c.z + k.cy).round());
+            let pixel = (u >= 0.0 && v >= 0.0 && u < w as f64).then_some((u as usize, v as usize));
+            let observed = pixel.and_then(|(u, v)| frame.depth_at(w, u, v));
+            // Something in front of the model point at its pixel (the hand holding it): not its
+            // partner in either association; its nearest observed point would be the hand's,
+            // which pulls the model toward the camera and onto the hand.
+            if observed.is_some_and(|z| c.z - f64::from(z) > occluder) {
+                continue;
+            }
             let q = match association {
                 Association::Projective => {
-                    let (u, v) = ((k.fx * c.x / c.z + k.cx).round(), (k.fy * c.y / c.z + k.cy).round());
-                    if u < 0.0 || v < 0.0 {
+                    let (Some((u, v)), Some(z)) = (pixel, observed) else {
                         continue;
-                    }
-                    let (u, v) = (u as usize, v as usize);
+                    };
                     if !candidates.get(u, v) {
-                        continue;
-                    }
-                    let Some(z) = frame.depth_at(w, u, v) else { continue };
-                    // Something in front of the model point (the hand): not its partner.
-                    if c.z - f64::from(z) > occluder {
                         continue;
                     }
                     back_project(k, u, v, f64::from(z))
                 }
-                Association::Nearest(tree) => {
-                    // Hidden behind something at its pixel (the hand holding it): the nearest
-                    // observed point is the occluder's, which pulls the model toward the camera
-                    // and onto the hand.
-                    let (u, v) = ((k.fx * c.x / c.z + k.cx).round(), (k.fy * c.y / c.z + k.cy).round());
-                    if u >= 0.0
-                        && v >= 0.0
-                        && (u as usize) < w
-                        && frame
-                            .depth_at(w, u as usize, v as usize)
-                            .is_some_and(|z| c.z - f64::from(z) > occluder)
-                    {
-                        continue;
-                    }
-                    match tree.nearest_neighbor([c.x, c.y, c.z]) {
-                        Some(q) => Point3::new(q[0], q[1], q[2]),
-                        None => continue,
-                    }
-                }
+                Association::Nearest(tree) => match tree.nearest_neighbor([c.x, c.y, c.z]) {
+                    Some(q) => Point3::new(q[0], q[1], q[2]),
+                    None => continue,
+                },
             };
             let diff = c - q;
             if diff.norm() > gate {
