@@ -23,6 +23,8 @@ for lib in libEGL_mesa.so.0 libxkbcommon-x11.so.0 libXcursor.so.1 libXrandr.so.2
   ldconfig -p 2>/dev/null | grep -q "$lib" || { need+=(libegl-mesa0 libgl1-mesa-dri libxkbcommon-x11-0 libxcursor1 libxrandr2 libxi6 libx11-xcb1 libwayland-client0); break; }
 done
 command -v xvfb-run >/dev/null || need+=(xvfb xauth)
+# FFmpeg's command-line program decodes video inputs of `p2pt pipeline run` (MP4, MOV, ...).
+command -v ffmpeg >/dev/null || need+=(ffmpeg)
 if [ ${#need[@]} -gt 0 ]; then
   if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
     echo "[setup] installing ${need[*]}" >&2

@@ -106,6 +106,7 @@ fn a_bop_scene_is_tracked_and_scored_against_its_own_ground_truth() {
 
     let out = dir.path().join("tracked");
     let mut options = RunOptions {
+        rgb_only: false,
         mesh: MeshSource::Template(None),
         camera: None,
         mask_from: None,
@@ -277,8 +278,8 @@ fn bad_bop_scenes_and_image_folders_are_refused_by_name() {
         .to_string();
     assert!(err.contains("scene_gt.json"), "{err}");
 
-    // An image folder: without intrinsics refused; with them imported, colour only, and the
-    // pipeline says why it cannot track it.
+    // An image folder: without intrinsics refused; with them imported, colour only, and
+    // tracked without depth.
     let images = scene.join("rgb");
     let err = import::import_image_folder(&images, &settings, &out("images"))
         .unwrap_err()
@@ -300,6 +301,7 @@ fn bad_bop_scenes_and_image_folders_are_refused_by_name() {
     let report = pipeline::run(
         &[images],
         &RunOptions {
+            rgb_only: false,
             mesh: MeshSource::Template(None),
             camera: None,
             mask_from: None,
@@ -315,11 +317,12 @@ fn bad_bop_scenes_and_image_folders_are_refused_by_name() {
         &NoProgress,
     )
     .unwrap();
-    assert!(
-        report.failed[0].bad_input && report.failed[0].error.contains("RGB-only"),
-        "{:?}",
-        report.failed
-    );
+    // Colour only: the RGB-only tracker follows it, one pose and quality record per frame.
+    assert!(report.failed.is_empty(), "{:?}", report.failed);
+    let tracked = report.clips().next().unwrap();
+    assert_eq!(tracked.quality.frames, clip.frames.len());
+    let poses = Clip::read(&tracked.output, None).unwrap();
+    assert_eq!(poses.frames.len(), clip.frames.len());
     for bad in ["150,150,80", "fx,150,80,60"] {
         let err = Pinhole::parse(bad).unwrap_err().to_string();
         assert!(err.contains("--intrinsics") && err.contains(bad), "{err}");

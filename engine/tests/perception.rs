@@ -1,15 +1,22 @@
 //! Pixels to poses on rendered frames: registration from an unknown start, tracking, symmetric
-//! spin, lost tracks, and bad input; then the pipeline end to end on a simulated human clip.
+//! spin, lost tracks, and bad input; then the pipeline end to end on a simulated human clip; the
+//! RGB-only tracker on colour frames, and on the real LM-O frames in `../shared/data` (skipped
+//! with a message when they are absent).
 #![allow(missing_docs, clippy::unwrap_used, clippy::expect_used, clippy::panic)]
+
+use std::path::Path;
 
 use nalgebra::{UnitQuaternion, Vector3};
 
 use p2pt_engine::episode::Intrinsics;
+use p2pt_engine::mesh::LengthUnit;
 use p2pt_engine::mesh::primitives::box_mesh;
 use p2pt_engine::metrics;
-use p2pt_engine::perception::clip::Observation;
+use p2pt_engine::perception::clip::{Clip, Observation};
+use p2pt_engine::perception::import::{self, ImportSettings};
 use p2pt_engine::perception::mesh::{MeshSource, ToolModel};
 use p2pt_engine::perception::pipeline::{self, PipelineConfig, RunOptions};
+use p2pt_engine::perception::rgb::{RgbTracker, RgbTrackerConfig};
 use p2pt_engine::perception::segment::{DepthSegmenter, DepthSegmenterConfig, Mask, MaskFolder, Segmenter};
 use p2pt_engine::perception::track::{Tracker, TrackerConfig};
 use p2pt_engine::pose::Pose;
@@ -256,6 +263,7 @@ fn the_pipeline_tracks_simulated_clips_and_leaves_bad_ones_aside() {
     std::fs::write(clips.join("broken.mcap"), b"not an episode").unwrap();
     let out = dir.path().join("tracked");
     let options = RunOptions {
+        rgb_only: false,
         mesh: MeshSource::Template(None),
         camera: None,
         mask_from: None,
@@ -341,6 +349,7 @@ fn a_held_tool_is_found_beside_the_arm_that_holds_it() {
     let mut clip = p2pt_engine::sim::human::generate_clip(&library(), ToolCategory::Brush, 7_000_025, &config).unwrap();
     p2pt_engine::sim::human::write_clip(&mut clip, &clips).unwrap();
     let options = RunOptions {
+        rgb_only: false,
         mesh: MeshSource::Template(None),
         camera: None,
         mask_from: None,
@@ -368,5 +377,124 @@ fn a_held_tool_is_found_beside_the_arm_that_holds_it() {
         "ADD-S AUC {:.3}, median ADD-S {:.1} mm",
         errors.errors.auc_add_s,
         median * 1e3
+    );
+}
+
+/// The observation without its depth: what a colour camera sees.
+fn colour_only(obs: Observation) -> Observation {
+    Observation { depth: None, ..obs }
+}
+
+#[test]
+fn rgb_registration_from_an_unknown_start_converges() {
+    for (category, yaw) in [(ToolCategory::Hammer, 0.7), (ToolCategory::Spatula, -2.0)] {
+        let tool = model(category);
+        let gt_world = tool_on_table(&tool, 0.05, -0.04, yaw, 0.03);
+        let obs = colour_only(observe(&tool, &gt_world, true));
+        let mut tracker = RgbTracker::new(&tool, &Intrinsics::d435(320, 240), RgbTrackerConfig::default()).unwrap();
+        let estimate = tracker.step(&obs, &Mask::full(320, 240)).unwrap();
+        let gt = camera_from_world() * gt_world;
+        let error = add_s(&tool, &estimate.camera_from_tool, &gt);
+        println!(
+            "{category}: ADD-S {:.1} mm, confidence {:.2}, depth error {:.1} mm",
+            error * 1e3,
+            estimate.confidence,
+            (estimate.camera_from_tool.translation().z - gt.translation().z) * 1e3
+        );
+        assert!(estimate.registered);
+        // Without depth, distance comes from apparent size alone: the bound is loose.
+        assert!(
+            error < 0.05,
+            "{category}: ADD-S {:.1} mm after registration (confidence {:.2})",
+            error * 1e3,
+            estimate.confidence
+        );
+        assert!(
+            estimate.confidence > 0.7,
+            "{category}: confidence {:.2}",
+            estimate.confidence
+        );
+    }
+}
+
+#[test]
+fn rgb_tracking_follows_a_sliding_turning_tool() {
+    let tool = model(ToolCategory::Hammer);
+    let mut tracker = RgbTracker::new(&tool, &Intrinsics::d435(320, 240), RgbTrackerConfig::default()).unwrap();
+    let pose_at = |i: usize| {
+        tool_on_table(
+            &tool,
+            0.06 - 0.004 * i as f64,
+            -0.03 + 0.002 * i as f64,
+            0.4 + 0.03 * i as f64,
+            0.02,
+        )
+    };
+    tracker.start_from(camera_from_world() * pose_at(0));
+    let mut worst = 0.0f64;
+    for i in 1..25 {
+        let obs = colour_only(observe(&tool, &pose_at(i), true));
+        let estimate = tracker.step(&obs, &Mask::full(320, 240)).unwrap();
+        let error = add_s(&tool, &estimate.camera_from_tool, &(camera_from_world() * pose_at(i)));
+        worst = worst.max(error);
+        assert!(
+            !estimate.lost,
+            "frame {i}: lost (confidence {:.2})",
+            estimate.confidence
+        );
+    }
+    println!("worst ADD-S over 24 frames: {:.1} mm", worst * 1e3);
+    assert!(worst < 0.01, "worst ADD-S {:.1} mm", worst * 1e3);
+}
+
+/// On the real LM-O frames (Kinect colour, clutter, occluders), started at each frame's ground
+/// truth, refinement must stay on the drill: the outline's place in the image holds the lateral
+/// position and the rotation, its size the distance. A bias in the outline search (half a pixel
+/// moves the drill about 7 mm in depth) or a runaway step fails this.
+#[test]
+fn rgb_refinement_from_the_truth_holds_on_real_lmo_frames() {
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/lmo_driller");
+    if !scene.join("scene_camera.json").is_file() {
+        eprintln!("skipped: {} is not here (the shared LM-O test frames)", scene.display());
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let settings = ImportSettings {
+        tool: ToolCategory::Hammer,
+        instruction: "drill".into(),
+        fps: 30.0,
+        object_id: Some(8),
+        intrinsics: None,
+    };
+    let imported = import::import_bop_scene(&scene, &settings, &dir.path().join("lmo.mcap")).unwrap();
+    let clip = Clip::read(&imported.episode, None).unwrap();
+    let tool = MeshSource::File {
+        path: scene.join("models/obj_000008.ply"),
+        unit: LengthUnit::Millimetre,
+        symmetry: Default::default(),
+    }
+    .load(&library(), ToolCategory::Hammer)
+    .unwrap();
+    let mut errors = Vec::new();
+    for index in (0..clip.frames.len()).step_by(3) {
+        let gt = clip.ground_truth_in_camera(index).unwrap();
+        let mut tracker = RgbTracker::new(&tool, &clip.intrinsics, RgbTrackerConfig::default()).unwrap();
+        let full = Mask::full(clip.width(), clip.height());
+        let (pose, _) = tracker.refine_and_score(&clip.frames[index], &full, gt).unwrap();
+        errors.push(add_s(&tool, &pose, &gt));
+    }
+    errors.sort_by(f64::total_cmp);
+    let median = errors[errors.len() / 2];
+    let within = errors.iter().filter(|&&e| e < 0.1 * tool.mesh.diameter()).count();
+    println!(
+        "LM-O, refined from the truth: median ADD-S {:.1} mm, {within} of {} within 10% of the diameter",
+        median * 1e3,
+        errors.len()
+    );
+    assert!(median < 0.015, "median ADD-S {:.1} mm", median * 1e3);
+    assert!(
+        within * 10 >= errors.len() * 8,
+        "{within} of {} within 10% of the diameter",
+        errors.len()
     );
 }

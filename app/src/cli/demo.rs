@@ -349,6 +349,7 @@ pub fn run_pipeline(args: PipelineArgs, quiet: bool) -> Result<(), Failure> {
         object_id: None,
         fps: 30.0,
         camera: None,
+        rgb_only: false,
         out: Some(out.join("tracked")),
         config: None,
         json: true,

@@ -33,11 +33,12 @@ pub enum PipelineCommand {
 #[derive(Debug, Args)]
 pub struct RunArgs {
     /// Episodes (.mcap), folders of episodes, BOP scenes (scene_camera.json, rgb/, depth/;
-    /// or a BOP split folder of scenes) or folders of PNG/JPEG images.
+    /// or a BOP split folder of scenes), folders of PNG/JPEG images or video files (MP4, MOV,
+    /// M4V, MKV, AVI, WebM; decoded by the system ffmpeg).
     #[arg(required = true)]
     pub inputs: Vec<PathBuf>,
-    /// Tool category of the mesh template (default: each clip's own category); BOP scenes and
-    /// image folders need it (or --prompt) for their episode's metadata.
+    /// Tool category of the mesh template (default: each clip's own category); BOP scenes,
+    /// image folders and videos need it (or --prompt) for their episode's metadata.
     #[arg(long)]
     pub tool: Option<ToolCategory>,
     /// The tool in words ("the hammer"): mapped to a tool category like --tool.
@@ -53,8 +54,8 @@ pub struct RunArgs {
     /// for episodes, the colour image's file name for BOP scenes and image folders.
     #[arg(long)]
     pub mask_from: Option<PathBuf>,
-    /// Intrinsics of an image folder: fx,fy,cx,cy in pixels, or a JSON file (fx, fy, cx, cy or
-    /// BOP's cam_K).
+    /// Intrinsics of an image folder or video: fx,fy,cx,cy in pixels, or a JSON file (fx, fy,
+    /// cx, cy or BOP's cam_K).
     #[arg(long, value_parser = parse_intrinsics)]
     pub intrinsics: Option<Pinhole>,
     /// The tool's object id in a BOP scene's scene_gt.json, scored as ground truth (default: the
@@ -67,6 +68,10 @@ pub struct RunArgs {
     /// Camera to track in (default: the first with images).
     #[arg(long)]
     pub camera: Option<String>,
+    /// Ignore depth where the clips have it and track with the RGB-only tracker (clips without
+    /// depth always are).
+    #[arg(long)]
+    pub rgb_only: bool,
     /// Output folder (default: a new folder recordings/pipeline/run_<UTC date-time>); a rerun
     /// into the same folder skips the clips it finished.
     #[arg(short, long)]
@@ -91,6 +96,9 @@ pub struct BenchArgs {
     /// Settings (default: assets/configs/pipeline.toml).
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Ignore the clips' depth: score the RGB-only tracker.
+    #[arg(long)]
+    pub rgb_only: bool,
     /// Print JSON.
     #[arg(long)]
     pub json: bool,
@@ -178,6 +186,7 @@ pub fn pipeline_report(args: &RunArgs, quiet: bool) -> Result<(PipelineReport, P
         mesh,
         camera: args.camera.clone(),
         mask_from: args.mask_from.clone(),
+        rgb_only: args.rgb_only,
         import: ImportOptions {
             tool: category,
             fps: Some(args.fps),
@@ -191,7 +200,7 @@ pub fn pipeline_report(args: &RunArgs, quiet: bool) -> Result<(PipelineReport, P
         && let Some(folder) = files.iter().find(|f| matches!(f, pipeline::Input::Import { .. }))
     {
         return Err(bad_input(anyhow!(
-            "{}: a BOP scene or image folder names no tool category: give --tool or --prompt",
+            "{}: a BOP scene, image folder or video names no tool category: give --tool or --prompt",
             folder.source().display()
         )));
     }
@@ -315,6 +324,7 @@ fn run_bench(args: BenchArgs, quiet: bool) -> Result<(), Failure> {
         object_id: None,
         fps: 30.0,
         camera: None,
+        rgb_only: args.rgb_only,
         out: Some(out.clone()),
         config: args.config.clone(),
         json: args.json,

@@ -343,6 +343,7 @@ pub fn track_clips(input: PathBuf, out: PathBuf) -> impl FnOnce(&JobProgress) ->
             mesh: MeshSource::Template(None),
             camera: None,
             mask_from: None,
+            rgb_only: false,
             import: Default::default(),
         };
         match pipeline::run(&[input], &options, &config, &library, &out, progress) {

@@ -10,6 +10,12 @@
 //!   `(id − first id) / fps`: BOP test frames are often keyframes of a video.
 //! - **Image folder** (PNG or JPEG files, in file-name order, frame `i` at `i / fps`): colour
 //!   only; its intrinsics are given ([`ImportSettings::intrinsics`]).
+//! - **Video file** (`.mp4`, `.mov`, `.m4v`, `.mkv`, `.avi`, `.webm`: H.264, HEVC, … whatever the
+//!   system FFmpeg decodes): colour only, its intrinsics given like an image folder's, each frame
+//!   at its own presentation time. Decoded by the `ffmpeg` program through the `ffmpeg-sidecar`
+//!   crate (raw RGB frames over a pipe): no FFmpeg C libraries to bind and build, and a machine
+//!   without `ffmpeg` still builds and reads every other input. Frames are stored as JPEG
+//!   (quality 95).
 //!
 //! The episode records `/camera/main/calibration`, `/camera/main/image` (the source bytes, not
 //! re-encoded), `/camera/main/depth` and `/tf` `world → main_optical` when the input has them.
@@ -39,6 +45,18 @@ pub enum InputKind {
     BopScene,
     /// A folder of PNG or JPEG images.
     ImageFolder,
+    /// A video file ([`VIDEO_EXTENSIONS`]).
+    Video,
+}
+
+/// File extensions read as video (lower case, without the dot).
+pub const VIDEO_EXTENSIONS: [&str; 6] = ["mp4", "mov", "m4v", "mkv", "avi", "webm"];
+
+/// Whether `path` names a video file by its extension.
+pub fn is_video(path: &Path) -> bool {
+    path.extension()
+        .and_then(|x| x.to_str())
+        .is_some_and(|x| VIDEO_EXTENSIONS.contains(&x.to_ascii_lowercase().as_str()))
 }
 
 impl InputKind {
@@ -46,6 +64,9 @@ impl InputKind {
     /// caller; a BOP split, a folder of scene folders, by [`bop_scenes`]).
     pub fn of(path: &Path) -> Option<InputKind> {
         if path.is_file() {
+            if is_video(path) {
+                return Some(InputKind::Video);
+            }
             return path
                 .extension()
                 .is_some_and(|x| x.eq_ignore_ascii_case("mcap"))
@@ -635,6 +656,121 @@ pub fn import_image_folder(dir: &Path, settings: &ImportSettings, out: &Path) ->
         );
     }
     writer.finish()?;
+    Ok(Imported {
+        episode: out.to_owned(),
+        frame_names: names,
+        has_depth: false,
+        ground_truth_frames: 0,
+        object_id: None,
+    })
+}
+
+/// Imports a video file (see the module docs) into the episode `out`.
+pub fn import_video(path: &Path, settings: &ImportSettings, out: &Path) -> Result<Imported, PerceptionError> {
+    use ffmpeg_sidecar::command::{FfmpegCommand, ffmpeg_is_installed};
+    use ffmpeg_sidecar::event::{FfmpegEvent, LogLevel};
+    let bad = |message: String| PerceptionError::BadInput {
+        path: path.to_owned(),
+        message,
+    };
+    if !path.is_file() {
+        return Err(bad("no such video file".into()));
+    }
+    let pinhole = settings
+        .intrinsics
+        .ok_or_else(|| bad("a video carries no calibration: give --intrinsics fx,fy,cx,cy or a JSON file".into()))?;
+    if !ffmpeg_is_installed() {
+        return Err(bad(
+            "reading video needs the ffmpeg program on the PATH (scripts/setup.sh installs Debian's ffmpeg)".into(),
+        ));
+    }
+    let mut child = FfmpegCommand::new()
+        .hide_banner()
+        .input(path.as_os_str())
+        .rawvideo()
+        .spawn()
+        .map_err(|source| PerceptionError::Io {
+            path: path.to_owned(),
+            source,
+        })?;
+    let events = child.iter().map_err(|e| bad(format!("ffmpeg: {e}")))?;
+    let mut writer: Option<(EpisodeWriter, (u32, u32))> = None;
+    let mut names = Vec::new();
+    let mut errors = Vec::new();
+    let mut failure: Option<PerceptionError> = None;
+    for event in events {
+        match event {
+            FfmpegEvent::OutputFrame(frame) => {
+                let size = (frame.width, frame.height);
+                if writer.is_none() {
+                    let intrinsics = pinhole.with_size(size.0, size.1);
+                    if let Err(e) = check_intrinsics(path, &intrinsics) {
+                        failure = Some(e);
+                        break;
+                    }
+                    match start_episode(out, settings, path, intrinsics) {
+                        Ok(w) => writer = Some((w, size)),
+                        Err(e) => {
+                            failure = Some(e);
+                            break;
+                        }
+                    }
+                }
+                let Some((episode, first)) = writer.as_ref() else { break };
+                if size != *first {
+                    failure = Some(bad(format!(
+                        "frame {} is {}×{}, the first {}×{}",
+                        names.len(),
+                        size.0,
+                        size.1,
+                        first.0,
+                        first.1
+                    )));
+                    break;
+                }
+                let Some(image) = image::RgbImage::from_raw(frame.width, frame.height, frame.data) else {
+                    failure = Some(bad(format!("frame {}: short raw frame from ffmpeg", names.len())));
+                    break;
+                };
+                let mut data = Vec::new();
+                if let Err(e) = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut data, 95).encode_image(&image) {
+                    failure = Some(bad(format!("frame {}: {e}", names.len())));
+                    break;
+                }
+                let record = Record::Image {
+                    t: f64::from(frame.timestamp).max(0.0),
+                    camera: CAMERA.into(),
+                    format: ImageFormat::Jpeg,
+                    data,
+                };
+                if let Err(e) = episode.write(record) {
+                    failure = Some(e.into());
+                    break;
+                }
+                names.push(format!("{:06}", names.len()));
+            }
+            FfmpegEvent::Log(LogLevel::Error | LogLevel::Fatal, message) | FfmpegEvent::Error(message) => {
+                errors.push(message)
+            }
+            _ => {}
+        }
+    }
+    if failure.is_some() {
+        let _ = child.kill();
+    }
+    let _ = child.wait();
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    let Some((episode, _)) = writer else {
+        let why = if errors.is_empty() {
+            "no video frames".to_string()
+        } else {
+            format!("no video frames: ffmpeg says {}", errors.join("; "))
+        };
+        return Err(bad(why));
+    };
+    episode.finish()?;
     Ok(Imported {
         episode: out.to_owned(),
         frame_names: names,

@@ -20,6 +20,7 @@ pub mod import;
 pub mod mesh;
 pub mod pipeline;
 pub mod qc;
+pub mod rgb;
 pub mod segment;
 pub mod track;
 

@@ -30,23 +30,31 @@ use crate::progress::Progress;
 use crate::tool::{ToolCategory, ToolLibrary};
 
 use super::PerceptionError;
-use super::clip::Clip;
+use super::clip::{Clip, Observation};
 use super::import::{
-    ImportSettings, Imported, InputKind, Pinhole, bop_scenes, import_bop_scene, import_image_folder, to_bop,
+    ImportSettings, Imported, InputKind, Pinhole, bop_scenes, import_bop_scene, import_image_folder, import_video,
+    is_video, to_bop,
 };
 use super::mesh::{MeshSource, ToolModel};
 use super::qc::{ClipQuality, FrameQuality, QcThresholds, fill_jitter, median};
-use super::segment::{DepthSegmenter, DepthSegmenterConfig, Mask, MaskFolder, Segmenter};
+use super::rgb::{RgbTracker, RgbTrackerConfig};
+use super::segment::{
+    ColourSegmenter, ColourSegmenterConfig, DepthSegmenter, DepthSegmenterConfig, Mask, MaskFolder, Segmenter,
+};
 use super::track::{FrameEstimate, Tracker, TrackerConfig};
 
 /// Settings of the whole pipeline (`assets/configs/pipeline.toml`).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PipelineConfig {
-    /// The built-in segmenter.
+    /// The built-in segmenter (RGB-D).
     pub segment: DepthSegmenterConfig,
-    /// The tracker.
+    /// The built-in segmenter for clips without depth.
+    pub segment_rgb: ColourSegmenterConfig,
+    /// The tracker (RGB-D).
     pub track: TrackerConfig,
+    /// The RGB-only tracker (clips without depth, or `--rgb-only`).
+    pub track_rgb: RgbTrackerConfig,
     /// The automatic decision.
     pub qc: QcThresholds,
 }
@@ -80,7 +88,9 @@ impl PipelineConfig {
     /// Checks every section.
     pub fn validate(&self) -> Result<(), PerceptionError> {
         self.segment.validate()?;
+        self.segment_rgb.validate()?;
         self.track.validate()?;
+        self.track_rgb.validate()?;
         self.qc.validate()
     }
 }
@@ -97,6 +107,8 @@ pub struct RunOptions {
     pub mask_from: Option<PathBuf>,
     /// How BOP scenes and image folders are imported.
     pub import: ImportOptions,
+    /// Ignore depth even where the clip has it: track with the RGB-only tracker.
+    pub rgb_only: bool,
 }
 
 /// How inputs other than episodes (BOP scenes, image folders) are imported
@@ -247,7 +259,37 @@ pub struct TrackedClip {
     pub times: StageTimes,
 }
 
-/// Segments and tracks every frame of `clip`.
+/// The depth tracker on clips with depth, the RGB-only one on clips without.
+enum AnyTracker {
+    Depth(Box<Tracker>),
+    Rgb(Box<RgbTracker>),
+}
+
+impl AnyTracker {
+    fn register(&mut self, frame: &Observation, mask: &Mask) -> Result<(Pose, f64), PerceptionError> {
+        match self {
+            Self::Depth(t) => t.register(frame, mask).map(|(p, c)| (p, c.confidence())),
+            Self::Rgb(t) => t.register(frame, mask).map(|(p, s)| (p, s.confidence())),
+        }
+    }
+
+    fn step(&mut self, frame: &Observation, mask: &Mask) -> Result<FrameEstimate, PerceptionError> {
+        match self {
+            Self::Depth(t) => t.step(frame, mask),
+            Self::Rgb(t) => t.step(frame, mask),
+        }
+    }
+
+    fn start_from(&mut self, pose: Pose) {
+        match self {
+            Self::Depth(t) => t.start_from(pose),
+            Self::Rgb(t) => t.start_from(pose),
+        }
+    }
+}
+
+/// Segments and tracks every frame of `clip`: with the depth tracker when every frame has depth,
+/// else with the RGB-only tracker.
 pub fn track_clip(
     clip: &Clip,
     tool: &ToolModel,
@@ -255,7 +297,15 @@ pub fn track_clip(
     config: &PipelineConfig,
     cancelled: &dyn Fn() -> bool,
 ) -> Result<TrackedClip, PerceptionError> {
-    let mut tracker = Tracker::new(tool, &clip.intrinsics, config.track.clone())?;
+    let mut tracker = if clip.has_depth() {
+        AnyTracker::Depth(Box::new(Tracker::new(tool, &clip.intrinsics, config.track.clone())?))
+    } else {
+        AnyTracker::Rgb(Box::new(RgbTracker::new(
+            tool,
+            &clip.intrinsics,
+            config.track_rgb.clone(),
+        )?))
+    };
     let (w, h) = (clip.width(), clip.height());
     let mut out = TrackedClip {
         camera_from_tool: Vec::with_capacity(clip.frames.len()),
@@ -288,9 +338,9 @@ pub fn track_clip(
         let (Some(frame), Some(mask)) = (clip.frames.get(index), candidates.get(index)) else {
             continue;
         };
-        let (pose, comparison) = tracker.register(frame, mask)?;
-        if anchor.is_none_or(|(_, _, best)| comparison.confidence() > best) {
-            anchor = Some((index, pose, comparison.confidence()));
+        let (pose, confidence) = tracker.register(frame, mask)?;
+        if anchor.is_none_or(|(_, _, best)| confidence > best) {
+            anchor = Some((index, pose, confidence));
         }
     }
     let mut estimates: Vec<Option<FrameEstimate>> = vec![None; n];
@@ -424,6 +474,11 @@ pub fn expand_inputs(inputs: &[PathBuf]) -> Result<Vec<Input>, PerceptionError> 
                     out.extend(scenes.into_iter().map(|s| import(s, InputKind::BopScene)));
                 }
             }
+        } else if input.is_file() && is_video(input) {
+            out.push(Input::Import {
+                source: input.clone(),
+                kind: InputKind::Video,
+            });
         } else if input.is_file() {
             out.push(Input::Episode(input.clone()));
         } else {
@@ -602,6 +657,7 @@ fn process_or_skip(
 fn import(source: &Path, kind: InputKind, options: &RunOptions, episode: &Path) -> Result<Imported, PerceptionError> {
     let what = match kind {
         InputKind::BopScene => "a BOP scene",
+        InputKind::Video => "a video",
         _ => "a folder of images",
     };
     let tool = match (options.import.tool, &options.mesh) {
@@ -641,6 +697,7 @@ fn import(source: &Path, kind: InputKind, options: &RunOptions, episode: &Path) 
     }
     let result = match kind {
         InputKind::BopScene => import_bop_scene(source, &settings, episode),
+        InputKind::Video => import_video(source, &settings, episode),
         _ => import_image_folder(source, &settings, episode),
     };
     if result.is_err() && episode.exists() {
@@ -659,18 +716,14 @@ fn process(
     cancelled: &dyn Fn() -> bool,
 ) -> Result<ClipOutcome, PerceptionError> {
     let started = Instant::now();
-    let clip = Clip::read(input, options.camera.as_deref())?;
+    let mut clip = Clip::read(input, options.camera.as_deref())?;
     let read_s = started.elapsed().as_secs_f64();
     let tool = options.mesh.load(library, clip.meta.tool)?;
-    if !clip.has_depth() {
-        return Err(PerceptionError::BadInput {
-            path: input.to_owned(),
-            message: format!(
-                "camera '{}' has no depth on every frame: the built-in segmenter and tracker need depth \
-                 (RGB-only tracking is not built yet)",
-                clip.camera
-            ),
-        });
+    if options.rgb_only || !clip.has_depth() {
+        // Depth on some frames only is not used either: one tracker follows the whole clip.
+        for frame in &mut clip.frames {
+            frame.depth = None;
+        }
     }
     let frame_names = match imported {
         Some(i) if i.frame_names.len() == clip.frames.len() => i.frame_names.clone(),
@@ -678,6 +731,7 @@ fn process(
     };
     let mut segmenter: Box<dyn Segmenter> = match &options.mask_from {
         Some(dir) => Box::new(MaskFolder::new(dir, frame_names.clone())?),
+        None if !clip.has_depth() => Box::new(ColourSegmenter::new(config.segment_rgb.clone())?),
         None => Box::new(DepthSegmenter::new(config.segment.clone())?),
     };
     let mut tracked = track_clip(&clip, &tool, segmenter.as_mut(), config, cancelled)?;
@@ -702,7 +756,13 @@ fn process(
     crate::mesh::write_obj(&tool.mesh, output_file(out_dir, input, ".tool.obj"))?;
     tracked.times.write_s = started.elapsed().as_secs_f64();
     let quality = ClipQuality::of(&tracked.quality);
-    let (decision, note) = config.qc.decide(&quality);
+    let (mut decision, mut note) = config.qc.decide(&quality);
+    if !clip.has_depth() && decision == Verification::Accepted {
+        // The RGB-only tracker's confidence (an outline on image edges) is high on wrong poses
+        // too: without depth no clip is accepted unseen.
+        decision = Verification::NeedsReview;
+        note = format!("{note}; RGB-only: a person reviews it");
+    }
     let outcome = ClipOutcome {
         input: input.to_owned(),
         output,

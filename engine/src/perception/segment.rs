@@ -177,6 +177,157 @@ pub trait Segmenter: Send {
     ) -> Result<(Mask, f64), PerceptionError>;
 }
 
+/// Every pixel a candidate: the segment stage for colour footage without masks, where the
+/// RGB-only tracker's template search looks over the whole image.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct WholeFrame;
+
+impl Segmenter for WholeFrame {
+    fn name(&self) -> &str {
+        "whole frame"
+    }
+
+    fn segment(
+        &mut self,
+        _index: usize,
+        _frame: &Observation,
+        intrinsics: &Intrinsics,
+    ) -> Result<(Mask, f64), PerceptionError> {
+        Ok((Mask::full(intrinsics.width as usize, intrinsics.height as usize), 0.0))
+    }
+}
+
+/// Settings of the built-in [`ColourSegmenter`] (`[segment_rgb]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ColourSegmenterConfig {
+    /// A pixel is foreground when a colour channel differs from the background by more than this
+    /// (0–255).
+    pub threshold: u8,
+    /// Regions smaller than this fraction of the image are dropped.
+    pub min_region_fraction: f64,
+    /// Above this fraction of foreground pixels the background model is taken to be wrong (the
+    /// camera moved, the light changed) and the frame's candidates are the whole image.
+    pub max_foreground_fraction: f64,
+}
+
+impl Default for ColourSegmenterConfig {
+    fn default() -> Self {
+        Self {
+            threshold: 30,
+            min_region_fraction: 0.0005,
+            max_foreground_fraction: 0.5,
+        }
+    }
+}
+
+impl ColourSegmenterConfig {
+    /// Checks every field; the error names the one out of range.
+    pub fn validate(&self) -> Result<(), PerceptionError> {
+        if !(0.0..0.5).contains(&self.min_region_fraction) {
+            return Err(PerceptionError::Config {
+                field: "segment_rgb.min_region_fraction",
+                value: self.min_region_fraction.to_string(),
+                reason: "must be in [0, 0.5)",
+            });
+        }
+        if !(self.max_foreground_fraction > 0.0 && self.max_foreground_fraction <= 1.0) {
+            return Err(PerceptionError::Config {
+                field: "segment_rgb.max_foreground_fraction",
+                value: self.max_foreground_fraction.to_string(),
+                reason: "must be in (0, 1]",
+            });
+        }
+        Ok(())
+    }
+}
+
+/// The segment stage for colour footage without depth: a static camera's background colour
+/// (per pixel, the median over up to 31 evenly spaced frames) and everything that differs from
+/// it — the tool, the hand, whatever was moved. When the camera moves (its pose on `/tf`
+/// changes, or most of a frame differs from the background) every pixel is a candidate, and
+/// the RGB-only tracker searches the whole image.
+#[derive(Debug, Clone)]
+pub struct ColourSegmenter {
+    config: ColourSegmenterConfig,
+    background: Option<Vec<[u8; 3]>>,
+}
+
+impl ColourSegmenter {
+    /// A segmenter with `config` (checked).
+    pub fn new(config: ColourSegmenterConfig) -> Result<Self, PerceptionError> {
+        config.validate()?;
+        Ok(Self {
+            config,
+            background: None,
+        })
+    }
+}
+
+impl Segmenter for ColourSegmenter {
+    fn name(&self) -> &str {
+        "colour background"
+    }
+
+    fn prepare(&mut self, frames: &[Observation], intrinsics: &Intrinsics) -> Result<(), PerceptionError> {
+        let pixels = intrinsics.width as usize * intrinsics.height as usize;
+        self.background = None;
+        let poses: Vec<&crate::pose::Pose> = frames.iter().filter_map(|f| f.world_from_camera.as_ref()).collect();
+        if let Some(first) = poses.first()
+            && poses
+                .iter()
+                .any(|p| p.translation_distance(first) > 0.002 || p.rotation_distance_deg(first) > 0.2)
+        {
+            return Ok(());
+        }
+        let usable: Vec<&Observation> = frames.iter().filter(|f| f.rgb.len() == pixels).collect();
+        if usable.len() < 5 {
+            return Ok(());
+        }
+        let step = usable.len().div_ceil(31).max(1);
+        let sample: Vec<&Observation> = usable.into_iter().step_by(step).collect();
+        let mut values = Vec::with_capacity(sample.len());
+        let mut background = vec![[0u8; 3]; pixels];
+        for (i, out) in background.iter_mut().enumerate() {
+            for (c, channel) in out.iter_mut().enumerate() {
+                values.clear();
+                values.extend(sample.iter().map(|f| f.rgb[i][c]));
+                let mid = values.len() / 2;
+                *channel = *values.select_nth_unstable(mid).1;
+            }
+        }
+        self.background = Some(background);
+        Ok(())
+    }
+
+    fn segment(
+        &mut self,
+        _index: usize,
+        frame: &Observation,
+        intrinsics: &Intrinsics,
+    ) -> Result<(Mask, f64), PerceptionError> {
+        let (w, h) = (intrinsics.width as usize, intrinsics.height as usize);
+        let Some(background) = self
+            .background
+            .as_ref()
+            .filter(|b| b.len() == w * h && frame.rgb.len() == w * h)
+        else {
+            return Ok((Mask::full(w, h), 0.0));
+        };
+        let t = self.config.threshold;
+        let mut mask = Mask::empty(w, h);
+        for (i, (p, b)) in frame.rgb.iter().zip(background).enumerate() {
+            mask.data[i] = (0..3).any(|c| p[c].abs_diff(b[c]) > t);
+        }
+        let min_region = ((self.config.min_region_fraction * (w * h) as f64).ceil() as usize).max(1);
+        let mask = drop_small_regions(&mask, min_region);
+        if mask.count() as f64 > self.config.max_foreground_fraction * (w * h) as f64 {
+            return Ok((Mask::full(w, h), 0.0));
+        }
+        Ok((mask, 1.0))
+    }
+}
+
 /// Settings of the built-in [`DepthSegmenter`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]

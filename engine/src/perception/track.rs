@@ -196,6 +196,52 @@ pub struct Comparison {
     pub explained: f64,
 }
 
+/// What the re-registration policy needs of a tracker's score.
+pub(crate) trait Score {
+    /// In `[0, 1]`; below the tracker's `lost_confidence` the track is lost.
+    fn confidence(&self) -> f64;
+    /// For choosing among poses.
+    fn rank(&self) -> f64;
+}
+
+impl Score for Comparison {
+    fn confidence(&self) -> f64 {
+        Comparison::confidence(self)
+    }
+
+    fn rank(&self) -> f64 {
+        Comparison::rank(self)
+    }
+}
+
+/// Whether a tracked frame calls for a re-registration now: not registered already, confidence
+/// below `lost_below`, and no wait left after a failed one (the wait is counted down here).
+pub(crate) fn reregister_now(cooldown: &mut usize, registered: bool, confidence: f64, lost_below: f64) -> bool {
+    *cooldown = cooldown.saturating_sub(1);
+    !registered && confidence < lost_below && *cooldown == 0
+}
+
+/// The better-ranked of the tracked pose and a re-registration's (`true` when the latter), and
+/// when even that is lost, a wait of `retry` frames before the next try: track on rather than
+/// register every frame.
+pub(crate) fn keep_better<S: Score>(
+    tracked: (Pose, S),
+    again: (Pose, S),
+    cooldown: &mut usize,
+    lost_below: f64,
+    retry: usize,
+) -> (Pose, S, bool) {
+    let (pose, score, registered) = if again.1.rank() > tracked.1.rank() {
+        (again.0, again.1, true)
+    } else {
+        (tracked.0, tracked.1, false)
+    };
+    if score.confidence() < lost_below {
+        *cooldown = retry;
+    }
+    (pose, score, registered)
+}
+
 impl Comparison {
     /// Confidence in `[0, 1]`: matched pixels over the pixels that could have matched (occluded
     /// ones count a quarter, unknown ones half), times the share of the outline that lies on a
@@ -413,10 +459,7 @@ struct Model {
     /// Per registration viewpoint: the samples on the outline seen from it (normal across the
     /// view direction).
     rims: Vec<Vec<usize>>,
-    /// The first continuous symmetry axis (unit, tool frame) and a point on it.
-    spin_axis: Option<(Vector3<f64>, Point3<f64>)>,
-    /// Symmetry transforms (identity first) for choosing among equivalent poses.
-    symmetries: Vec<Pose>,
+    symmetries: Symmetries,
     diameter: f64,
     /// Surface area one sample stands for (m²).
     area_per_sample: f64,
@@ -427,10 +470,7 @@ pub struct Tracker {
     config: TrackerConfig,
     intrinsics: Intrinsics,
     model: Model,
-    renderer: Renderer,
-    scene: Scene,
-    object: ObjectId,
-    frame: Frame,
+    view: ModelView,
     previous: Option<Pose>,
     /// Frames to wait before the next re-registration attempt.
     cooldown: usize,
@@ -438,8 +478,6 @@ pub struct Tracker {
     segments: Segments,
     /// The current frame's outline distances, for the contour term of ICP.
     edges: EdgeField,
-    /// The pose `frame` holds the render of.
-    rendered: Option<Pose>,
 }
 
 impl std::fmt::Debug for Tracker {
@@ -448,7 +486,8 @@ impl std::fmt::Debug for Tracker {
     }
 }
 
-const TOOL_INSTANCE: u16 = 1;
+/// The tool's instance id in the trackers' renders.
+pub(crate) const TOOL_INSTANCE: u16 = 1;
 
 /// How a model point finds its observed partner.
 #[derive(Clone, Copy)]
@@ -487,10 +526,7 @@ impl Tracker {
         let views = directions
             .into_iter()
             .map(|toward_camera| {
-                // The rotation that turns the model's `toward_camera` direction to face the
-                // camera (optical −z).
-                let r = UnitQuaternion::rotation_between(&toward_camera, &-Vector3::z())
-                    .unwrap_or_else(|| UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI));
+                let r = facing_camera(&toward_camera);
                 let facing: Vec<usize> = samples
                     .iter()
                     .enumerate()
@@ -504,20 +540,7 @@ impl Tracker {
                 (r, facing, Point3::from(centroid))
             })
             .collect();
-        let spin_axis = tool.symmetry.continuous.first().and_then(|c| {
-            let axis = Vector3::from(c.axis).try_normalize(1e-12)?;
-            Some((axis, Point3::from(c.offset)))
-        });
-        let symmetries = tool
-            .symmetry
-            .transformations(2f64.to_radians())
-            .map_err(|e| PerceptionError::Mesh {
-                origin: tool.origin.clone(),
-                message: format!("symmetry: {e}"),
-            })?;
         let area_per_sample = tool.mesh.surface_area() / samples.len().max(1) as f64;
-        let mut scene = Scene::new();
-        let object = scene.add(&tool.mesh, Pose::identity(), TOOL_INSTANCE, [200, 200, 200])?;
         super::clip::check_intrinsics(std::path::Path::new("intrinsics"), intrinsics)?;
         Ok(Self {
             config,
@@ -526,20 +549,15 @@ impl Tracker {
                 samples,
                 views,
                 rims,
-                spin_axis,
-                symmetries,
+                symmetries: Symmetries::of(tool)?,
                 diameter: tool.mesh.diameter(),
                 area_per_sample,
             },
-            renderer: Renderer::new(),
-            scene,
-            object,
-            frame: Frame::new(intrinsics.width, intrinsics.height),
+            view: ModelView::new(tool, intrinsics)?,
             previous: None,
             cooldown: 0,
             segments: Segments::default(),
             edges: EdgeField::default(),
-            rendered: None,
         })
     }
 
@@ -579,18 +597,12 @@ impl Tracker {
                 self.register_segmented(frame, candidates, None)?
             }
         };
-        self.cooldown = self.cooldown.saturating_sub(1);
-        if !registered && comparison.confidence() < self.config.lost_confidence && self.cooldown == 0 {
-            let (again, again_comparison) = self.register_segmented(frame, candidates, Some(pose))?;
-            if again_comparison.rank() > comparison.rank() {
-                pose = again;
-                comparison = again_comparison;
-                registered = true;
-            }
-            if comparison.confidence() < self.config.lost_confidence {
-                // Still lost: track on and try again a few frames later, not on every frame.
-                self.cooldown = self.config.retry_after_frames;
-            }
+        let lost_below = self.config.lost_confidence;
+        if reregister_now(&mut self.cooldown, registered, comparison.confidence(), lost_below) {
+            let again = self.register_segmented(frame, candidates, Some(pose))?;
+            let retry = self.config.retry_after_frames;
+            (pose, comparison, registered) =
+                keep_better((pose, comparison), again, &mut self.cooldown, lost_below, retry);
         }
         if registered && let Some(previous) = self.previous {
             pose = self.closest_equivalent(&pose, &previous);
@@ -853,7 +865,7 @@ impl Tracker {
         let k = &self.intrinsics;
         let (w, h) = (k.width as usize, k.height as usize);
         let rotation = pose.rotation_matrix();
-        let depth = self.frame.depth();
+        let depth = self.view.frame().depth();
         let mut visible = Vec::new();
         for (i, s) in self.model.samples.iter().enumerate() {
             let c = pose.transform_point(&s.point);
@@ -884,7 +896,7 @@ impl Tracker {
         let rotation = pose.rotation_matrix();
         let k = &self.intrinsics;
         let (w, h) = (k.width as usize, k.height as usize);
-        let mask = self.frame.mask();
+        let mask = self.view.frame().mask();
         let covered = |u: i64, v: i64| {
             u >= 0
                 && v >= 0
@@ -1032,24 +1044,15 @@ impl Tracker {
             jtj[(d, d)] += damping;
         }
         let mut xi = jtj.cholesky()?.solve(&(-jtr));
-        if let Some((axis, on_axis)) = &self.model.spin_axis {
-            // Remove the spin about the symmetry axis: it moves no point of the surface.
-            let a = rotation * axis;
-            let o = pose.transform_point(on_axis);
-            let theta = Vector3::new(xi[0], xi[1], xi[2]).dot(&a);
-            let v_spin = o.coords.cross(&a) * theta;
-            for d in 0..3 {
-                xi[d] -= theta * a[d];
-                xi[d + 3] -= v_spin[d];
-            }
-        }
+        self.model.symmetries.remove_spin(&mut xi, pose);
         if !xi.iter().all(|x| x.is_finite()) {
             return None;
         }
-        let omega = Vector3::new(xi[0], xi[1], xi[2]);
-        let dr = UnitQuaternion::from_scaled_axis(omega);
-        let translation = dr * pose.translation() + Vector3::new(xi[3], xi[4], xi[5]);
-        Some(Pose::from_parts(translation, dr * pose.rotation()))
+        Some(apply_update(
+            pose,
+            Vector3::new(xi[0], xi[1], xi[2]),
+            Vector3::new(xi[3], xi[4], xi[5]),
+        ))
     }
 
     /// The point-space counterpart of [`Comparison::score`] for the coarse stage: the points
@@ -1142,18 +1145,9 @@ impl Tracker {
         continued
     }
 
-    /// Renders the model at `camera_from_tool` into `self.frame`, unless the frame already
-    /// holds that render (a frame's score and its masks are taken at the same pose).
+    /// Renders the model at `camera_from_tool` (see [`ModelView::render`]).
     fn render(&mut self, camera_from_tool: &Pose) -> Result<(), PerceptionError> {
-        if self.rendered == Some(*camera_from_tool) {
-            return Ok(());
-        }
-        self.rendered = None;
-        self.scene.set_pose(self.object, *camera_from_tool)?;
-        let camera = Camera::new(self.intrinsics.clone(), Pose::identity());
-        self.renderer.render_depth_mask(&self.scene, &camera, &mut self.frame)?;
-        self.rendered = Some(*camera_from_tool);
-        Ok(())
+        self.view.render(camera_from_tool).map(|_| ())
     }
 
     /// Render-and-compare at `pose` (see [`Comparison`]).
@@ -1165,7 +1159,8 @@ impl Tracker {
         let mut residuals = Vec::new();
         let mut per_segment: std::collections::HashMap<u32, usize> = std::collections::HashMap::new();
         let (mut unsegmented, use_segments) = (0usize, self.segments.id.len() == w * self.intrinsics.height as usize);
-        for (i, (&rendered, &id)) in self.frame.depth().iter().zip(self.frame.mask()).enumerate() {
+        let view = self.view.frame();
+        for (i, (&rendered, &id)) in view.depth().iter().zip(view.mask()).enumerate() {
             if id != TOOL_INSTANCE || rendered <= 0.0 {
                 continue;
             }
@@ -1206,7 +1201,7 @@ impl Tracker {
         // The outline: rendered pixels with a 4-neighbour the model does not cover; the
         // observation two pixels outside says whether the surface ends there.
         let h = self.intrinsics.height as usize;
-        let (depth, mask) = (self.frame.depth(), self.frame.mask());
+        let (depth, mask) = (self.view.frame().depth(), self.view.frame().mask());
         let covered = |u: usize, v: usize| mask.get(v * w + u).is_some_and(|&id| id == TOOL_INSTANCE);
         for v in 0..h {
             for u in 0..w {
@@ -1247,7 +1242,8 @@ impl Tracker {
         let tol = self.config.match_tolerance_m as f32;
         let mut visible = Mask::empty(w, h);
         let mut silhouette = Mask::empty(w, h);
-        for (i, (&rendered, &id)) in self.frame.depth().iter().zip(self.frame.mask()).enumerate() {
+        let view = self.view.frame();
+        for (i, (&rendered, &id)) in view.depth().iter().zip(view.mask()).enumerate() {
             if id != TOOL_INSTANCE || rendered <= 0.0 {
                 continue;
             }
@@ -1264,8 +1260,53 @@ impl Tracker {
 
     /// Among the poses that look the same as `pose` (its symmetries), the one nearest `reference`.
     pub fn closest_equivalent(&self, pose: &Pose, reference: &Pose) -> Pose {
-        self.model
-            .symmetries
+        self.model.symmetries.closest_equivalent(pose, reference)
+    }
+}
+
+/// A tool's symmetries as both trackers use them.
+#[derive(Debug, Clone)]
+pub(crate) struct Symmetries {
+    /// The first continuous symmetry axis (unit, tool frame) and a point on it.
+    spin_axis: Option<(Vector3<f64>, Point3<f64>)>,
+    /// Symmetry transforms (identity first) for choosing among equivalent poses.
+    transforms: Vec<Pose>,
+}
+
+impl Symmetries {
+    pub(crate) fn of(tool: &ToolModel) -> Result<Self, PerceptionError> {
+        let spin_axis = tool.symmetry.continuous.first().and_then(|c| {
+            let axis = Vector3::from(c.axis).try_normalize(1e-12)?;
+            Some((axis, Point3::from(c.offset)))
+        });
+        let transforms = tool
+            .symmetry
+            .transformations(2f64.to_radians())
+            .map_err(|e| PerceptionError::Mesh {
+                origin: tool.origin.clone(),
+                message: format!("symmetry: {e}"),
+            })?;
+        Ok(Self { spin_axis, transforms })
+    }
+
+    /// Removes from the update `xi` (rotation, translation; camera frame) of `pose` its spin
+    /// about the symmetry axis: it moves no point of the surface, so it would only drift.
+    pub(crate) fn remove_spin(&self, xi: &mut Vector6<f64>, pose: &Pose) {
+        if let Some((axis, on_axis)) = &self.spin_axis {
+            let a = pose.rotation_matrix() * axis;
+            let o = pose.transform_point(on_axis);
+            let theta = Vector3::new(xi[0], xi[1], xi[2]).dot(&a);
+            let v_spin = o.coords.cross(&a) * theta;
+            for d in 0..3 {
+                xi[d] -= theta * a[d];
+                xi[d + 3] -= v_spin[d];
+            }
+        }
+    }
+
+    /// Among the poses that look the same as `pose`, the one nearest `reference`.
+    pub(crate) fn closest_equivalent(&self, pose: &Pose, reference: &Pose) -> Pose {
+        self.transforms
             .iter()
             .map(|s| pose * s)
             .min_by(|a, b| {
@@ -1274,6 +1315,61 @@ impl Tracker {
             })
             .unwrap_or(*pose)
     }
+}
+
+/// The tool alone rendered (depth and mask) at a pose, the last render kept: a frame's score
+/// and its masks are taken at the same pose.
+pub(crate) struct ModelView {
+    intrinsics: Intrinsics,
+    renderer: Renderer,
+    scene: Scene,
+    object: ObjectId,
+    frame: Frame,
+    rendered: Option<Pose>,
+}
+
+impl ModelView {
+    pub(crate) fn new(tool: &ToolModel, intrinsics: &Intrinsics) -> Result<Self, PerceptionError> {
+        let mut scene = Scene::new();
+        let object = scene.add(&tool.mesh, Pose::identity(), TOOL_INSTANCE, [200, 200, 200])?;
+        Ok(Self {
+            intrinsics: intrinsics.clone(),
+            renderer: Renderer::new(),
+            scene,
+            object,
+            frame: Frame::new(intrinsics.width, intrinsics.height),
+            rendered: None,
+        })
+    }
+
+    /// The render at `camera_from_tool` (the tool's pixels carry [`TOOL_INSTANCE`]).
+    pub(crate) fn render(&mut self, camera_from_tool: &Pose) -> Result<&Frame, PerceptionError> {
+        if self.rendered != Some(*camera_from_tool) {
+            self.rendered = None;
+            self.scene.set_pose(self.object, *camera_from_tool)?;
+            let camera = Camera::new(self.intrinsics.clone(), Pose::identity());
+            self.renderer.render_depth_mask(&self.scene, &camera, &mut self.frame)?;
+            self.rendered = Some(*camera_from_tool);
+        }
+        Ok(&self.frame)
+    }
+
+    /// The last render.
+    pub(crate) fn frame(&self) -> &Frame {
+        &self.frame
+    }
+}
+
+/// The rotation that turns a model's `toward_camera` direction to face the camera (optical −z).
+pub(crate) fn facing_camera(toward_camera: &Vector3<f64>) -> UnitQuaternion<f64> {
+    UnitQuaternion::rotation_between(toward_camera, &-Vector3::z())
+        .unwrap_or_else(|| UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI))
+}
+
+/// `pose` moved by the update `xi` (rotation vector, then translation; camera frame).
+pub(crate) fn apply_update(pose: &Pose, omega: Vector3<f64>, translation: Vector3<f64>) -> Pose {
+    let dr = UnitQuaternion::from_scaled_axis(omega);
+    Pose::from_parts(dr * pose.translation() + translation, dr * pose.rotation())
 }
 
 /// Geman–McClure weight of a residual `r` at scale `sigma`: 1 for small residuals, falling to
