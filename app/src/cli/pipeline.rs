@@ -286,7 +286,8 @@ pub struct BenchReport {
     pub categories: Vec<CategoryRow>,
     /// Frames per second of each stage, per core (each clip runs on one core).
     pub fps: StageFps,
-    /// Input mode: depth present.
+    /// Input mode: `rgb-d` (every clip tracked with depth), `rgb` (every clip from colour
+    /// alone) or `mixed`.
     pub mode: &'static str,
     /// Wall time of the whole run (s) and the threads it used.
     pub wall_s: f64,
@@ -354,7 +355,11 @@ fn run_bench(args: BenchArgs, quiet: bool) -> Result<(), Failure> {
             track: rate(sum(|t| t.track_s)),
             write: rate(sum(|t| t.write_s)),
         },
-        mode: "rgb-d",
+        mode: match (clips.iter().all(|c| c.rgb_only), clips.iter().any(|c| c.rgb_only)) {
+            (true, _) => "rgb",
+            (false, true) => "mixed",
+            (false, false) => "rgb-d",
+        },
         wall_s: report.wall_s,
         threads: rayon::current_num_threads(),
         folder: out,
@@ -365,9 +370,10 @@ fn run_bench(args: BenchArgs, quiet: bool) -> Result<(), Failure> {
     }
     print!("{}", pipeline::category_table_text(&rows, &total));
     println!(
-        "\n{} clips, {} frames (RGB-D): ADD-S AUC {}, ADD AUC {}",
+        "\n{} clips, {} frames ({}): ADD-S AUC {}, ADD AUC {}",
         bench.clips,
         bench.frames,
+        bench.mode.to_uppercase(),
         bench.add_s_auc.map(|x| format!("{x:.3}")).unwrap_or_else(|| "-".into()),
         bench.add_auc.map(|x| format!("{x:.3}")).unwrap_or_else(|| "-".into()),
     );

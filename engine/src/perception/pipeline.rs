@@ -190,6 +190,9 @@ pub struct ClipOutcome {
     pub category: ToolCategory,
     /// Where the tracked mesh came from.
     pub mesh: String,
+    /// Tracked from colour alone (no depth on every frame, or `--rgb-only`).
+    #[serde(default)]
+    pub rgb_only: bool,
     /// Quality without ground truth.
     pub quality: ClipQuality,
     /// The automatic decision and why.
@@ -768,6 +771,7 @@ fn process(
         output,
         category: clip.meta.tool,
         mesh: tool.origin.clone(),
+        rgb_only: !clip.has_depth(),
         quality,
         decision,
         note,
