@@ -107,6 +107,7 @@ fn a_bop_scene_is_tracked_and_scored_against_its_own_ground_truth() {
     let out = dir.path().join("tracked");
     let mut options = RunOptions {
         rgb_only: false,
+        segment_model: None,
         mesh: MeshSource::Template(None),
         camera: None,
         mask_from: None,
@@ -302,6 +303,7 @@ fn bad_bop_scenes_and_image_folders_are_refused_by_name() {
         &[images],
         &RunOptions {
             rgb_only: false,
+            segment_model: None,
             mesh: MeshSource::Template(None),
             camera: None,
             mask_from: None,

@@ -13,6 +13,7 @@ use p2pt_engine::mesh::LengthUnit;
 use p2pt_engine::mesh::primitives::box_mesh;
 use p2pt_engine::metrics;
 use p2pt_engine::perception::clip::{Clip, Observation};
+use p2pt_engine::perception::fit::{MeshFitConfig, ScaleFit, fit_scale, scaled};
 use p2pt_engine::perception::import::{self, ImportSettings};
 use p2pt_engine::perception::mesh::{MeshSource, ToolModel};
 use p2pt_engine::perception::pipeline::{self, PipelineConfig, RunOptions};
@@ -161,6 +162,98 @@ fn tracking_follows_a_moving_tool_and_flags_a_lost_track() {
     );
 }
 
+/// Tracks `shown` (the tool the frames show) with the template `tracked` from the truth, then
+/// fits the template's scale to the frames' depth.
+fn fit_on_frames(shown: &ToolModel, tracked: &ToolModel) -> (ScaleFit, f64) {
+    let k = Intrinsics::d435(320, 240);
+    let mut tracker = Tracker::new(tracked, &k, TrackerConfig::default()).unwrap();
+    let (mut frames, mut poses, mut confidence, mut masks) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    let mut worst: f64 = 0.0;
+    for i in 0..8 {
+        let s = i as f64;
+        // Held 6 cm above the table, so a larger tool does not sink into it.
+        let gt_world = tool_on_table(shown, -0.04 + 0.01 * s, 0.005 * s, 0.4 + 0.06 * s, 0.06);
+        let gt = camera_from_world() * gt_world;
+        if i == 0 {
+            tracker.start_from(gt);
+        }
+        let obs = observe(shown, &gt_world, true);
+        let estimate = tracker.step(&obs, &candidates(&obs)).unwrap();
+        worst = worst.max(add_s(shown, &estimate.camera_from_tool, &gt));
+        poses.push(estimate.camera_from_tool);
+        confidence.push(estimate.confidence);
+        masks.push(candidates(&obs));
+        frames.push(obs);
+    }
+    let config = MeshFitConfig {
+        fit_scale: true,
+        ..Default::default()
+    };
+    let fit = fit_scale(
+        &frames,
+        &k,
+        tracked,
+        &poses,
+        &confidence,
+        &masks,
+        &TrackerConfig::default(),
+        &config,
+    )
+    .unwrap()
+    .expect("enough confident frames and points");
+    (fit, worst)
+}
+
+#[test]
+fn a_template_of_the_wrong_size_is_fitted_to_the_depth() {
+    let template = model(ToolCategory::Hammer);
+    // A hammer 20% larger than the library's: tracked with the template, then fitted.
+    let larger = scaled(&template, 1.2);
+    let (fit, worst) = fit_on_frames(&larger, &template);
+    assert!(
+        (fit.scale - 1.2).abs() < 0.04,
+        "fitted scale {:.3} for a 1.2× hammer",
+        fit.scale
+    );
+    assert!(fit.score_after > fit.score_before, "{fit:?}");
+    // Tracked again with the fitted template, it sits closer to the truth.
+    let (refit, worst_refit) = fit_on_frames(&larger, &scaled(&template, fit.scale));
+    assert!(
+        worst_refit < worst,
+        "worst ADD-S {:.1} mm with the fitted template, {:.1} mm with the library's",
+        worst_refit * 1e3,
+        worst * 1e3
+    );
+    assert!(
+        (refit.scale - 1.0).abs() < 0.03,
+        "the fitted template refits at {:.3}",
+        refit.scale
+    );
+    // A hammer of the template's size leaves it as it is; so does a smaller cup, fitted down.
+    let (same, _) = fit_on_frames(&template, &template);
+    assert!(
+        (same.scale - 1.0).abs() < 0.03,
+        "fitted scale {:.3} for the template's own size",
+        same.scale
+    );
+    let cup = model(ToolCategory::Cup);
+    let (smaller, _) = fit_on_frames(&scaled(&cup, 0.85), &cup);
+    eprintln!(
+        "fitted: 1.2x hammer {:.3} (worst ADD-S {:.1} -> {:.1} mm), refit {:.3}, 1x hammer {:.3}, 0.85x cup {:.3}",
+        fit.scale,
+        worst * 1e3,
+        worst_refit * 1e3,
+        refit.scale,
+        same.scale,
+        smaller.scale
+    );
+    assert!(
+        (smaller.scale - 0.85).abs() < 0.04,
+        "fitted scale {:.3} for a 0.85× cup",
+        smaller.scale
+    );
+}
+
 #[test]
 fn a_symmetric_tools_spin_is_neither_error_nor_jitter() {
     // The screwdriver is symmetric about its shaft (x): spin it about that axis while it moves.
@@ -264,6 +357,7 @@ fn the_pipeline_tracks_simulated_clips_and_leaves_bad_ones_aside() {
     let out = dir.path().join("tracked");
     let options = RunOptions {
         rgb_only: false,
+        segment_model: None,
         mesh: MeshSource::Template(None),
         camera: None,
         mask_from: None,
@@ -350,6 +444,7 @@ fn a_held_tool_is_found_beside_the_arm_that_holds_it() {
     p2pt_engine::sim::human::write_clip(&mut clip, &clips).unwrap();
     let options = RunOptions {
         rgb_only: false,
+        segment_model: None,
         mesh: MeshSource::Template(None),
         camera: None,
         mask_from: None,

@@ -126,6 +126,7 @@ fn an_mp4_is_imported_frame_by_frame_and_tracked_without_depth() {
         camera: None,
         mask_from: None,
         rgb_only: false,
+        segment_model: None,
         import: ImportOptions {
             tool: Some(ToolCategory::Hammer),
             intrinsics: settings().intrinsics,

@@ -350,6 +350,8 @@ pub fn run_pipeline(args: PipelineArgs, quiet: bool) -> Result<(), Failure> {
         fps: 30.0,
         camera: None,
         rgb_only: false,
+        segment_model: None,
+        fit_scale: false,
         out: Some(out.join("tracked")),
         config: None,
         json: true,

@@ -27,6 +27,10 @@ pub enum PipelineCommand {
     /// Accuracy on clips with ground truth (ADD-S / ADD AUC 0–10 cm, errors, discard rate per
     /// category) and the speed of each stage.
     Bench(BenchArgs),
+    /// Frame-to-frame tracking from each clip's first ground-truth pose, no re-registration:
+    /// accuracy and time per frame, and (--export) the exchange files
+    /// `scripts/bench_track_open3d.py` runs Open3D's ICP on, side by side.
+    BenchTrack(BenchTrackArgs),
 }
 
 /// Arguments of `pipeline run`.
@@ -72,6 +76,14 @@ pub struct RunArgs {
     /// depth always are).
     #[arg(long)]
     pub rgb_only: bool,
+    /// An exported segmenter (TorchScript .pt: forward(rgb [1,3,H,W] in 0..1, depth [1,1,H,W] in
+    /// m) -> mask logits [1,1,H,W]; docs/pipeline.md) instead of the built-in one.
+    #[arg(long, conflicts_with = "mask_from")]
+    pub segment_model: Option<PathBuf>,
+    /// Fit the template's scale to the depth under the tracked tool and track again with it
+    /// (`[mesh] fit_scale` in the settings; clips with depth, templates only).
+    #[arg(long)]
+    pub fit_scale: bool,
     /// Output folder (default: a new folder recordings/pipeline/run_<UTC date-time>); a rerun
     /// into the same folder skips the clips it finished.
     #[arg(short, long)]
@@ -99,9 +111,62 @@ pub struct BenchArgs {
     /// Ignore the clips' depth: score the RGB-only tracker.
     #[arg(long)]
     pub rgb_only: bool,
+    /// Fit the template's scale to each clip and track again with it (as `pipeline run`).
+    #[arg(long)]
+    pub fit_scale: bool,
     /// Print JSON.
     #[arg(long)]
     pub json: bool,
+}
+
+/// Arguments of `pipeline bench-track`.
+#[derive(Debug, Args)]
+pub struct BenchTrackArgs {
+    /// A folder of RGB-D clips with ground truth (e.g. from `p2pt sim human`).
+    #[arg(long)]
+    pub clips: PathBuf,
+    /// Write one exchange file per clip here (`<clip stem>.track.safetensors`): observed points,
+    /// model points and normals, ground truth and this tracker's poses and step times.
+    #[arg(long)]
+    pub export: Option<PathBuf>,
+    /// Settings (default: assets/configs/pipeline.toml).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// One clip of `pipeline bench-track`.
+#[derive(Debug, Serialize)]
+pub struct TrackClipRow {
+    /// The episode.
+    pub clip: PathBuf,
+    /// Its tool.
+    pub category: ToolCategory,
+    /// Frames tracked.
+    pub frames: usize,
+    /// ADD-S AUC (0–10 cm).
+    pub add_s_auc: f64,
+    /// Mean ADD-S (mm).
+    pub mean_add_s_mm: f64,
+    /// Mean time of a tracking step (ms).
+    pub mean_step_ms: f64,
+    /// The exchange file, when exported.
+    pub export: Option<PathBuf>,
+}
+
+/// What `pipeline bench-track` reports.
+#[derive(Debug, Serialize)]
+pub struct TrackBenchReport {
+    /// Per clip.
+    pub clips: Vec<TrackClipRow>,
+    /// Frames over all clips.
+    pub frames: usize,
+    /// ADD-S AUC over all frames.
+    pub add_s_auc: f64,
+    /// Tracking steps per second on one core (all frames / their summed step time).
+    pub fps: f64,
 }
 
 fn parse_unit(text: &str) -> Result<LengthUnit, String> {
@@ -123,7 +188,104 @@ pub fn run(command: PipelineCommand, quiet: bool) -> Result<(), Failure> {
     match command {
         PipelineCommand::Run(args) => run_pipeline(args, quiet),
         PipelineCommand::Bench(args) => run_bench(args, quiet),
+        PipelineCommand::BenchTrack(args) => run_bench_track(args, quiet),
     }
+}
+
+fn run_bench_track(args: BenchTrackArgs, quiet: bool) -> Result<(), Failure> {
+    use p2pt_engine::perception::compare::track_from_truth;
+    use p2pt_engine::perception::pipeline::Input;
+    use p2pt_engine::progress::Progress;
+    let config = load_config(args.config.as_deref())?;
+    let library = ToolLibrary::builtin();
+    let clips: Vec<PathBuf> = pipeline::expand_inputs(std::slice::from_ref(&args.clips))
+        .map_err(perception_error)?
+        .into_iter()
+        .filter_map(|i| match i {
+            Input::Episode(p) => Some(p),
+            Input::Import { .. } => None,
+        })
+        .collect();
+    if clips.is_empty() {
+        return Err(bad_input(anyhow!(
+            "{}: no episodes (*.mcap) in this folder",
+            args.clips.display()
+        )));
+    }
+    if let Some(dir) = &args.export {
+        std::fs::create_dir_all(dir).map_err(|e| bad_input(anyhow!("{}: {e}", dir.display())))?;
+    }
+    // One clip after another on one thread: the step times are one core's.
+    let progress = TerminalProgress::new(quiet || args.json);
+    progress.begin("tracking from the ground truth", clips.len() as u64);
+    let mut rows = Vec::new();
+    let mut all_errors = Vec::new();
+    let mut all_steps = 0.0;
+    for path in &clips {
+        let run = track_from_truth(path, &library, &config).map_err(perception_error)?;
+        let export = match &args.export {
+            Some(dir) => {
+                let stem = path
+                    .file_stem()
+                    .map(|s| s.to_string_lossy().into_owned())
+                    .unwrap_or_default();
+                let file = dir.join(format!("{stem}.track.safetensors"));
+                run.write_exchange(&file).map_err(perception_error)?;
+                Some(file)
+            }
+            None => None,
+        };
+        all_errors.extend_from_slice(&run.add_s_m);
+        all_steps += run.step_s.iter().sum::<f64>();
+        rows.push(TrackClipRow {
+            clip: path.clone(),
+            category: run.category,
+            frames: run.tracked.len(),
+            add_s_auc: run.add_s_auc().map_err(other)?,
+            mean_add_s_mm: 1e3 * run.add_s_m.iter().sum::<f64>() / run.add_s_m.len().max(1) as f64,
+            mean_step_ms: 1e3 * run.mean_step_s(),
+            export,
+        });
+        progress.advance(1);
+    }
+    progress.end();
+    let report = TrackBenchReport {
+        frames: all_errors.len(),
+        add_s_auc: p2pt_engine::metrics::auc(&all_errors, 0.1).map_err(other)?,
+        fps: if all_steps > 0.0 {
+            all_errors.len() as f64 / all_steps
+        } else {
+            0.0
+        },
+        clips: rows,
+    };
+    if args.json {
+        return print_json(&report);
+    }
+    println!(
+        "{:<40} {:<12} {:>6} {:>9} {:>10} {:>8}",
+        "clip", "tool", "frames", "ADD-S AUC", "ADD-S mm", "ms/step"
+    );
+    for r in &report.clips {
+        let name = r.clip.file_name().map(|s| s.to_string_lossy()).unwrap_or_default();
+        println!(
+            "{:<40} {:<12} {:>6} {:>9.3} {:>10.1} {:>8.2}",
+            name,
+            r.category.to_string(),
+            r.frames,
+            r.add_s_auc,
+            r.mean_add_s_mm,
+            r.mean_step_ms
+        );
+    }
+    println!(
+        "\n{} clips, {} frames from the first frame's ground truth: ADD-S AUC {:.3}, {:.1} steps/s on one core",
+        report.clips.len(),
+        report.frames,
+        report.add_s_auc,
+        report.fps
+    );
+    Ok(())
 }
 
 fn perception_error(e: PerceptionError) -> Failure {
@@ -168,7 +330,8 @@ fn out_folder(out: Option<&PathBuf>, prefix: &str) -> Result<PathBuf, Failure> {
 
 /// Runs the pipeline as `pipeline run` does and returns its report and output folder.
 pub fn pipeline_report(args: &RunArgs, quiet: bool) -> Result<(PipelineReport, PathBuf), Failure> {
-    let config = load_config(args.config.as_deref())?;
+    let mut config = load_config(args.config.as_deref())?;
+    config.mesh.fit_scale |= args.fit_scale;
     let category = match (&args.tool, &args.prompt) {
         (Some(c), _) => Some(*c),
         (None, Some(p)) => Some(category_of_prompt(p)?),
@@ -187,6 +350,7 @@ pub fn pipeline_report(args: &RunArgs, quiet: bool) -> Result<(PipelineReport, P
         camera: args.camera.clone(),
         mask_from: args.mask_from.clone(),
         rgb_only: args.rgb_only,
+        segment_model: args.segment_model.clone(),
         import: ImportOptions {
             tool: category,
             fps: Some(args.fps),
@@ -326,6 +490,8 @@ fn run_bench(args: BenchArgs, quiet: bool) -> Result<(), Failure> {
         fps: 30.0,
         camera: None,
         rgb_only: args.rgb_only,
+        segment_model: None,
+        fit_scale: args.fit_scale,
         out: Some(out.clone()),
         config: args.config.clone(),
         json: args.json,

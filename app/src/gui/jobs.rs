@@ -344,6 +344,7 @@ pub fn track_clips(input: PathBuf, out: PathBuf) -> impl FnOnce(&JobProgress) ->
             camera: None,
             mask_from: None,
             rgb_only: false,
+            segment_model: None,
             import: Default::default(),
         };
         match pipeline::run(&[input], &options, &config, &library, &out, progress) {

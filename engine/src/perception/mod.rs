@@ -12,16 +12,20 @@
 //!
 //! [`qc`] turns per-frame quality into an accept / review / reject decision, and [`pipeline`]
 //! runs the stages over episodes and writes `/camera/<name>/mask`, `/tool/pose` and `/quality`.
-//! [`clip`] reads the frames the stages work on; [`import`] turns BOP scenes and image folders
+//! [`compare`] tracks a clip from its ground truth and writes what another tracker needs to
+//! do the same (the Open3D comparison). [`clip`] reads the frames the stages work on; [`import`] turns BOP scenes and image folders
 //! into episodes.
 
 pub mod clip;
+pub mod compare;
+pub mod fit;
 pub mod import;
 pub mod mesh;
 pub mod pipeline;
 pub mod qc;
 pub mod rgb;
 pub mod segment;
+pub mod torchscript;
 pub mod track;
 
 use std::path::PathBuf;

@@ -31,6 +31,7 @@ use crate::tool::{ToolCategory, ToolLibrary};
 
 use super::PerceptionError;
 use super::clip::{Clip, Observation};
+use super::fit::{MeshFitConfig, ScaleFit, fit_scale, scaled};
 use super::import::{
     ImportSettings, Imported, InputKind, Pinhole, bop_scenes, import_bop_scene, import_image_folder, import_video,
     is_video, to_bop,
@@ -41,6 +42,7 @@ use super::rgb::{RgbTracker, RgbTrackerConfig};
 use super::segment::{
     ColourSegmenter, ColourSegmenterConfig, DepthSegmenter, DepthSegmenterConfig, Mask, MaskFolder, Segmenter,
 };
+use super::torchscript::TorchScriptSegmenter;
 use super::track::{FrameEstimate, Tracker, TrackerConfig};
 
 /// Settings of the whole pipeline (`assets/configs/pipeline.toml`).
@@ -57,6 +59,8 @@ pub struct PipelineConfig {
     pub track_rgb: RgbTrackerConfig,
     /// The automatic decision.
     pub qc: QcThresholds,
+    /// The mesh stage's fit of the template to the footage.
+    pub mesh: MeshFitConfig,
 }
 
 impl PipelineConfig {
@@ -91,6 +95,7 @@ impl PipelineConfig {
         self.segment_rgb.validate()?;
         self.track.validate()?;
         self.track_rgb.validate()?;
+        self.mesh.validate()?;
         self.qc.validate()
     }
 }
@@ -109,6 +114,22 @@ pub struct RunOptions {
     pub import: ImportOptions,
     /// Ignore depth even where the clip has it: track with the RGB-only tracker.
     pub rgb_only: bool,
+    /// An exported segmenter (TorchScript, [`super::torchscript`]) instead of the built-in one.
+    pub segment_model: Option<PathBuf>,
+}
+
+impl Default for RunOptions {
+    /// Each clip's own category template, the first camera, the built-in segmenter, depth used.
+    fn default() -> Self {
+        Self {
+            mesh: MeshSource::Template(None),
+            camera: None,
+            mask_from: None,
+            import: ImportOptions::default(),
+            rgb_only: false,
+            segment_model: None,
+        }
+    }
 }
 
 /// How inputs other than episodes (BOP scenes, image folders) are imported
@@ -193,6 +214,10 @@ pub struct ClipOutcome {
     /// Tracked from colour alone (no depth on every frame, or `--rgb-only`).
     #[serde(default)]
     pub rgb_only: bool,
+    /// The template's fitted scale (`[mesh] fit_scale`), when it was fitted; the outputs use the
+    /// scaled template when `mesh` says so.
+    #[serde(default)]
+    pub scale_fit: Option<ScaleFit>,
     /// Quality without ground truth.
     pub quality: ClipQuality,
     /// The automatic decision and why.
@@ -258,6 +283,8 @@ pub struct TrackedClip {
     pub quality: Vec<FrameQuality>,
     /// The tool's visible silhouette per frame.
     pub masks: Vec<Mask>,
+    /// The segment stage's candidate mask per frame.
+    pub candidates: Vec<Mask>,
     /// Stage timings.
     pub times: StageTimes,
 }
@@ -314,6 +341,7 @@ pub fn track_clip(
         camera_from_tool: Vec::with_capacity(clip.frames.len()),
         quality: Vec::with_capacity(clip.frames.len()),
         masks: Vec::with_capacity(clip.frames.len()),
+        candidates: Vec::new(),
         times: StageTimes {
             frames: clip.frames.len(),
             ..StageTimes::default()
@@ -402,6 +430,7 @@ pub fn track_clip(
         1.0 / 30.0
     };
     fill_jitter(&out.camera_from_tool, dt, &mut out.quality);
+    out.candidates = candidates;
     Ok(out)
 }
 
@@ -522,6 +551,16 @@ pub fn run(
     progress: &dyn Progress,
 ) -> Result<PipelineReport, PerceptionError> {
     config.validate()?;
+    if options.segment_model.is_some() && options.mask_from.is_some() {
+        return Err(PerceptionError::BadInput {
+            path: options.mask_from.clone().unwrap_or_default(),
+            message: "masks from a folder and a segmenter model are two segment stages: give one".into(),
+        });
+    }
+    if let Some(model) = &options.segment_model {
+        // Refused once, naming the file, rather than once per clip.
+        TorchScriptSegmenter::load(model)?;
+    }
     let started = Instant::now();
     let files = expand_inputs(inputs)?;
     std::fs::create_dir_all(out_dir).map_err(|source| PerceptionError::Io {
@@ -721,7 +760,7 @@ fn process(
     let started = Instant::now();
     let mut clip = Clip::read(input, options.camera.as_deref())?;
     let read_s = started.elapsed().as_secs_f64();
-    let tool = options.mesh.load(library, clip.meta.tool)?;
+    let mut tool = options.mesh.load(library, clip.meta.tool)?;
     if options.rgb_only || !clip.has_depth() {
         // Depth on some frames only is not used either: one tracker follows the whole clip.
         for frame in &mut clip.frames {
@@ -732,12 +771,43 @@ fn process(
         Some(i) if i.frame_names.len() == clip.frames.len() => i.frame_names.clone(),
         _ => MaskFolder::numbered(clip.frames.len()),
     };
-    let mut segmenter: Box<dyn Segmenter> = match &options.mask_from {
-        Some(dir) => Box::new(MaskFolder::new(dir, frame_names.clone())?),
-        None if !clip.has_depth() => Box::new(ColourSegmenter::new(config.segment_rgb.clone())?),
-        None => Box::new(DepthSegmenter::new(config.segment.clone())?),
+    let mut segmenter: Box<dyn Segmenter> = match (&options.mask_from, &options.segment_model) {
+        (Some(dir), _) => Box::new(MaskFolder::new(dir, frame_names.clone())?),
+        (None, Some(model)) => Box::new(TorchScriptSegmenter::load(model)?),
+        (None, None) if !clip.has_depth() => Box::new(ColourSegmenter::new(config.segment_rgb.clone())?),
+        (None, None) => Box::new(DepthSegmenter::new(config.segment.clone())?),
     };
     let mut tracked = track_clip(&clip, &tool, segmenter.as_mut(), config, cancelled)?;
+    // The mesh stage's fit: the template's scale from the first pass's depth, then a second pass
+    // with the scaled template, kept when it tracks at least as confidently.
+    let mut scale_fit = None;
+    if config.mesh.fit_scale && clip.has_depth() && tool.category.is_some() {
+        let confidence: Vec<f64> = tracked.quality.iter().map(|q| q.confidence).collect();
+        scale_fit = fit_scale(
+            &clip.frames,
+            &clip.intrinsics,
+            &tool,
+            &tracked.camera_from_tool,
+            &confidence,
+            &tracked.candidates,
+            &config.track,
+            &config.mesh,
+        )?;
+        if let Some(fit) = scale_fit.filter(|f| (f.scale - 1.0).abs() > config.mesh.min_change) {
+            let resized = scaled(&tool, fit.scale);
+            let mut again = track_clip(&clip, &resized, segmenter.as_mut(), config, cancelled)?;
+            let mean =
+                |t: &TrackedClip| t.quality.iter().map(|q| q.confidence).sum::<f64>() / t.quality.len().max(1) as f64;
+            again.times.segment_s += tracked.times.segment_s;
+            again.times.track_s += tracked.times.track_s;
+            if mean(&again) >= mean(&tracked) {
+                tracked = again;
+                tool = resized;
+            } else {
+                tracked.times = again.times;
+            }
+        }
+    }
     tracked.times.read_s = read_s;
     let errors = score(&clip, &tracked, &tool)?;
     let started = Instant::now();
@@ -772,6 +842,7 @@ fn process(
         category: clip.meta.tool,
         mesh: tool.origin.clone(),
         rgb_only: !clip.has_depth(),
+        scale_fit,
         quality,
         decision,
         note,
