@@ -165,6 +165,13 @@ fn tracking_follows_a_moving_tool_and_flags_a_lost_track() {
 /// Tracks `shown` (the tool the frames show) with the template `tracked` from the truth, then
 /// fits the template's scale to the frames' depth.
 fn fit_on_frames(shown: &ToolModel, tracked: &ToolModel) -> (ScaleFit, f64) {
+    let (fit, worst) = fit_on_frames_shifted(shown, tracked, 0.0);
+    (fit.expect("enough confident frames and points"), worst)
+}
+
+/// [`fit_on_frames`] with the tracked poses moved `shift` metres sideways before the fit (a
+/// first pass that put the tool where it is not).
+fn fit_on_frames_shifted(shown: &ToolModel, tracked: &ToolModel, shift: f64) -> (Option<ScaleFit>, f64) {
     let k = Intrinsics::d435(320, 240);
     let mut tracker = Tracker::new(tracked, &k, TrackerConfig::default()).unwrap();
     let (mut frames, mut poses, mut confidence, mut masks) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
@@ -180,7 +187,7 @@ fn fit_on_frames(shown: &ToolModel, tracked: &ToolModel) -> (ScaleFit, f64) {
         let obs = observe(shown, &gt_world, true);
         let estimate = tracker.step(&obs, &candidates(&obs)).unwrap();
         worst = worst.max(add_s(shown, &estimate.camera_from_tool, &gt));
-        poses.push(estimate.camera_from_tool);
+        poses.push(Pose::from_translation(shift, 0.0, 0.0) * estimate.camera_from_tool);
         confidence.push(estimate.confidence);
         masks.push(candidates(&obs));
         frames.push(obs);
@@ -199,8 +206,7 @@ fn fit_on_frames(shown: &ToolModel, tracked: &ToolModel) -> (ScaleFit, f64) {
         &TrackerConfig::default(),
         &config,
     )
-    .unwrap()
-    .expect("enough confident frames and points");
+    .unwrap();
     (fit, worst)
 }
 
@@ -238,6 +244,9 @@ fn a_template_of_the_wrong_size_is_fitted_to_the_depth() {
     );
     let cup = model(ToolCategory::Cup);
     let (smaller, _) = fit_on_frames(&scaled(&cup, 0.85), &cup);
+    // Poses 6 cm off the tool (a first pass on the hand) are not fitted: the template is kept.
+    let (off, _) = fit_on_frames_shifted(&larger, &template, 0.06);
+    assert!(off.is_none(), "a fit on poses 6 cm off the tool: {off:?}");
     eprintln!(
         "fitted: 1.2x hammer {:.3} (worst ADD-S {:.1} -> {:.1} mm), refit {:.3}, 1x hammer {:.3}, 0.85x cup {:.3}",
         fit.scale,

@@ -93,7 +93,11 @@ pub struct ScaleFit {
 
 /// Fits the scale of `tool` to `frames` (their depth and candidate masks `candidates`) around
 /// the first pass's poses `camera_from_tool` and their `confidence`; `track` is that pass's
-/// tracker settings. `None` when no frame was tracked confidently (the template is then kept).
+/// tracker settings. `None` (the template is then kept) when no frame was tracked confidently,
+/// when even the best scale scores below zero (the first pass's poses contradict the depth more
+/// than they explain it: a pose on the hand says nothing of the tool's size, and a smaller model
+/// would only contradict less), or when the best scale lies within a coarse step of the range's
+/// ends (no optimum inside it).
 ///
 /// Each candidate scale is scored on every chosen frame by the tracker itself: the template
 /// scaled about its centre (so that a pose right for one size is nearly right for the others),
@@ -171,6 +175,12 @@ pub fn fit_scale(
         if score > best.1 {
             best = (s, score);
         }
+    }
+    if best.1 <= 0.0 || best.0 < lo * coarse || best.0 > hi / coarse {
+        // Even the best size contradicts the depth more than it explains it (the first pass's
+        // poses are on a hand or a forearm: they say nothing of the tool's size, and a smaller
+        // model only contradicts less), or there is no optimum inside the range.
+        return Ok(None);
     }
     Ok(Some(ScaleFit {
         scale: best.0,

@@ -760,7 +760,8 @@ fn process(
     let started = Instant::now();
     let mut clip = Clip::read(input, options.camera.as_deref())?;
     let read_s = started.elapsed().as_secs_f64();
-    let mut tool = options.mesh.load(library, clip.meta.tool)?;
+    let template = options.mesh.load(library, clip.meta.tool)?;
+    let mut tool = template.clone();
     if options.rgb_only || !clip.has_depth() {
         // Depth on some frames only is not used either: one tracker follows the whole clip.
         for frame in &mut clip.frames {
@@ -809,7 +810,9 @@ fn process(
         }
     }
     tracked.times.read_s = read_s;
-    let errors = score(&clip, &tracked, &tool)?;
+    // Scored on the mesh the ground truth is of: a scaled template's points would scale the
+    // errors with it.
+    let errors = score(&clip, &tracked, &template)?;
     let started = Instant::now();
     let output = output_file(out_dir, input, ".mcap");
     write_episode(&clip, &tracked, &output)?;
