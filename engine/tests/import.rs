@@ -105,14 +105,7 @@ fn a_bop_scene_is_tracked_and_scored_against_its_own_ground_truth() {
     );
 
     let out = dir.path().join("tracked");
-    let mut options = RunOptions {
-        rgb_only: false,
-        segment_model: None,
-        mesh: MeshSource::Template(None),
-        camera: None,
-        mask_from: None,
-        import: ImportOptions::default(),
-    };
+    let mut options = RunOptions::default();
     // Two objects and no object id: refused, listing them; no tool category: refused.
     let config = PipelineConfig::shipped().unwrap();
     options.import.tool = Some(clip.meta.tool);
@@ -302,16 +295,12 @@ fn bad_bop_scenes_and_image_folders_are_refused_by_name() {
     let report = pipeline::run(
         &[images],
         &RunOptions {
-            rgb_only: false,
-            segment_model: None,
-            mesh: MeshSource::Template(None),
-            camera: None,
-            mask_from: None,
             import: ImportOptions {
                 tool: Some(ToolCategory::Hammer),
                 intrinsics: Some(pinhole),
                 ..Default::default()
             },
+            ..RunOptions::default()
         },
         &PipelineConfig::shipped().unwrap(),
         &library(),

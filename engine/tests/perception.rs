@@ -364,14 +364,7 @@ fn the_pipeline_tracks_simulated_clips_and_leaves_bad_ones_aside() {
     // A broken file beside them: reported, the others finish.
     std::fs::write(clips.join("broken.mcap"), b"not an episode").unwrap();
     let out = dir.path().join("tracked");
-    let options = RunOptions {
-        rgb_only: false,
-        segment_model: None,
-        mesh: MeshSource::Template(None),
-        camera: None,
-        mask_from: None,
-        import: Default::default(),
-    };
+    let options = RunOptions::default();
     let pipeline_config = PipelineConfig::shipped().unwrap();
     let run_once = || {
         pipeline::run(
@@ -451,14 +444,7 @@ fn a_held_tool_is_found_beside_the_arm_that_holds_it() {
     };
     let mut clip = p2pt_engine::sim::human::generate_clip(&library(), ToolCategory::Brush, 7_000_025, &config).unwrap();
     p2pt_engine::sim::human::write_clip(&mut clip, &clips).unwrap();
-    let options = RunOptions {
-        rgb_only: false,
-        segment_model: None,
-        mesh: MeshSource::Template(None),
-        camera: None,
-        mask_from: None,
-        import: Default::default(),
-    };
+    let options = RunOptions::default();
     let out = dir.path().join("tracked");
     let run = pipeline::run(
         std::slice::from_ref(&clips),

@@ -122,16 +122,12 @@ fn an_mp4_is_imported_frame_by_frame_and_tracked_without_depth() {
     // The pipeline tracks it from colour alone: a pose and a quality record per frame.
     let out = dir.path().join("tracked");
     let options = RunOptions {
-        mesh: MeshSource::Template(None),
-        camera: None,
-        mask_from: None,
-        rgb_only: false,
-        segment_model: None,
         import: ImportOptions {
             tool: Some(ToolCategory::Hammer),
             intrinsics: settings().intrinsics,
             ..ImportOptions::default()
         },
+        ..RunOptions::default()
     };
     let library = ToolLibrary::try_builtin().unwrap();
     let report = pipeline::run(

@@ -11,7 +11,6 @@ use std::time::{Duration, Instant};
 use p2pt_engine::episode::dataset::Dataset;
 use p2pt_engine::episode::{EpisodeMeta, Record, Source};
 use p2pt_engine::model::train::{RunRequest, Scalars, TrainConfig, TrainObserver, TrainReport};
-use p2pt_engine::perception::mesh::MeshSource;
 use p2pt_engine::perception::pipeline::{self, PipelineConfig, PipelineReport, RunOptions};
 use p2pt_engine::progress::Progress;
 use p2pt_engine::sim::collect::{CollectConfig, CollectReport, collect, step_records};
@@ -339,14 +338,7 @@ pub fn track_clips(input: PathBuf, out: PathBuf) -> impl FnOnce(&JobProgress) ->
             Ok(l) => l,
             Err(e) => return Outcome::Failed(e.to_string()),
         };
-        let options = RunOptions {
-            mesh: MeshSource::Template(None),
-            camera: None,
-            mask_from: None,
-            rgb_only: false,
-            segment_model: None,
-            import: Default::default(),
-        };
+        let options = RunOptions::default();
         match pipeline::run(&[input], &options, &config, &library, &out, progress) {
             Ok(report) => Outcome::Tracked(Box::new(report), out),
             Err(e) => Outcome::Failed(e.to_string()),

@@ -220,6 +220,19 @@ pub struct Imported {
     pub object_id: Option<u32>,
 }
 
+impl Imported {
+    /// Colour frames without depth or ground truth (image folders, videos), written to `out`.
+    fn colour_only(out: &Path, frame_names: Vec<String>) -> Self {
+        Self {
+            episode: out.to_owned(),
+            frame_names,
+            has_depth: false,
+            ground_truth_frames: 0,
+            object_id: None,
+        }
+    }
+}
+
 /// One frame of `scene_camera.json`.
 #[derive(Debug, Deserialize)]
 struct SceneCamera {
@@ -656,13 +669,7 @@ pub fn import_image_folder(dir: &Path, settings: &ImportSettings, out: &Path) ->
         );
     }
     writer.finish()?;
-    Ok(Imported {
-        episode: out.to_owned(),
-        frame_names: names,
-        has_depth: false,
-        ground_truth_frames: 0,
-        object_id: None,
-    })
+    Ok(Imported::colour_only(out, names))
 }
 
 /// Imports a video file (see the module docs) into the episode `out`.
@@ -771,11 +778,5 @@ pub fn import_video(path: &Path, settings: &ImportSettings, out: &Path) -> Resul
         return Err(bad(why));
     };
     episode.finish()?;
-    Ok(Imported {
-        episode: out.to_owned(),
-        frame_names: names,
-        has_depth: false,
-        ground_truth_frames: 0,
-        object_id: None,
-    })
+    Ok(Imported::colour_only(out, names))
 }
