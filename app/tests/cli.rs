@@ -56,6 +56,8 @@ fn every_subcommand_has_help() {
         &["train", "policy"],
         &["bench", "policy"],
         &["bench", "teleop"],
+        &["paper"],
+        &["paper", "ablation"],
         &["record"],
     ];
     for cmd in commands {
@@ -521,11 +523,39 @@ fn sim_collect_human_and_eval_write_what_they_report() {
         &d("eval_policy"),
         "--json",
     ]);
+    // Trained on the simulator's pose, it acts on the online tracker's unless told otherwise;
+    // the report says which, and how far the tracked pose was from the simulator's.
     let name = out["policy"].as_str().unwrap();
-    assert!(name.contains("current-pose") && name.contains("oracle"), "{out}");
+    assert!(name.contains("current-pose") && name.contains("tracked pose"), "{out}");
+    let knife = &out["tasks"][0];
+    assert!(knife["pose_error_cm"].as_f64().is_some_and(|e| e >= 0.0), "{out}");
+    assert!(
+        out["trials"][0]["pose_tracking"]["plans"].as_u64().unwrap() >= 1,
+        "{out}"
+    );
+    let oracle = json(&[
+        "eval",
+        "--policy",
+        &d("policy"),
+        "--oracle-pose",
+        "--task",
+        "knife",
+        "--trials",
+        "1",
+        "--save",
+        "0",
+        "--max-seconds",
+        "1",
+        "-o",
+        &d("eval_oracle"),
+        "--json",
+    ]);
+    assert!(oracle["policy"].as_str().unwrap().contains("oracle pose"), "{oracle}");
+    assert!(oracle["tasks"][0]["pose_error_cm"].is_null(), "{oracle}");
     let bench = json(&["bench", "policy", "--run", &d("policy"), "--steps", "20", "--json"]);
     assert_eq!(bench["policy"]["steps"], 20, "{bench}");
     assert!(bench["policy"]["plans"].as_u64().unwrap() >= 2, "{bench}");
+    assert!(bench["tracking"]["plans"].as_u64().unwrap() >= 2, "{bench}");
     assert_eq!(bench["baseline_hold"]["steps"], 20, "{bench}");
     // The P2P-T variant needs the world model; a world-model run is not a policy.
     bad_input(
@@ -615,12 +645,19 @@ fn demo_collects_evaluates_and_writes_recordings() {
         "--json",
     ]);
     assert_eq!(out["robot_demos"].as_array().unwrap().len(), 6, "{out}");
+    // Pixels to poses ran on the robot demonstrations too (scored against the simulator's).
+    assert_eq!(
+        out["robot_tracking"]["processed"].as_array().map(Vec::len),
+        Some(6),
+        "{out}"
+    );
     // Stage 2 on the robot demonstrations with the frozen world model, evaluated on every task;
     // or skipped, with the reason, when no world model could be trained.
     match out["policy"].get("info") {
         Some(info) => {
             assert_eq!(info["step"], 5, "{out}");
-            assert_eq!(info["pose_source"], "oracle", "{out}");
+            // Trained on the robot demonstrations' tracked poses, not the simulator's.
+            assert_eq!(info["pose_source"], "tracked", "{out}");
             assert_eq!(out["policy_eval"]["tasks"].as_array().map(Vec::len), Some(6), "{out}");
         }
         None => assert!(
@@ -895,4 +932,86 @@ fn record_with_scripted_keys_keeps_re_records_and_refuses_bad_input() {
         ],
         "safety.toml",
     );
+}
+
+#[test]
+fn paper_ablation_runs_end_to_end_resumes_and_refuses_other_settings() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("ablation");
+    let out = out.to_str().unwrap();
+    let tiny = [
+        "paper",
+        "ablation",
+        "--demos",
+        "1",
+        "--clips",
+        "2",
+        "--wm-steps",
+        "4",
+        "--policy-steps",
+        "3",
+        "--trials",
+        "1",
+        "--max-seconds",
+        "1",
+        "--variants",
+        "p2pt,none",
+        "-o",
+        out,
+        "--json",
+    ];
+    let first = json(&tiny);
+    let variants = first["variants"].as_object().unwrap();
+    assert_eq!(variants.len(), 2, "{first}");
+    for (name, v) in variants {
+        assert_eq!(v["tasks"].as_array().map(Vec::len), Some(6), "{name}: {v}");
+        assert_eq!(v["trials"], 6, "{name}: {v}");
+        assert_eq!(v["train_steps"], 3, "{name}: {v}");
+    }
+    // The pose-reading variant acts on the online tracker's pose; `none` reads no pose.
+    let p2pt_name = variants["p2pt"]["policy"].as_str().unwrap();
+    assert!(p2pt_name.contains("tracked pose"), "{p2pt_name}");
+    assert!(
+        variants["p2pt"]["tasks"][0]["pose_error_cm"].as_f64().is_some(),
+        "{first}"
+    );
+    assert!(variants["none"]["tasks"][0]["pose_error_cm"].is_null(), "{first}");
+    let stages = first["stages"].as_object().unwrap();
+    for stage in [
+        "collect robot demonstrations",
+        "track robot demonstrations",
+        "train the world model",
+        "train p2pt",
+        "evaluate none",
+    ] {
+        assert!(stages.contains_key(stage), "{stage}: {first}");
+    }
+    let report = std::fs::read_to_string(dir.path().join("ablation/report.md")).unwrap();
+    assert!(report.contains("| p2pt |") && report.contains("| none |"), "{report}");
+    let svg = std::fs::read_to_string(dir.path().join("ablation/success.svg")).unwrap();
+    assert!(
+        svg.contains("<svg") && svg.contains("</svg>") && svg.contains("p2pt"),
+        "{svg}"
+    );
+    // The world model's horizon plot, or the reason it was not evaluated (two clips may leave
+    // none held out).
+    if first["horizon"].as_array().is_some_and(|h| !h.is_empty()) {
+        let svg = std::fs::read_to_string(dir.path().join("ablation/horizon.svg")).unwrap();
+        assert!(svg.contains("<svg") && svg.contains("</svg>"), "{svg}");
+    } else {
+        assert!(report.contains("not evaluated ("), "{report}");
+    }
+    // A rerun continues: every stage is done, nothing is trained or evaluated again.
+    let again = p2pt().args(&tiny[..tiny.len() - 1]).output().unwrap();
+    assert!(again.status.success());
+    let stderr = String::from_utf8_lossy(&again.stderr);
+    assert!(stderr.contains("done in an earlier run"), "{stderr}");
+    let second: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("ablation/report.json")).unwrap()).unwrap();
+    assert_eq!(second["stages"], first["stages"]);
+    // Other settings in the same folder are refused, naming the folder.
+    let mut other = tiny.to_vec();
+    other[3] = "2";
+    bad_input(&other, "other settings");
+    bad_input(&["paper", "ablation", "--variants", "rdt", "-o", out], "rdt");
 }

@@ -321,7 +321,7 @@ fn same_seed_same_bytes_and_replay_reproduces_the_demo() {
 
     // Replaying the nearest demo on a seed it was recorded from succeeds.
     let spec: PolicySpec = format!("replay:{}", dirs[0].path().display()).parse().unwrap();
-    let factory = spec.factory(&assets, 30.0).unwrap();
+    let factory = spec.factory(&assets, 30.0, false).unwrap();
     let mut policy = factory.make();
     let mut world = World::new(
         assets.clone(),
@@ -348,7 +348,7 @@ fn evaluation_reports_rates_intervals_and_latencies() {
         save_trials: 0,
         save_dir: None,
     };
-    let factory = PolicySpec::Expert.factory(&assets, 30.0).unwrap();
+    let factory = PolicySpec::Expert.factory(&assets, 30.0, false).unwrap();
     let report = evaluate(&assets, &factory, &config, &p2pt_engine::progress::NoProgress).unwrap();
     assert_eq!(report.tasks.len(), 2);
     assert_eq!(report.trials.len(), 4);

@@ -55,9 +55,29 @@ pub struct PolicyBenchArgs {
     /// Seed of the task instance.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Act on the simulator's exact tool pose instead of the online tracker's (oracle).
+    #[arg(long)]
+    pub oracle_pose: bool,
     /// JSON on stdout.
     #[arg(long)]
     pub json: bool,
+}
+
+/// The online tracker in the executor's plans (`p2pt bench policy` without `--oracle-pose`).
+#[derive(Debug, Default, Serialize)]
+pub struct TrackingBench {
+    /// Plans that tracked.
+    pub plans: usize,
+    /// Tracking time per plan (ms), part of the plan latency.
+    pub latency: p2pt_engine::model::executor::Latency,
+    /// Plans whose track was lost.
+    pub lost: usize,
+    /// Plans registered afresh.
+    pub registered: usize,
+    /// Median distance of the tracked tool position from the simulator's (cm).
+    pub median_translation_error_cm: f64,
+    /// Median rotation error against the simulator's (degrees, symmetric tools not folded).
+    pub median_rotation_error_deg: f64,
 }
 
 /// Arguments of `p2pt bench world-model`.
@@ -138,7 +158,8 @@ pub fn run(cmd: BenchCommand) -> Result<(), Failure> {
 fn policy(args: PolicyBenchArgs) -> Result<(), Failure> {
     use p2pt_engine::model::executor::{ExecutorConfig, ExecutorReport, HoldPlanner, SimTarget, run_executor};
     use p2pt_engine::model::policy::load_policy;
-    use p2pt_engine::model::run_policy::DiffusionPolicy;
+    use p2pt_engine::model::run_policy::{DiffusionPolicy, PoseInput};
+    use p2pt_engine::sim::policy::Policy;
     use p2pt_engine::sim::task::TaskInstance;
     use p2pt_engine::sim::world::World;
     let task: TaskKind = args.task.parse().map_err(bad_input)?;
@@ -153,8 +174,14 @@ fn policy(args: PolicyBenchArgs) -> Result<(), Failure> {
         trained.info.parameters
     );
     let chunk = trained.info.config.chunk as usize;
-    let policy = DiffusionPolicy::new(trained, args.replan_every.min(chunk)).map_err(bad_input)?;
     let assets = SimAssets::load().map_err(other)?;
+    let pose = if args.oracle_pose {
+        PoseInput::Oracle
+    } else {
+        PoseInput::Tracked(assets.clone())
+    };
+    let mut policy = DiffusionPolicy::new(trained, args.replan_every.min(chunk), pose).map_err(bad_input)?;
+    let name = format!("{name}, {}", Policy::name(&policy));
     let thresholds = Thresholds::shipped().map_err(other)?;
     let sim = SimConfig {
         cameras: default_cameras(320, 240),
@@ -182,22 +209,50 @@ fn policy(args: PolicyBenchArgs) -> Result<(), Failure> {
     )
     .map_err(other)?;
     let mut w = world(&assets)?;
+    Policy::reset(&mut policy, w.instance()).map_err(other)?;
+    let mut tracked = Vec::new();
     let report: ExecutorReport = run_executor(
         policy,
         &mut SimTarget { world: &mut w },
         &config,
         args.steps,
-        &mut |_| {},
+        &mut |trace| {
+            if let Some(t) = trace.tracking {
+                tracked.push((
+                    t,
+                    trace.pose.translation_distance(&trace.truth),
+                    trace.pose.rotation_distance_deg(&trace.truth),
+                ));
+            }
+        },
     )
     .map_err(other)?;
+    let tracking = (!tracked.is_empty()).then(|| {
+        let median = |mut v: Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2]
+        };
+        TrackingBench {
+            plans: tracked.len(),
+            latency: p2pt_engine::model::executor::Latency::of(
+                &tracked.iter().map(|(t, _, _)| t.latency_s).collect::<Vec<_>>(),
+            ),
+            lost: tracked.iter().filter(|(t, _, _)| t.lost).count(),
+            registered: tracked.iter().filter(|(t, _, _)| t.registered).count(),
+            median_translation_error_cm: median(tracked.iter().map(|(_, e, _)| e * 100.0).collect()),
+            median_rotation_error_deg: median(tracked.iter().map(|(_, _, r)| *r).collect()),
+        }
+    });
     if args.json {
         #[derive(Serialize)]
         struct Out<'a> {
             policy: &'a ExecutorReport,
+            tracking: Option<&'a TrackingBench>,
             baseline_hold: &'a ExecutorReport,
         }
         return print_json(&Out {
             policy: &report,
+            tracking: tracking.as_ref(),
             baseline_hold: &baseline,
         });
     }
@@ -216,6 +271,19 @@ fn policy(args: PolicyBenchArgs) -> Result<(), Failure> {
         report.plans,
         report.plan_delay_steps_max
     );
+    match &tracking {
+        Some(t) => println!(
+            "  online tracker      p50 {:7.1} ms   p99 {:7.1} ms   (in the plan; {} plans, {} lost, {} registered; against the simulator's pose: median {:.2} cm, {:.1}°)",
+            t.latency.p50_ms,
+            t.latency.p99_ms,
+            t.plans,
+            t.lost,
+            t.registered,
+            t.median_translation_error_cm,
+            t.median_rotation_error_deg
+        ),
+        None => println!("  tool pose           the simulator's (oracle), or the variant reads none"),
+    }
     println!(
         "  control tick work   p50 {:7.1} ms   p99 {:7.1} ms   (physics step, and rendering the views on replanning ticks)",
         report.tick_work.p50_ms, report.tick_work.p99_ms

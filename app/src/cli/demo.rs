@@ -190,18 +190,21 @@ pub struct PipelineArgs {
 /// unreviewed ones; the simulator's ground truth is never read for training), evaluated on the
 /// clips its split held out.
 #[derive(Debug, Serialize)]
-struct DemoWorld {
-    train: p2pt_engine::model::train::TrainReport,
-    eval: Option<p2pt_engine::model::eval::EvalReport>,
-    skipped_eval: Option<String>,
+pub(super) struct DemoWorld {
+    pub(super) train: p2pt_engine::model::train::TrainReport,
+    pub(super) eval: Option<p2pt_engine::model::eval::EvalReport>,
+    pub(super) skipped_eval: Option<String>,
 }
 
-fn demo_world_model(
+/// Trains the tiny world model on `tracked` into `out` (continuing its checkpoint with
+/// `resume`) and evaluates it on the clips its split held out.
+pub(super) fn demo_world_model(
     tracked: &std::path::Path,
     out: &std::path::Path,
     steps: usize,
     seed: u64,
     quiet: bool,
+    resume: bool,
 ) -> Result<DemoWorld, String> {
     use p2pt_engine::model::{data::Selection, encoder::EncoderSpec, eval::evaluate_files, train};
     let config = p2pt_engine::model::world::WorldModelConfig::preset("tiny").map_err(|e| e.to_string())?;
@@ -228,7 +231,7 @@ fn demo_world_model(
         text_encoder: EncoderSpec::Tiny,
         grid: 4,
         device: p2pt_engine::external::tch::Device::Cpu,
-        resume: false,
+        resume,
     };
     struct Quiet;
     impl train::TrainObserver for Quiet {
@@ -258,20 +261,41 @@ fn demo_world_model(
     })
 }
 
-/// Stage 2 in the demo: the tiny P2P-T policy trained briefly on the robot demonstrations with
-/// the demo's frozen world model. The robot demonstrations are not tracked in the demo, so the
-/// tool pose it reads is the simulator's (the run is labelled oracle).
-fn demo_policy(
-    robot: &std::path::Path,
-    world_model: &std::path::Path,
-    out: &std::path::Path,
-    steps: usize,
-    seed: u64,
+/// What [`demo_policy`] trains: on which data, with which world model, into which folder.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct PolicyJob<'a> {
+    /// The tracked robot demonstrations.
+    pub(super) robot: &'a std::path::Path,
+    /// The frozen world model's run (variants that use one).
+    pub(super) world_model: Option<&'a std::path::Path>,
+    /// The variant.
+    pub(super) variant: p2pt_engine::model::expert::PoseConditioning,
+    /// The run folder.
+    pub(super) out: &'a std::path::Path,
+    /// Training steps.
+    pub(super) steps: usize,
+    /// Seed.
+    pub(super) seed: u64,
+}
+
+/// Stage 2 in the demo: the tiny P2P-T policy trained briefly on the tracked robot
+/// demonstrations (`robot`: the pipeline's output, tool poses from pixels, never the
+/// simulator's) with the demo's frozen world model.
+pub(super) fn demo_policy(
+    job: &PolicyJob<'_>,
     quiet: bool,
+    resume: bool,
 ) -> Result<p2pt_engine::model::policy::PolicyTrainReport, String> {
+    let PolicyJob {
+        robot,
+        world_model,
+        variant,
+        out,
+        steps,
+        seed,
+    } = *job;
     use p2pt_engine::model::{data::Selection, encoder::EncoderSpec, expert, policy, policy_data, train};
-    let config =
-        expert::ExpertConfig::preset("tiny", expert::PoseConditioning::LatentTokens).map_err(|e| e.to_string())?;
+    let config = expert::ExpertConfig::preset("tiny", variant).map_err(|e| e.to_string())?;
     let request = policy::PolicyRequest {
         data: robot.to_owned(),
         out: out.to_owned(),
@@ -286,17 +310,20 @@ fn demo_policy(
             warmup_steps: (steps / 10).max(1),
             val_every: steps.max(1),
             checkpoint_every: steps.max(1),
-            selection: Selection::default(),
+            // As for the world model: nobody reviews the demo's clips; the rejected stay out.
+            selection: Selection {
+                include_unreviewed: true,
+            },
             ..train::TrainConfig::default()
         },
         diffusion: policy::DiffusionConfig::default(),
-        world_model: Some(world_model.to_owned()),
+        world_model: world_model.map(std::path::Path::to_owned),
         image_encoders: vec![EncoderSpec::Tiny],
         text_encoder: EncoderSpec::Tiny,
         grid: 4,
-        pose_source: policy_data::PoseSource::Oracle,
+        pose_source: policy_data::PoseSource::Tracked,
         device: p2pt_engine::external::tch::Device::Cpu,
-        resume: false,
+        resume,
     };
     struct Quiet;
     impl policy::PolicyObserver for Quiet {
@@ -338,25 +365,14 @@ pub fn run_pipeline(args: PipelineArgs, quiet: bool) -> Result<(), Failure> {
     let human_files = super::sim::human_report(&human, quiet || args.json)?.files;
     // Pixels to poses on the human clips: what later stages train on (never the ground truth,
     // which only scores the tracking here).
-    let tracking = super::pipeline::RunArgs {
-        inputs: vec![out.join("human")],
-        tool: None,
-        prompt: None,
-        mesh: None,
-        mesh_unit: p2pt_engine::mesh::LengthUnit::Metre,
-        mask_from: None,
-        intrinsics: None,
-        object_id: None,
-        fps: 30.0,
-        camera: None,
-        rgb_only: false,
-        segment_model: None,
-        fit_scale: false,
-        out: Some(out.join("tracked")),
-        config: None,
-        json: true,
-    };
+    let tracking = super::pipeline::RunArgs::defaults(out.join("human"), out.join("tracked"));
     let (tracked, _) = super::pipeline::pipeline_report(&tracking, quiet || args.json)?;
+    // And on the robot demonstrations (the robot's own pixels filtered out at the recorded
+    // joint angles): the policy trains on these tracked poses.
+    let robot_tracking = super::pipeline::RunArgs::defaults(out.join("robot"), out.join("robot_tracked"));
+    let (robot_tracked, _) = super::pipeline::pipeline_report(&robot_tracking, quiet || args.json)?;
+    let robot_clips: Vec<_> = robot_tracked.clips().collect();
+    let (_, robot_all) = p2pt_engine::perception::pipeline::category_table(&robot_clips).map_err(other)?;
     let tracked_clips: Vec<_> = tracked.clips().collect();
     let (categories, all) = p2pt_engine::perception::pipeline::category_table(&tracked_clips).map_err(other)?;
     let world = (args.wm_steps > 0).then(|| {
@@ -366,16 +382,21 @@ pub fn run_pipeline(args: PipelineArgs, quiet: bool) -> Result<(), Failure> {
             args.wm_steps,
             args.seed,
             quiet || args.json,
+            false,
         )
     });
     let policy = match &world {
         Some(Ok(_)) if args.policy_steps > 0 => Some(demo_policy(
-            &out.join("robot"),
-            &out.join("world_model"),
-            &out.join("policy"),
-            args.policy_steps,
-            args.seed,
+            &PolicyJob {
+                robot: &out.join("robot_tracked"),
+                world_model: Some(&out.join("world_model")),
+                variant: p2pt_engine::model::expert::PoseConditioning::LatentTokens,
+                out: &out.join("policy"),
+                steps: args.policy_steps,
+                seed: args.seed,
+            },
             quiet || args.json,
+            false,
         )),
         _ if args.policy_steps > 0 => Some(Err("no world model was trained".to_owned())),
         _ => None,
@@ -384,6 +405,7 @@ pub fn run_pipeline(args: PipelineArgs, quiet: bool) -> Result<(), Failure> {
         Some(Ok(_)) => {
             let eval = super::sim::EvalArgs {
                 policy: out.join("policy").display().to_string(),
+                oracle_pose: false,
                 task: "all".into(),
                 trials: args.policy_trials.max(1),
                 seed: args.seed + 1000,
@@ -401,6 +423,7 @@ pub fn run_pipeline(args: PipelineArgs, quiet: bool) -> Result<(), Failure> {
     };
     let eval = super::sim::EvalArgs {
         policy: "expert".into(),
+        oracle_pose: false,
         task: "all".into(),
         trials: args.trials,
         seed: args.seed,
@@ -422,6 +445,8 @@ pub fn run_pipeline(args: PipelineArgs, quiet: bool) -> Result<(), Failure> {
             tracking: &'a p2pt_engine::perception::pipeline::PipelineReport,
             tracking_categories: &'a [p2pt_engine::perception::pipeline::CategoryRow],
             tracking_total: &'a p2pt_engine::perception::pipeline::CategoryRow,
+            robot_tracking: &'a p2pt_engine::perception::pipeline::PipelineReport,
+            robot_tracking_total: &'a p2pt_engine::perception::pipeline::CategoryRow,
             world_model: serde_json::Value,
             policy: serde_json::Value,
             policy_eval: Option<&'a p2pt_engine::sim::eval::EvalReport>,
@@ -444,6 +469,8 @@ pub fn run_pipeline(args: PipelineArgs, quiet: bool) -> Result<(), Failure> {
             tracking: &tracked,
             tracking_categories: &categories,
             tracking_total: &all,
+            robot_tracking: &robot_tracked,
+            robot_tracking_total: &robot_all,
             world_model,
             policy,
             policy_eval: policy_eval.as_ref(),
@@ -475,6 +502,22 @@ pub fn run_pipeline(args: PipelineArgs, quiet: bool) -> Result<(), Failure> {
     for failure in &tracked.failed {
         println!("  tracking failed: {}", failure.error);
     }
+    println!(
+        "  pixels to poses on the robot demonstrations ({} tracked, {} failed; {} accepted, {} to review, {} rejected) in {}: ADD-S AUC {}",
+        robot_tracked.processed.len() + robot_tracked.skipped.len(),
+        robot_tracked.failed.len(),
+        robot_all.accepted,
+        robot_all.review,
+        robot_all.rejected,
+        out.join("robot_tracked").display(),
+        robot_all
+            .add_s_auc
+            .map(|x| format!("{x:.3}"))
+            .unwrap_or_else(|| "-".into())
+    );
+    for failure in &robot_tracked.failed {
+        println!("  tracking failed: {}", failure.error);
+    }
     match &world {
         None => {}
         Some(Err(reason)) => println!("\n  world model: not trained ({reason})"),
@@ -499,7 +542,7 @@ pub fn run_pipeline(args: PipelineArgs, quiet: bool) -> Result<(), Failure> {
         (Some(Err(reason)), _) => println!("\n  policy: not trained ({reason})"),
         (Some(Ok(p)), e) => {
             println!(
-                "\n  P2P-T policy (tiny, {} trainable parameters, {} steps, {:.0} s, seed {}) trained on {} robot demonstrations in {}; tool pose: the simulator's (ORACLE: the demo does not track the robot demonstrations)",
+                "\n  P2P-T policy (tiny, {} trainable parameters, {} steps, {:.0} s, seed {}) trained on {} robot demonstrations in {}; tool poses tracked from pixels (online in the evaluation)",
                 p.info.parameters,
                 p.info.step,
                 p.info.wall_s,

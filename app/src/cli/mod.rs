@@ -6,6 +6,7 @@ mod doctor;
 mod episode;
 mod log_rerun;
 mod output;
+mod paper;
 mod pipeline;
 mod progress;
 mod record;
@@ -70,6 +71,10 @@ pub enum Command {
     /// Train the learned models: `world-model` (Stage 1) and `policy` (Stage 2).
     #[command(subcommand)]
     Train(train::TrainCommand),
+    /// The paper's experiments in the simulator: `ablation` (Table II, end to end from a fresh
+    /// data set, resumable, a markdown report with plots).
+    #[command(subcommand)]
+    Paper(paper::PaperCommand),
     /// Evaluate a policy in the simulator on the six tasks (like the paper's Table I), or a
     /// trained world model on held-out clips (`eval world-model`).
     #[command(args_conflicts_with_subcommands = true)]
@@ -124,6 +129,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         Command::Sim(cmd) => sim::run(cmd, cli.quiet),
         Command::Pipeline(cmd) => pipeline::run(cmd, cli.quiet),
         Command::Train(cmd) => train::run(cmd, cli.quiet),
+        Command::Paper(cmd) => paper::run(cmd, cli.quiet),
         Command::Eval(args) => sim::run_eval(args, cli.quiet),
         Command::Record(args) => record::run(args, cli.quiet),
         Command::Ursim(args) => ursim::run(args, cli.quiet),

@@ -96,6 +96,31 @@ pub struct RunArgs {
     pub json: bool,
 }
 
+impl RunArgs {
+    /// `pipeline run INPUT -o OUT --json` with every other setting at its default (the built-in
+    /// stages, each clip's own category): how the demo and the ablation track their clips.
+    pub fn defaults(input: PathBuf, out: PathBuf) -> Self {
+        Self {
+            inputs: vec![input],
+            tool: None,
+            prompt: None,
+            mesh: None,
+            mesh_unit: p2pt_engine::mesh::LengthUnit::Metre,
+            mask_from: None,
+            intrinsics: None,
+            object_id: None,
+            fps: 30.0,
+            camera: None,
+            rgb_only: false,
+            segment_model: None,
+            fit_scale: false,
+            out: Some(out),
+            config: None,
+            json: true,
+        }
+    }
+}
+
 /// Arguments of `pipeline bench`.
 #[derive(Debug, Args)]
 pub struct BenchArgs {

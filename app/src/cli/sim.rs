@@ -92,9 +92,14 @@ pub struct HumanArgs {
 /// Arguments of `eval`.
 #[derive(Debug, Args)]
 pub struct EvalArgs {
-    /// Policy: `expert` or `replay:<folder of demonstrations>`.
+    /// Policy: `expert`, `replay:<folder of demonstrations>` or a `p2pt train policy` run
+    /// folder.
     #[arg(long, default_value = "expert")]
     pub policy: String,
+    /// A learned policy acts on the simulator's exact tool pose instead of the online
+    /// tracker's (reported as "oracle pose", for comparison only).
+    #[arg(long)]
+    pub oracle_pose: bool,
     /// Tasks: `all` or a comma-separated list.
     #[arg(long, default_value = "all")]
     pub task: String,
@@ -332,7 +337,9 @@ pub fn eval_report(args: &EvalArgs, quiet: bool) -> Result<(EvalReport, PathBuf)
         ..SimConfig::default()
     };
     // The policy's own files (a folder of demonstrations) are the user's input.
-    let factory = spec.factory(&assets, sim.control_hz).map_err(bad_input)?;
+    let factory = spec
+        .factory(&assets, sim.control_hz, args.oracle_pose)
+        .map_err(bad_input)?;
     let out = match &args.out {
         Some(dir) => {
             std::fs::create_dir_all(dir).map_err(|source| {

@@ -433,7 +433,7 @@ pub fn evaluate_policy(spec: PolicySpec, config: EvalConfig) -> impl FnOnce(&Job
             Ok(a) => a,
             Err(e) => return Outcome::Failed(e),
         };
-        let factory = match spec.factory(&assets, config.sim.control_hz) {
+        let factory = match spec.factory(&assets, config.sim.control_hz, false) {
             Ok(f) => f,
             Err(e) => return Outcome::Failed(e.to_string()),
         };
@@ -533,7 +533,9 @@ impl LiveRollout {
         meta.seed = Some(seed);
         let playback = Playback::live(&format!("live {} seed {seed}", task.name()), meta);
         let builder = SceneBuilder::new(assets.clone(), &playback);
-        let factory = spec.factory(&assets, config.control_hz).map_err(|e| e.to_string())?;
+        let factory = spec
+            .factory(&assets, config.control_hz, false)
+            .map_err(|e| e.to_string())?;
         let mut world =
             World::new(assets, config, instance, p2pt_engine::sim::expert::HOME).map_err(|e| e.to_string())?;
         let (sender, receiver): (Sender<LiveStep>, _) = channel();
@@ -553,7 +555,9 @@ impl LiveRollout {
                 if let Some(wait) = due.checked_sub(started.elapsed()) {
                     std::thread::sleep(wait.min(Duration::from_millis(200)));
                 }
-                let records = step_records(step.state, step.action, step.chunk, step.control_dt);
+                let mut records = step_records(step.state, step.action, step.chunk, step.control_dt);
+                // The policy's own tracked pose and predicted horizon, drawn beside the truth.
+                records.extend(step.policy_records.iter().cloned());
                 let ok = sender
                     .send(LiveStep {
                         records,

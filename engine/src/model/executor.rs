@@ -19,7 +19,7 @@ use serde::Serialize;
 
 use super::ModelError;
 use super::run_policy::{DiffusionPolicy, PlanTrace};
-use crate::render::Frame;
+use crate::render::{Camera, Frame};
 use crate::sim::SimError;
 use crate::sim::policy::{Observation, Policy};
 use crate::sim::task::TaskStatus;
@@ -29,8 +29,9 @@ use crate::sim::world::{Action, RobotState, World};
 pub trait ControlTarget {
     /// The current state.
     fn state(&mut self) -> RobotState;
-    /// Camera frames `(name, frame)` for a plan (may take time: called only when replanning).
-    fn images(&mut self) -> Result<Vec<(String, Frame)>, SimError>;
+    /// Camera frames `(name, camera, frame)` for a plan (may take time: called only when
+    /// replanning).
+    fn images(&mut self) -> Result<Vec<(String, Camera, Frame)>, SimError>;
     /// The instruction.
     fn instruction(&self) -> String;
     /// Sends one action; for the simulator this advances physics by one control period.
@@ -76,6 +77,8 @@ impl Planner for HoldPlanner {
         Ok(PlanTrace {
             t: r.t,
             pose: r.tool,
+            truth: r.tool,
+            tracking: None,
             predicted: Vec::new(),
             chunk: vec![hold; self.chunk.max(1)],
             denoising: Vec::new(),
@@ -96,8 +99,8 @@ impl ControlTarget for SimTarget<'_> {
         self.world.state()
     }
 
-    fn images(&mut self) -> Result<Vec<(String, Frame)>, SimError> {
-        Ok(self.world.render()?.into_iter().map(|(n, _, f)| (n, f)).collect())
+    fn images(&mut self) -> Result<Vec<(String, Camera, Frame)>, SimError> {
+        self.world.render()
     }
 
     fn instruction(&self) -> String {
@@ -200,7 +203,7 @@ struct Request {
     /// The states since the previous request (the planner's pose history), oldest first.
     recent: Vec<RobotState>,
     state: RobotState,
-    images: Vec<(String, Frame)>,
+    images: Vec<(String, Camera, Frame)>,
     instruction: String,
     status: TaskStatus,
     sent: Instant,
@@ -484,6 +487,8 @@ mod accounting {
             Ok(PlanTrace {
                 t: observation.robot.t,
                 pose: Pose::identity(),
+                truth: Pose::identity(),
+                tracking: None,
                 predicted: Vec::new(),
                 chunk: (0..self.len).map(|_| [observation.robot.t; 7]).collect(),
                 denoising: Vec::new(),
@@ -510,7 +515,7 @@ mod accounting {
                 holding: false,
             }
         }
-        fn images(&mut self) -> Result<Vec<(String, Frame)>, SimError> {
+        fn images(&mut self) -> Result<Vec<(String, Camera, Frame)>, SimError> {
             Ok(Vec::new())
         }
         fn instruction(&self) -> String {

@@ -3,10 +3,16 @@
 //! action expert samples a chunk with DPM-Solver++; the chunk is de-normalized to joint targets
 //! and gripper commands. `p2pt eval --policy <run>` and the app's runner serve it unchanged.
 //!
+//! The tool pose it acts on is the pixels-to-poses tracker's, run online on the first training
+//! camera's images at every plan ([`PoseInput::Tracked`], the way a robot gets it); the
+//! simulator's exact pose is the labelled comparison ([`PoseInput::Oracle`]). The world model's
+//! pose history is read from the poses seen so far by time, interpolated between them.
+//!
 //! Each plan is kept ([`PlanTrace`]): the world model's predicted future tool poses, the chunk,
 //! and every denoising iteration, for the app's live view and its step-through.
 
 use std::collections::VecDeque;
+use std::sync::Arc;
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -18,11 +24,15 @@ use super::encoder::RgbFrame;
 use super::expert::PoseConditioning;
 use super::policy::{TrainedPolicy, gaussian, sample_chunks};
 use super::policy_data::{PolicyBatch, PoseSource, ROBOT_DIM};
+use crate::perception::PerceptionError;
+use crate::perception::mesh::{MeshSource, ToolModel};
+use crate::perception::online::{OnlineTracker, RobotSelfFilter, RobotView};
+use crate::perception::pipeline::PipelineConfig;
 use crate::pose::Pose;
 use crate::sim::SimError;
-use crate::sim::policy::{ActionChunk, Observation, Policy};
+use crate::sim::policy::{ActionChunk, Observation, Policy, PoseTracking};
 use crate::sim::task::TaskInstance;
-use crate::sim::world::{Action, RobotState};
+use crate::sim::world::{Action, RobotState, SimAssets};
 
 /// One plan: what the policy saw and produced at one replanning step.
 #[derive(Debug, Clone)]
@@ -31,6 +41,11 @@ pub struct PlanTrace {
     pub t: f64,
     /// The tool pose the policy used (world frame).
     pub pose: Pose,
+    /// The simulator's tool pose at the observation, for the error display only (the policy
+    /// never reads it unless it runs on [`PoseInput::Oracle`]).
+    pub truth: Pose,
+    /// The online tracker's state at this plan ([`PoseInput::Tracked`] only).
+    pub tracking: Option<TrackingTrace>,
     /// The world model's predicted future tool poses (empty for variants without it).
     pub predicted: Vec<Pose>,
     /// The sampled chunk (joint targets + gripper), de-normalized.
@@ -41,6 +56,130 @@ pub struct PlanTrace {
     pub latency_s: f64,
 }
 
+/// The online tracker at one plan.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackingTrace {
+    /// Render-and-compare confidence (0–1).
+    pub confidence: f64,
+    /// The track was lost at this frame.
+    pub lost: bool,
+    /// The frame was registered afresh.
+    pub registered: bool,
+    /// Wall time of the tracking (s), part of [`PlanTrace::latency_s`].
+    pub latency_s: f64,
+}
+
+/// Where the tool pose a policy acts on comes from.
+#[derive(Clone)]
+pub enum PoseInput {
+    /// The pixels-to-poses tracker on the camera images, online (the robot's assets give the
+    /// tool templates and the robot's own pixels).
+    Tracked(Arc<SimAssets>),
+    /// The simulator's exact pose: a comparison, labelled "oracle" wherever it is reported.
+    Oracle,
+}
+
+impl std::fmt::Debug for PoseInput {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl PoseInput {
+    /// `tracked` or `oracle`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Tracked(_) => "tracked",
+            Self::Oracle => "oracle",
+        }
+    }
+}
+
+/// The online tracker of a tracked policy, rebuilt per episode for its tool.
+struct OnlinePose {
+    assets: Arc<SimAssets>,
+    config: PipelineConfig,
+    tool: Option<ToolModel>,
+    tracker: Option<OnlineTracker>,
+}
+
+impl OnlinePose {
+    fn new(assets: Arc<SimAssets>) -> Result<Self, PerceptionError> {
+        Ok(Self {
+            assets,
+            config: PipelineConfig::shipped()?,
+            tool: None,
+            tracker: None,
+        })
+    }
+
+    fn reset(&mut self, instance: &TaskInstance) -> Result<(), PerceptionError> {
+        self.tool = Some(MeshSource::Template(None).load(&self.assets.library, instance.tool)?);
+        if let Some(t) = self.tracker.as_mut() {
+            t.reset();
+        }
+        Ok(())
+    }
+
+    fn track(
+        &mut self,
+        camera: &crate::render::Camera,
+        frame: &crate::render::Frame,
+        robot: &RobotState,
+    ) -> Result<(Pose, TrackingTrace), PerceptionError> {
+        let started = std::time::Instant::now();
+        if self.tracker.as_ref().is_none_or(|t| t.camera() != camera) {
+            let tool = self.tool.as_ref().ok_or_else(|| PerceptionError::Config {
+                field: "online",
+                value: "tool".into(),
+                reason: "no episode started (reset) before the first plan",
+            })?;
+            let filter = RobotSelfFilter::new(self.assets.clone())?;
+            self.tracker = Some(OnlineTracker::new(tool, camera, &self.config, Some(filter))?);
+        }
+        let tracker = self.tracker.as_mut().ok_or_else(|| PerceptionError::Config {
+            field: "online",
+            value: "tracker".into(),
+            reason: "not built",
+        })?;
+        let view = RobotView {
+            q: robot.q,
+            finger: robot.finger,
+            world_from_tcp: robot.tcp,
+        };
+        let e = tracker.update(robot.t, frame.rgb(), frame.depth(), Some(&view))?;
+        Ok((
+            e.world_from_tool,
+            TrackingTrace {
+                confidence: e.confidence,
+                lost: e.lost,
+                registered: e.registered,
+                latency_s: started.elapsed().as_secs_f64(),
+            },
+        ))
+    }
+}
+
+/// The pose at time `t` from time-stamped poses (oldest first): interpolated between the two
+/// around it, the oldest before them all (as in training, where a pose before the episode's
+/// first is its first), the newest after them all.
+fn pose_at(poses: &VecDeque<(f64, Pose)>, t: f64) -> Option<Pose> {
+    let (t0, p0) = *poses.front()?;
+    if t <= t0 {
+        return Some(p0);
+    }
+    let later = poses.iter().position(|(s, _)| *s >= t);
+    match later {
+        None => poses.back().map(|(_, p)| *p),
+        Some(i) => {
+            let (ta, pa) = poses[i - 1];
+            let (tb, pb) = poses[i];
+            let f = if tb > ta { (t - ta) / (tb - ta) } else { 1.0 };
+            Some(pa.interpolate(&pb, f.clamp(0.0, 1.0)))
+        }
+    }
+}
+
 /// A trained policy ready to act in the simulator.
 pub struct DiffusionPolicy {
     trained: TrainedPolicy,
@@ -48,7 +187,12 @@ pub struct DiffusionPolicy {
     execute: usize,
     instruction: String,
     text: Option<(Tensor, Tensor)>,
-    poses: VecDeque<Pose>,
+    /// Tool poses seen so far with their times (s), oldest first.
+    poses: VecDeque<(f64, Pose)>,
+    online: Option<OnlinePose>,
+    /// This episode's tracked-pose errors against the simulator's (m), and lost plans.
+    tracking_errors: Vec<f64>,
+    tracking_lost: usize,
     rng: ChaCha8Rng,
     /// The most recent plans, newest last (at most 64).
     pub plans: VecDeque<PlanTrace>,
@@ -65,12 +209,23 @@ impl std::fmt::Debug for DiffusionPolicy {
 
 impl DiffusionPolicy {
     /// Wraps a trained policy; each chunk's first `execute` actions (at most the chunk) run
-    /// before the next plan.
-    pub fn new(trained: TrainedPolicy, execute: usize) -> Result<Self, ModelError> {
-        if trained.info.pose_source == PoseSource::Tracked {
-            tracing::warn!(
-                "the policy was trained on tracked poses; in the simulator it is given the simulator's pose (the online tracker is not wired into the executor yet)"
-            );
+    /// before the next plan; the tool pose comes from `pose`.
+    pub fn new(trained: TrainedPolicy, execute: usize, pose: PoseInput) -> Result<Self, ModelError> {
+        let uses_pose = trained.info.config.conditioning != PoseConditioning::None;
+        let online = match pose {
+            PoseInput::Tracked(assets) if uses_pose => {
+                if trained.info.cameras.is_empty() {
+                    return Err(ModelError::Data {
+                        path: "policy".into(),
+                        message: "the policy was trained without cameras: nothing to track the tool in".into(),
+                    });
+                }
+                Some(OnlinePose::new(assets).map_err(tracking_error)?)
+            }
+            _ => None,
+        };
+        if online.is_none() && uses_pose && trained.info.pose_source == PoseSource::Tracked {
+            tracing::info!("a policy trained on tracked poses acts on the simulator's pose (oracle)");
         }
         let scheduler = Box::new(trained.info.diffusion.sampler()?);
         // Never more than a chunk, never none.
@@ -82,6 +237,9 @@ impl DiffusionPolicy {
             instruction: String::new(),
             text: None,
             poses: VecDeque::new(),
+            online,
+            tracking_errors: Vec::new(),
+            tracking_lost: 0,
             rng: ChaCha8Rng::seed_from_u64(0),
             plans: VecDeque::new(),
         })
@@ -90,6 +248,23 @@ impl DiffusionPolicy {
     /// The trained policy.
     pub fn trained(&self) -> &TrainedPolicy {
         &self.trained
+    }
+
+    /// Whether the tool pose comes from the online tracker (else from the simulator, or the
+    /// variant reads none).
+    pub fn tracks(&self) -> bool {
+        self.online.is_some()
+    }
+
+    /// Keeps what the world model's history reaches back to (and one pose before it).
+    fn trim_poses(&mut self, now: f64) {
+        let span = self.trained.world_model.as_ref().map_or(0.0, |w| {
+            (w.info.config.history.max(1) - 1) as f64 * w.info.config.stride.max(1) as f64
+                / self.trained.info.control_hz.max(1e-9)
+        });
+        while self.poses.len() > 2 && self.poses.get(1).is_some_and(|(t, _)| *t <= now - span - 1e-9) {
+            self.poses.pop_front();
+        }
     }
 
     fn policy_error(&self, e: impl std::fmt::Display) -> SimError {
@@ -110,14 +285,14 @@ impl DiffusionPolicy {
             let frame = observation
                 .images
                 .iter()
-                .find(|(n, _)| n == camera)
-                .map(|(_, f)| f)
+                .find(|(n, _, _)| n == camera)
+                .map(|(_, _, f)| f)
                 .ok_or_else(|| ModelError::Data {
                     path: "observation".into(),
                     message: format!(
                         "no image from camera '{camera}' (the policy was trained on {:?}; got {:?})",
                         info.cameras,
-                        observation.images.iter().map(|(n, _)| n).collect::<Vec<_>>()
+                        observation.images.iter().map(|(n, _, _)| n).collect::<Vec<_>>()
                     ),
                 })?;
             let rgb = RgbFrame {
@@ -139,22 +314,33 @@ impl DiffusionPolicy {
                 path: "observation".into(),
                 message: "no instruction".into(),
             })?;
-        let pose = observation.robot.tool;
+        let now = observation.robot.t;
+        let (pose, tracking) = match self.online.as_mut() {
+            Some(online) => {
+                let camera = &info.cameras[0];
+                let (_, cam, frame) =
+                    observation
+                        .images
+                        .iter()
+                        .find(|(n, _, _)| n == camera)
+                        .ok_or_else(|| ModelError::Data {
+                            path: "observation".into(),
+                            message: format!("no image from camera '{camera}' to track the tool in"),
+                        })?;
+                let (pose, trace) = online.track(cam, frame, observation.robot).map_err(tracking_error)?;
+                self.poses.push_back((now, pose));
+                (pose, Some(trace))
+            }
+            None => (observation.robot.tool, None),
+        };
+        self.trim_poses(now);
+        let info = &self.trained.info;
         let mut predicted = Vec::new();
         let latents = match (&self.trained.world_model, info.config.conditioning.uses_world_model()) {
             (Some(wm), true) => {
-                let stride = wm.info.config.stride as usize;
-                // As in training: a pose from before the episode's first is its first.
-                let oldest = self.poses.front().copied().unwrap_or(pose);
+                let step = wm.info.config.stride as f64 / info.control_hz.max(1e-9);
                 let history: Vec<Pose> = (0..wm.info.config.history as usize)
-                    .map(|j| {
-                        self.poses
-                            .len()
-                            .checked_sub(1 + j * stride)
-                            .and_then(|i| self.poses.get(i))
-                            .copied()
-                            .unwrap_or(oldest)
-                    })
+                    .map(|j| pose_at(&self.poses, now - j as f64 * step).unwrap_or(pose))
                     .collect();
                 let mut out = wm.predict_features(
                     views[0].shallow_clone(),
@@ -216,6 +402,8 @@ impl DiffusionPolicy {
         Ok(PlanTrace {
             t: observation.robot.t,
             pose,
+            truth: observation.robot.tool,
+            tracking,
             predicted,
             chunk: denorm(&out),
             denoising,
@@ -227,36 +415,46 @@ impl DiffusionPolicy {
 impl Policy for DiffusionPolicy {
     fn name(&self) -> String {
         let info = &self.trained.info;
-        // In the simulator the pose comes from the simulator (the online tracker is not wired
-        // into the executor yet): any variant that reads a pose runs as an oracle.
-        let oracle = if info.config.conditioning != PoseConditioning::None {
-            " (oracle pose)"
-        } else {
+        let pose = if info.config.conditioning == PoseConditioning::None {
             ""
+        } else if self.online.is_some() {
+            " (tracked pose)"
+        } else {
+            " (oracle pose)"
         };
-        format!("{}-{}{oracle}", info.config.conditioning.name(), info.config.name)
+        format!("{}-{}{pose}", info.config.conditioning.name(), info.config.name)
     }
 
     fn reset(&mut self, instance: &TaskInstance) -> Result<(), SimError> {
         self.poses.clear();
         self.plans.clear();
+        self.tracking_errors.clear();
+        self.tracking_lost = 0;
         self.rng = ChaCha8Rng::seed_from_u64(instance.seed ^ 0xD1FF);
+        if let Some(online) = self.online.as_mut() {
+            online.reset(instance).map_err(|e| SimError::Policy {
+                policy: self.name(),
+                message: tracking_error(e).to_string(),
+            })?;
+        }
         Ok(())
     }
 
     fn observe(&mut self, state: &RobotState) {
-        self.poses.push_back(state.tool);
-        // Keep what the world model's history reaches back to.
-        let keep = self.trained.world_model.as_ref().map_or(1, |w| {
-            (w.info.config.history.max(1) as usize - 1) * w.info.config.stride.max(1) as usize + 1
-        });
-        while self.poses.len() > keep {
-            self.poses.pop_front();
+        // The simulator's pose feeds the history only when the policy runs on it; a tracked
+        // policy records its tracker's poses as it plans.
+        if self.online.is_none() {
+            self.poses.push_back((state.t, state.tool));
+            self.trim_poses(state.t);
         }
     }
 
     fn act(&mut self, observation: &Observation<'_>) -> Result<ActionChunk, SimError> {
         let trace = self.plan(observation).map_err(|e| self.policy_error(e))?;
+        if let Some(t) = trace.tracking {
+            self.tracking_errors.push(trace.pose.translation_distance(&trace.truth));
+            self.tracking_lost += usize::from(t.lost);
+        }
         let actions = trace
             .chunk
             .iter()
@@ -279,6 +477,26 @@ impl Policy for DiffusionPolicy {
     fn wants_images(&self) -> bool {
         true
     }
+
+    fn tool_estimate(&self) -> Option<Pose> {
+        self.plans.back().filter(|p| p.tracking.is_some()).map(|p| p.pose)
+    }
+
+    fn pose_tracking(&self) -> Option<PoseTracking> {
+        PoseTracking::of(&self.tracking_errors, self.tracking_lost)
+    }
+
+    fn predicted_tool_poses(&self) -> Option<Vec<Pose>> {
+        self.plans.back().map(|p| p.predicted.clone())
+    }
+}
+
+/// A tracker failure as the policy reports it.
+fn tracking_error(e: PerceptionError) -> ModelError {
+    ModelError::Data {
+        path: "online tracker".into(),
+        message: e.to_string(),
+    }
 }
 
 /// A learned policy named by its run folder, loaded at its first episode (so that a factory
@@ -288,32 +506,34 @@ pub struct LearnedPolicy {
     run: std::path::PathBuf,
     name: String,
     execute: usize,
+    pose: PoseInput,
     inner: Option<DiffusionPolicy>,
 }
 
 impl LearnedPolicy {
-    /// The policy of `run`, executing `execute` actions of each chunk, reported as `name`
-    /// (what [`LearnedPolicy::check`] returned).
-    pub fn new(run: &std::path::Path, execute: usize, name: &str) -> Self {
+    /// The policy of `run`, executing `execute` actions of each chunk, its tool pose from
+    /// `pose`, reported as `name` (what [`LearnedPolicy::check`] returned).
+    pub fn new(run: &std::path::Path, execute: usize, pose: PoseInput, name: &str) -> Self {
         Self {
             run: run.to_owned(),
             name: name.to_owned(),
             execute,
+            pose,
             inner: None,
         }
     }
 
     /// Loads now (what [`Policy::reset`] does the first time), so that a bad run folder is
     /// reported before any rollout starts.
-    pub fn check(run: &std::path::Path, execute: usize) -> Result<String, ModelError> {
-        let policy = DiffusionPolicy::new(super::policy::load_policy(run, Device::Cpu)?, execute)?;
+    pub fn check(run: &std::path::Path, execute: usize, pose: PoseInput) -> Result<String, ModelError> {
+        let policy = DiffusionPolicy::new(super::policy::load_policy(run, Device::Cpu)?, execute, pose)?;
         Ok(policy.name())
     }
 
     fn loaded(&mut self) -> Result<&mut DiffusionPolicy, SimError> {
         if self.inner.is_none() {
             let policy = super::policy::load_policy(&self.run, Device::Cpu)
-                .and_then(|t| DiffusionPolicy::new(t, self.execute))
+                .and_then(|t| DiffusionPolicy::new(t, self.execute, self.pose.clone()))
                 .map_err(|e| SimError::Policy {
                     policy: self.run.display().to_string(),
                     message: e.to_string(),
@@ -348,5 +568,17 @@ impl Policy for LearnedPolicy {
 
     fn wants_images(&self) -> bool {
         true
+    }
+
+    fn tool_estimate(&self) -> Option<Pose> {
+        self.inner.as_ref().and_then(Policy::tool_estimate)
+    }
+
+    fn pose_tracking(&self) -> Option<PoseTracking> {
+        self.inner.as_ref().and_then(Policy::pose_tracking)
+    }
+
+    fn predicted_tool_poses(&self) -> Option<Vec<Pose>> {
+        self.inner.as_ref().and_then(Policy::predicted_tool_poses)
     }
 }

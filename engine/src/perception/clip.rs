@@ -51,6 +51,10 @@ pub struct Clip {
     pub ground_truth: Vec<Option<Pose>>,
     /// The frame the ground truth is expressed in (`world`).
     pub ground_truth_frame: String,
+    /// The robot's recorded joint angles per frame (same order): the arm's six and the
+    /// gripper's driven joint (rad), from `/robot/joint_state` and `/robot/gripper`; empty
+    /// when the episode has none (human clips, imported footage).
+    pub robot: Vec<Option<([f64; 6], f64)>>,
 }
 
 impl Clip {
@@ -126,6 +130,8 @@ impl Clip {
         let mut cameras: Vec<(f64, Pose)> = Vec::new();
         let mut truth: Vec<(f64, Pose)> = Vec::new();
         let mut truth_frame = String::from("world");
+        let mut joints: Vec<(f64, [f64; 6])> = Vec::new();
+        let mut fingers: Vec<(f64, f64)> = Vec::new();
         let optical = [format!("camera_{camera}"), format!("{camera}_optical")];
         let depth_topic = format!("/camera/{camera}/depth");
         for record in reader.records() {
@@ -172,6 +178,12 @@ impl Clip {
                     truth_frame = frame;
                     truth.push((t, frame_from_tool));
                 }
+                Record::JointState { t, positions, .. } if positions.len() >= 6 => {
+                    let mut q = [0.0; 6];
+                    q.copy_from_slice(&positions[..6]);
+                    joints.push((t, q));
+                }
+                Record::Gripper { t, angle, .. } => fingers.push((t, angle)),
                 _ => {}
             }
         }
@@ -180,8 +192,26 @@ impl Clip {
         }
         let mut frames = Vec::with_capacity(images.len());
         let mut ground_truth = Vec::with_capacity(images.len());
+        let mut robot = Vec::with_capacity(images.len());
+        // The robot at a frame: its latest reading at or before the frame's time (within a
+        // control period or two), the gripper closed-open angle 0 when it was never reported.
+        let reading = |t: f64| -> Option<([f64; 6], f64)> {
+            let (s, q) = joints.iter().take_while(|(s, _)| *s <= t + 1e-6).last()?;
+            if t - s > 0.1 {
+                return None;
+            }
+            let finger = fingers
+                .iter()
+                .take_while(|(s, _)| *s <= t + 1e-6)
+                .last()
+                .map_or(0.0, |(_, a)| *a);
+            Some((*q, finger))
+        };
         for (bits, rgb) in images {
             let t = f64::from_bits(bits);
+            if !joints.is_empty() {
+                robot.push(reading(t));
+            }
             frames.push(Observation {
                 t,
                 rgb,
@@ -201,6 +231,7 @@ impl Clip {
             frames,
             ground_truth,
             ground_truth_frame: truth_frame,
+            robot,
         })
     }
 }

@@ -13,7 +13,8 @@
 //! [`qc`] turns per-frame quality into an accept / review / reject decision, and [`pipeline`]
 //! runs the stages over episodes and writes `/camera/<name>/mask`, `/tool/pose` and `/quality`.
 //! [`compare`] tracks a clip from its ground truth and writes what another tracker needs to
-//! do the same (the Open3D comparison). [`clip`] reads the frames the stages work on; [`import`] turns BOP scenes and image folders
+//! do the same (the Open3D comparison). [`online`] tracks frame by frame as a policy on the robot
+//! needs it (no look-ahead; the robot's own pixels filtered out). [`clip`] reads the frames the stages work on; [`import`] turns BOP scenes and image folders
 //! into episodes.
 
 pub mod clip;
@@ -21,6 +22,7 @@ pub mod compare;
 pub mod fit;
 pub mod import;
 pub mod mesh;
+pub mod online;
 pub mod pipeline;
 pub mod qc;
 pub mod rgb;

@@ -778,6 +778,16 @@ fn process(
         (None, None) if !clip.has_depth() => Box::new(ColourSegmenter::new(config.segment_rgb.clone())?),
         (None, None) => Box::new(DepthSegmenter::new(config.segment.clone())?),
     };
+    // A robot episode: the arm and gripper, rendered at the recorded joint angles, are not the
+    // tool (the built-in segmenter would take them for it; masks given are the user's).
+    if clip.robot.iter().any(Option::is_some) && options.mask_from.is_none() && options.segment_model.is_none() {
+        let assets = crate::sim::world::SimAssets::load().map_err(|e| PerceptionError::BadInput {
+            path: input.to_owned(),
+            message: format!("a robot episode, but the robot's model cannot be loaded to filter it out: {e}"),
+        })?;
+        let filter = super::online::RobotSelfFilter::new(assets)?;
+        segmenter = Box::new(super::online::WithoutRobot::new(segmenter, filter, clip.robot.clone()));
+    }
     let mut tracked = track_clip(&clip, &tool, segmenter.as_mut(), config, cancelled)?;
     // The mesh stage's fit: the template's scale from the first pass's depth, then a second pass
     // with the scaled template, kept when it tracks at least as confidently.

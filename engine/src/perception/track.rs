@@ -581,6 +581,19 @@ impl Tracker {
     /// Estimates the pose in `frame`, whose candidate tool pixels are `candidates`: tracking from
     /// the previous frame, or registration when there is none or the track is lost.
     pub fn step(&mut self, frame: &Observation, candidates: &Mask) -> Result<FrameEstimate, PerceptionError> {
+        self.step_from(frame, candidates, &[])
+    }
+
+    /// [`Tracker::step`] with more starting points than the previous pose: each of `guesses`
+    /// (`camera_from_tool`; say, the previous pose carried along by the gripper that may hold
+    /// the tool) is refined as well, and the best-ranked result is kept. Without a previous pose
+    /// the frame is registered and the guesses join the hypotheses refined in full.
+    pub fn step_from(
+        &mut self,
+        frame: &Observation,
+        candidates: &Mask,
+        guesses: &[Pose],
+    ) -> Result<FrameEstimate, PerceptionError> {
         self.check_frame(frame, candidates)?;
         let (w, h) = (self.intrinsics.width as usize, self.intrinsics.height as usize);
         self.segments = Segments::of(frame, candidates, w, h);
@@ -588,13 +601,21 @@ impl Tracker {
         let mut registered = false;
         let (mut pose, mut comparison) = match self.previous {
             Some(previous) => {
-                let pose = self.refine(frame, candidates, previous, self.config.track_iterations)?;
-                let comparison = self.compare(frame, &pose)?;
-                (pose, comparison)
+                let iterations = self.config.track_iterations;
+                let pose = self.refine(frame, candidates, previous, iterations)?;
+                let mut best = (pose, self.compare(frame, &pose)?);
+                for &start in guesses {
+                    let pose = self.refine(frame, candidates, start, iterations)?;
+                    let comparison = self.compare(frame, &pose)?;
+                    if comparison.rank() > best.1.rank() {
+                        best = (pose, comparison);
+                    }
+                }
+                best
             }
             None => {
                 registered = true;
-                self.register_segmented(frame, candidates, None)?
+                self.register_segmented(frame, candidates, guesses.first().copied())?
             }
         };
         let lost_below = self.config.lost_confidence;
@@ -630,7 +651,7 @@ impl Tracker {
             return Err(PerceptionError::Config {
                 field: "track",
                 value: "render-and-compare".into(),
-                reason: "the built-in tracker needs depth of the image's size (RGB-only tracking is not built yet)",
+                reason: "the depth tracker needs depth of the image's size (clips without depth go to the RGB-only tracker)",
             });
         }
         if (candidates.width, candidates.height) != (w, h) || frame.rgb.len() != w * h {

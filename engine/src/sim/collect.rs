@@ -173,6 +173,15 @@ impl EpisodeRecorder {
         Ok(())
     }
 
+    /// Records what a policy reported of its own (its estimated tool pose on `/tool/pose`
+    /// beside the simulator's on `/tool/pose_ground_truth`, its predicted future poses).
+    pub fn record_extra(&mut self, records: &[Record]) -> Result<(), SimError> {
+        for r in records {
+            self.writer.write(r.clone())?;
+        }
+        Ok(())
+    }
+
     /// Writes the success test's values and closes the file.
     pub fn finish(self, t: f64, result: &TrialResult) -> Result<PathBuf, SimError> {
         let mut values = vec![("success".to_owned(), f64::from(u8::from(result.success)))];

@@ -10,7 +10,7 @@ use std::time::Instant;
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::episode::Source;
+use crate::episode::{Record, Source};
 use crate::progress::Progress;
 
 use super::SimError;
@@ -64,6 +64,8 @@ pub struct TrialResult {
     pub policy_latencies: Vec<f64>,
     /// Simulator counters.
     pub counters: WorldCounters,
+    /// The policy's own tool-pose estimates against the simulator's, when it makes any.
+    pub pose_tracking: Option<super::policy::PoseTracking>,
     /// Where the trial was saved, if it was.
     pub episode: Option<PathBuf>,
 }
@@ -83,6 +85,30 @@ pub struct StepView<'a> {
     pub status: &'a TaskStatus,
     /// Control period (s).
     pub control_dt: f64,
+    /// What the policy reported of its own at a new chunk: the tool pose it estimated
+    /// (`/tool/pose`) and the future poses it predicted (`/tool/predicted`), world frame.
+    pub policy_records: &'a [Record],
+}
+
+/// The policy's own records at a new chunk (see [`StepView::policy_records`]).
+fn policy_records(policy: &dyn Policy, t: f64) -> Vec<Record> {
+    let mut out = Vec::new();
+    if let Some(pose) = policy.tool_estimate() {
+        out.push(Record::ToolPose {
+            t,
+            frame: "world".into(),
+            frame_from_tool: pose,
+            ground_truth: false,
+        });
+    }
+    if let Some(poses) = policy.predicted_tool_poses().filter(|p| !p.is_empty()) {
+        out.push(Record::PredictedPoses {
+            t,
+            frame: "world".into(),
+            poses,
+        });
+    }
+    out
 }
 
 /// Runs `policy` in `world` until it is done, the task fails, time runs out, or (optionally)
@@ -127,15 +153,12 @@ pub fn rollout_observed(
             if done {
                 break;
             }
-            let images: Vec<(String, crate::render::Frame)> = if policy.wants_images() {
-                rendered.iter().map(|(n, _, f)| (n.clone(), f.clone())).collect()
-            } else {
-                Vec::new()
-            };
+            let images: &[(String, crate::render::Camera, crate::render::Frame)] =
+                if policy.wants_images() { &rendered } else { &[] };
             let observation = Observation {
                 robot: &state,
                 instruction: &world.instance().instruction,
-                images: &images,
+                images,
                 status: &status,
             };
             let t0 = Instant::now();
@@ -152,8 +175,14 @@ pub fn rollout_observed(
             new_chunk = Some(chunk);
         }
         let Some(action) = queue.pop_front() else { break };
+        let own = if new_chunk.is_some() {
+            policy_records(policy, state.t)
+        } else {
+            Vec::new()
+        };
         if let Some(r) = recorder.as_deref_mut() {
             r.record(&state, &rendered, &action, new_chunk.as_ref(), control_dt)?;
+            r.record_extra(&own)?;
         }
         let keep_going = observer(&StepView {
             world,
@@ -162,6 +191,7 @@ pub fn rollout_observed(
             chunk: new_chunk.as_ref(),
             status: &status,
             control_dt,
+            policy_records: &own,
         });
         if !keep_going {
             return Err(SimError::Cancelled);
@@ -196,6 +226,7 @@ pub fn rollout_observed(
         step_latencies,
         policy_latencies,
         counters: world.counters(),
+        pose_tracking: policy.pose_tracking(),
         episode: None,
     })
 }
@@ -259,6 +290,9 @@ pub struct TaskSummary {
     pub ci95: (f64, f64),
     /// Mean episode length (s).
     pub mean_seconds: f64,
+    /// Median over the trials of the policy's median tool-pose error against the simulator's
+    /// (cm), when the policy tracks the tool itself.
+    pub pose_error_cm: Option<f64>,
 }
 
 /// The whole evaluation.
@@ -401,6 +435,7 @@ fn run_trial(
             step_latencies: Vec::new(),
             policy_latencies: Vec::new(),
             counters: world.counters(),
+            pose_tracking: policy.pose_tracking(),
             episode: None,
         },
         Err(e) => return Err(e),
@@ -427,6 +462,13 @@ fn summarize(policy: String, config: &EvalConfig, mut trials: Vec<TrialResult>) 
                 0.0
             } else {
                 of.iter().map(|t| t.sim_seconds).sum::<f64>() / n as f64
+            },
+            pose_error_cm: {
+                let errors: Vec<f64> = of
+                    .iter()
+                    .filter_map(|t| t.pose_tracking.as_ref().map(|p| p.median_error_cm))
+                    .collect();
+                (!errors.is_empty()).then(|| quantile(&errors, 0.5))
             },
         });
     }
@@ -496,8 +538,31 @@ impl EvalReport {
             self.execution_rate_hz
         ));
         ci.push_str(" | |");
+        let mut tracking = String::new();
+        if self.tasks.iter().any(|t| t.pose_error_cm.is_some()) {
+            let lost: usize = self
+                .trials
+                .iter()
+                .filter_map(|t| t.pose_tracking.as_ref())
+                .map(|p| p.lost)
+                .sum();
+            let plans: usize = self
+                .trials
+                .iter()
+                .filter_map(|t| t.pose_tracking.as_ref())
+                .map(|p| p.plans)
+                .sum();
+            tracking.push_str("| tracked tool pose, median error |");
+            for t in &self.tasks {
+                match t.pose_error_cm {
+                    Some(e) => tracking.push_str(&format!(" {e:.1} cm |")),
+                    None => tracking.push_str(" – |"),
+                }
+            }
+            tracking.push_str(&format!(" {lost} of {plans} plans lost | |\n"));
+        }
         format!(
-            "{header}\n{rule}\n{row}\n{ci}\n\ncontrol step latency p50 {:.2} ms, p99 {:.2} ms; policy call p50 {:.3} ms, p99 {:.3} ms; {} trials per task, seed {}, {:.1} s wall\n",
+            "{header}\n{rule}\n{row}\n{ci}\n{tracking}\ncontrol step latency p50 {:.2} ms, p99 {:.2} ms; policy call p50 {:.3} ms, p99 {:.3} ms; {} trials per task, seed {}, {:.1} s wall\n",
             self.step_latency_p50_ms,
             self.step_latency_p99_ms,
             self.policy_latency_p50_ms,

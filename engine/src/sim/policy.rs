@@ -11,7 +11,7 @@ use serde::Serialize;
 
 use crate::episode::{EpisodeReader, Record, topics};
 use crate::pose::Pose;
-use crate::render::Frame;
+use crate::render::{Camera, Frame};
 
 use super::SimError;
 use super::expert::{self, Plan};
@@ -25,8 +25,9 @@ pub struct Observation<'a> {
     pub robot: &'a RobotState,
     /// The language instruction.
     pub instruction: &'a str,
-    /// Rendered camera frames `(name, frame)`, when [`Policy::wants_images`].
-    pub images: &'a [(String, Frame)],
+    /// Rendered camera frames `(name, camera, frame)` (the camera's intrinsics and calibrated
+    /// pose with each), when [`Policy::wants_images`].
+    pub images: &'a [(String, Camera, Frame)],
     /// The success test's state (for logging; a fair policy ignores it).
     pub status: &'a TaskStatus,
 }
@@ -40,6 +41,38 @@ pub struct ActionChunk {
     pub execute: usize,
     /// The policy considers the episode finished.
     pub done: bool,
+}
+
+/// How a policy's own estimate of the tool pose (its online tracker's) compared with the
+/// simulator's over an episode: measured for the report, never fed back.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct PoseTracking {
+    /// Plans that estimated the pose.
+    pub plans: usize,
+    /// Of those, plans whose track was lost.
+    pub lost: usize,
+    /// Median distance of the estimated tool position from the simulator's (cm).
+    pub median_error_cm: f64,
+    /// 90th percentile of that distance (cm).
+    pub p90_error_cm: f64,
+}
+
+impl PoseTracking {
+    /// Of per-plan errors (m) and the number of lost plans; `None` without plans.
+    pub fn of(errors_m: &[f64], lost: usize) -> Option<Self> {
+        if errors_m.is_empty() {
+            return None;
+        }
+        let mut v: Vec<f64> = errors_m.iter().map(|e| e * 100.0).collect();
+        v.sort_by(f64::total_cmp);
+        let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
+        Some(Self {
+            plans: v.len(),
+            lost,
+            median_error_cm: at(0.5),
+            p90_error_cm: at(0.9),
+        })
+    }
 }
 
 /// Observation → action chunk; reset at the start of every episode.
@@ -57,6 +90,20 @@ pub trait Policy: Send {
     /// Whether observations need rendered images (rendering costs time).
     fn wants_images(&self) -> bool {
         false
+    }
+    /// The tool pose (`world_from_tool`) the last chunk was planned from, when the policy
+    /// estimated it itself (its online tracker); recorded as `/tool/pose` in saved trials.
+    fn tool_estimate(&self) -> Option<Pose> {
+        None
+    }
+    /// Its tool-pose estimates against the simulator's so far this episode, when it makes any.
+    fn pose_tracking(&self) -> Option<PoseTracking> {
+        None
+    }
+    /// The future tool poses (`world_from_tool`, a step apart) the last chunk was planned
+    /// towards, when the policy predicts them (its world model).
+    fn predicted_tool_poses(&self) -> Option<Vec<Pose>> {
+        None
     }
 }
 
@@ -316,19 +363,31 @@ impl std::str::FromStr for PolicySpec {
 }
 
 impl PolicySpec {
-    /// Builds the policy (loading what it needs once); `make` then clones it per worker.
-    pub fn factory(&self, assets: &Arc<SimAssets>, control_hz: f64) -> Result<PolicyFactory, SimError> {
+    /// Builds the policy (loading what it needs once); `make` then clones it per worker. A
+    /// learned policy acts on the online tracker's tool pose, or with `oracle_pose` on the
+    /// simulator's (reported as "oracle pose").
+    pub fn factory(
+        &self,
+        assets: &Arc<SimAssets>,
+        control_hz: f64,
+        oracle_pose: bool,
+    ) -> Result<PolicyFactory, SimError> {
         Ok(match self {
             PolicySpec::Expert => PolicyFactory::Expert(assets.clone(), control_hz),
             PolicySpec::Replay(dir) => PolicyFactory::Replay(Arc::new(ReplayPolicy::load(dir)?.demos)),
             PolicySpec::Learned(run) => {
+                use crate::model::run_policy::{LearnedPolicy, PoseInput};
                 let execute = LEARNED_EXECUTE;
-                let name =
-                    crate::model::run_policy::LearnedPolicy::check(run, execute).map_err(|e| SimError::Policy {
-                        policy: run.display().to_string(),
-                        message: e.to_string(),
-                    })?;
-                PolicyFactory::Learned(run.clone(), execute, name)
+                let pose = if oracle_pose {
+                    PoseInput::Oracle
+                } else {
+                    PoseInput::Tracked(assets.clone())
+                };
+                let name = LearnedPolicy::check(run, execute, pose.clone()).map_err(|e| SimError::Policy {
+                    policy: run.display().to_string(),
+                    message: e.to_string(),
+                })?;
+                PolicyFactory::Learned(run.clone(), execute, pose, name)
             }
         })
     }
@@ -341,9 +400,9 @@ pub enum PolicyFactory {
     Expert(Arc<SimAssets>, f64),
     /// Replay policies sharing the loaded demonstrations.
     Replay(Arc<Vec<Demo>>),
-    /// Learned policies of a run folder, each executing this many actions per chunk (and the
-    /// policy's name).
-    Learned(PathBuf, usize, String),
+    /// Learned policies of a run folder, each executing this many actions per chunk, with
+    /// their pose input (and the policy's name).
+    Learned(PathBuf, usize, crate::model::run_policy::PoseInput, String),
 }
 
 /// Actions of each 64-step chunk a learned policy executes before it plans again (RDT's
@@ -360,9 +419,12 @@ impl PolicyFactory {
                 current: None,
                 cursor: 0,
             }),
-            PolicyFactory::Learned(run, execute, name) => {
-                Box::new(crate::model::run_policy::LearnedPolicy::new(run, *execute, name))
-            }
+            PolicyFactory::Learned(run, execute, pose, name) => Box::new(crate::model::run_policy::LearnedPolicy::new(
+                run,
+                *execute,
+                pose.clone(),
+                name,
+            )),
         }
     }
 }

@@ -46,6 +46,8 @@ pub const TOOL_INSTANCE: u16 = 1;
 pub const ROBOT_INSTANCE: u16 = 10;
 /// First instance id of props in rendered masks.
 pub const PROP_INSTANCE: u16 = 100;
+/// Instance id of the table in rendered masks.
+pub const TABLE_INSTANCE: u16 = PROP_INSTANCE - 1;
 /// Instance id of debris particles.
 pub const DEBRIS_INSTANCE: u16 = 200;
 /// Edge of a debris particle (a cube, m).
@@ -524,7 +526,7 @@ impl World {
         scene.add(
             &table_mesh,
             Pose::from_translation(-0.4, 0.0, -0.025),
-            PROP_INSTANCE - 1,
+            TABLE_INSTANCE,
             colours::TABLE,
         )?;
         let cameras = config
