@@ -218,7 +218,8 @@ pub(super) fn demo_world_model(
             val_fraction: 0.25,
             warmup_steps: (steps / 10).max(1),
             val_every: steps.max(1),
-            checkpoint_every: steps.max(1),
+            // Checkpoints along the way, so that an interrupted run (the ablation's) resumes.
+            checkpoint_every: (steps / 10).max(1),
             selection: Selection {
                 include_unreviewed: true,
             },
@@ -309,7 +310,8 @@ pub(super) fn demo_policy(
             val_fraction: 0.0,
             warmup_steps: (steps / 10).max(1),
             val_every: steps.max(1),
-            checkpoint_every: steps.max(1),
+            // Checkpoints along the way, so that an interrupted run (the ablation's) resumes.
+            checkpoint_every: (steps / 10).max(1),
             // As for the world model: nobody reviews the demo's clips; the rejected stay out.
             selection: Selection {
                 include_unreviewed: true,

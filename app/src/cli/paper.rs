@@ -196,6 +196,20 @@ fn stage(
     save(out, state)
 }
 
+/// A tracking stage with clips that failed (or were cut off) is not done: the rerun tracks them
+/// again (the finished ones are skipped) rather than training on a partial set.
+fn refuse_failures(report: &p2pt_engine::perception::pipeline::PipelineReport) -> Result<(), Failure> {
+    let Some(first) = report.failed.first() else {
+        return Ok(());
+    };
+    Err(other(anyhow!(
+        "{} clip(s) could not be tracked (first: {}: {}); run the ablation again to retry them, or remove the clip from its folder to go on without it",
+        report.failed.len(),
+        first.input.display(),
+        first.error
+    )))
+}
+
 fn ablation(args: &AblationArgs, quiet: bool) -> Result<(), Failure> {
     let variants = parse_variants(&args.variants)?;
     if args.demos == 0 || args.trials == 0 || args.policy_steps == 0 {
@@ -303,6 +317,7 @@ fn ablation(args: &AblationArgs, quiet: bool) -> Result<(), Failure> {
                 &super::pipeline::RunArgs::defaults(out.join("human"), out.join("tracked")),
                 inner_quiet,
             )?;
+            refuse_failures(&report)?;
             let clips: Vec<_> = report.clips().collect();
             let (_, all) = p2pt_engine::perception::pipeline::category_table(&clips).map_err(other)?;
             state.human_tracking_add_s_auc = all.add_s_auc;
@@ -314,6 +329,7 @@ fn ablation(args: &AblationArgs, quiet: bool) -> Result<(), Failure> {
             &super::pipeline::RunArgs::defaults(out.join("robot"), out.join("robot_tracked")),
             inner_quiet,
         )?;
+        refuse_failures(&report)?;
         let clips: Vec<_> = report.clips().collect();
         let (_, all) = p2pt_engine::perception::pipeline::category_table(&clips).map_err(other)?;
         state.robot_tracking_add_s_auc = all.add_s_auc;
@@ -395,7 +411,7 @@ fn ablation(args: &AblationArgs, quiet: bool) -> Result<(), Failure> {
                 task: "all".into(),
                 trials: args.trials,
                 // Scenes no demonstration was collected in (collection used seeds from `seed`).
-                seed: args.seed + 1000,
+                seed: args.seed.saturating_add(1000),
                 out: Some(out.join(format!("eval_{name}"))),
                 overwrite: true,
                 save: 1,
@@ -469,7 +485,7 @@ fn markdown(state: &State, order: &[String]) -> String {
         s.wm_steps,
         s.policy_steps,
         s.trials,
-        s.seed + 1000,
+        s.seed.saturating_add(1000),
         s.max_seconds,
         state.threads
     ));
@@ -517,7 +533,7 @@ fn markdown(state: &State, order: &[String]) -> String {
             .filter(|o| separates(p2pt, o))
             .map(|o| o.variant.as_str())
             .collect();
-        let best = others.iter().all(|o| p2pt.average > o.average);
+        let best = !others.is_empty() && others.iter().all(|o| p2pt.average > o.average);
         let intervals = if above.is_empty() {
             "its pooled 95% interval lies above no other variant's".to_owned()
         } else {

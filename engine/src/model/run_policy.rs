@@ -115,9 +115,8 @@ impl OnlinePose {
 
     fn reset(&mut self, instance: &TaskInstance) -> Result<(), PerceptionError> {
         self.tool = Some(MeshSource::Template(None).load(&self.assets.library, instance.tool)?);
-        if let Some(t) = self.tracker.as_mut() {
-            t.reset();
-        }
+        // Built again at the first plan, for this episode's tool and camera.
+        self.tracker = None;
         Ok(())
     }
 
@@ -127,7 +126,6 @@ impl OnlinePose {
         frame: &crate::render::Frame,
         robot: &RobotState,
     ) -> Result<(Pose, TrackingTrace), PerceptionError> {
-        let started = std::time::Instant::now();
         if self.tracker.as_ref().is_none_or(|t| t.camera() != camera) {
             let tool = self.tool.as_ref().ok_or_else(|| PerceptionError::Config {
                 field: "online",
@@ -147,6 +145,8 @@ impl OnlinePose {
             finger: robot.finger,
             world_from_tcp: robot.tcp,
         };
+        // Timed from here: building the tracker (once per episode) is not tracking.
+        let started = std::time::Instant::now();
         let e = tracker.update(robot.t, frame.rgb(), frame.depth(), Some(&view))?;
         Ok((
             e.world_from_tool,

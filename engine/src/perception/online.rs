@@ -9,7 +9,8 @@
 //! given, the previous pose carried along by the gripper's motion since then is a second
 //! starting point, so a tool held in the gripper is followed even when frames are far apart (a
 //! policy looks every few hundred milliseconds); the better-scored of the two is kept. The first
-//! frame, and any after a lost track, is registered afresh.
+//! frame is registered afresh, and so is a frame after a lost track (while it stays lost, every
+//! other frame).
 
 use std::sync::Arc;
 
@@ -21,7 +22,7 @@ use super::PerceptionError;
 use super::clip::Observation;
 use super::mesh::ToolModel;
 use super::pipeline::PipelineConfig;
-use super::segment::{DepthSegmenter, Mask, Segmenter};
+use super::segment::{DepthSegmenter, Mask, Segmenter, drop_small_regions};
 use super::track::Tracker;
 use crate::episode::Intrinsics;
 
@@ -149,6 +150,23 @@ pub struct OnlineTracker {
     /// The last estimate and the gripper's pose then.
     last: Option<(Pose, Option<Pose>)>,
     started: Option<f64>,
+    /// Regions smaller than this (px) are dropped once the robot is taken out.
+    min_region: usize,
+}
+
+/// `mask` less `own`, without the specks that leaves (slivers along the robot's outline).
+fn without(mask: &Mask, own: &Mask, min_region: usize) -> Mask {
+    let rest = Mask {
+        width: mask.width,
+        height: mask.height,
+        data: mask.data.iter().zip(&own.data).map(|(&m, &o)| m && !o).collect(),
+    };
+    drop_small_regions(&rest, min_region)
+}
+
+/// The segment stage's smallest region (px) for `fraction` of a `k`-sized image.
+fn min_region(fraction: f64, k: &Intrinsics) -> usize {
+    ((fraction * f64::from(k.width * k.height)).ceil() as usize).max(1)
 }
 
 impl std::fmt::Debug for OnlineTracker {
@@ -170,13 +188,18 @@ impl OnlineTracker {
         filter: Option<RobotSelfFilter>,
     ) -> Result<Self, PerceptionError> {
         config.validate()?;
+        // Frames come a plan apart (half a second), not a camera frame apart: a lost track is
+        // registered again at the next frame but one, not ten frames (five seconds) later.
+        let mut track = config.track.clone();
+        track.retry_after_frames = track.retry_after_frames.min(1);
         Ok(Self {
-            tracker: Tracker::new(tool, &camera.intrinsics, config.track.clone())?,
+            tracker: Tracker::new(tool, &camera.intrinsics, track)?,
             segmenter: DepthSegmenter::new(config.segment.clone())?,
             filter,
             camera: camera.clone(),
             last: None,
             started: None,
+            min_region: min_region(config.segment.min_region_fraction, &camera.intrinsics),
         })
     }
 
@@ -226,9 +249,7 @@ impl OnlineTracker {
         let (mut candidates, _) = self.segmenter.segment(0, &observation, k)?;
         if let (Some(filter), Some(robot)) = (self.filter.as_mut(), robot) {
             let own = filter.mask(&self.camera, &robot.q, robot.finger, depth)?;
-            for (c, o) in candidates.data.iter_mut().zip(&own.data) {
-                *c &= !o;
-            }
+            candidates = without(&candidates, &own, self.min_region);
         }
         let world_from_camera = self.camera.world_from_camera;
         let mut guesses = Vec::new();
@@ -261,12 +282,24 @@ pub struct WithoutRobot {
     inner: Box<dyn Segmenter>,
     filter: RobotSelfFilter,
     robot: Vec<Option<([f64; 6], f64)>>,
+    min_region_fraction: f64,
 }
 
 impl WithoutRobot {
-    /// `inner` with the robot of `filter` taken out, at `robot[index]` for frame `index`.
-    pub fn new(inner: Box<dyn Segmenter>, filter: RobotSelfFilter, robot: Vec<Option<([f64; 6], f64)>>) -> Self {
-        Self { inner, filter, robot }
+    /// `inner` with the robot of `filter` taken out, at `robot[index]` for frame `index`;
+    /// regions under `min_region_fraction` of the image left by the cut are dropped.
+    pub fn new(
+        inner: Box<dyn Segmenter>,
+        filter: RobotSelfFilter,
+        robot: Vec<Option<([f64; 6], f64)>>,
+        min_region_fraction: f64,
+    ) -> Self {
+        Self {
+            inner,
+            filter,
+            robot,
+            min_region_fraction,
+        }
     }
 }
 
@@ -285,15 +318,16 @@ impl Segmenter for WithoutRobot {
         frame: &Observation,
         intrinsics: &Intrinsics,
     ) -> Result<(Mask, f64), PerceptionError> {
-        let (mut mask, score) = self.inner.segment(index, frame, intrinsics)?;
+        let (mask, score) = self.inner.segment(index, frame, intrinsics)?;
         if let (Some(Some((q, finger))), Some(depth), Some(pose)) =
             (self.robot.get(index), frame.depth.as_ref(), frame.world_from_camera)
         {
             let camera = Camera::new(intrinsics.clone(), pose);
             let own = self.filter.mask(&camera, q, *finger, depth)?;
-            for (m, o) in mask.data.iter_mut().zip(&own.data) {
-                *m &= !o;
-            }
+            return Ok((
+                without(&mask, &own, min_region(self.min_region_fraction, intrinsics)),
+                score,
+            ));
         }
         Ok((mask, score))
     }

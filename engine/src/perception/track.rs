@@ -587,7 +587,7 @@ impl Tracker {
     /// [`Tracker::step`] with more starting points than the previous pose: each of `guesses`
     /// (`camera_from_tool`; say, the previous pose carried along by the gripper that may hold
     /// the tool) is refined as well, and the best-ranked result is kept. Without a previous pose
-    /// the frame is registered and the guesses join the hypotheses refined in full.
+    /// the frame is registered, the first guess joining the hypotheses refined in full.
     pub fn step_from(
         &mut self,
         frame: &Observation,
