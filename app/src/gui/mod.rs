@@ -451,6 +451,20 @@ impl Workstation {
         if path.is_dir() {
             // An evaluation run (`p2pt eval -o DIR`): its table, and its saved trials as the dataset.
             let mut folder = path.to_owned();
+            // An ablation run (`p2pt paper ablation -o DIR`): its report, and the saved trials of
+            // its P2P-T variant (or of the first variant evaluated) as the dataset.
+            if path.join("report.md").is_file() && path.join("report.json").is_file() {
+                match std::fs::read_to_string(path.join("report.md")) {
+                    Ok(report) => self.last_report = Some(report),
+                    Err(e) => self.say(format!("{}: {e}", path.join("report.md").display()), true),
+                }
+                let trials = std::iter::once(path.join("eval_p2pt/episodes")).chain(
+                    ["dp", "current-pose", "none"].map(|v| path.join(format!("eval_{v}/episodes"))),
+                );
+                if let Some(episodes) = trials.into_iter().find(|d| d.is_dir()) {
+                    folder = episodes;
+                }
+            }
             if path.join("eval.json").is_file() {
                 match std::fs::read_to_string(path.join("eval.md")) {
                     Ok(table) => self.last_report = Some(table),
