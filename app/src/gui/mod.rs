@@ -458,9 +458,8 @@ impl Workstation {
                     Ok(report) => self.last_report = Some(report),
                     Err(e) => self.say(format!("{}: {e}", path.join("report.md").display()), true),
                 }
-                let trials = std::iter::once(path.join("eval_p2pt/episodes")).chain(
-                    ["dp", "current-pose", "none"].map(|v| path.join(format!("eval_{v}/episodes"))),
-                );
+                let trials = std::iter::once(path.join("eval_p2pt/episodes"))
+                    .chain(["dp", "current-pose", "none"].map(|v| path.join(format!("eval_{v}/episodes"))));
                 if let Some(episodes) = trials.into_iter().find(|d| d.is_dir()) {
                     folder = episodes;
                 }

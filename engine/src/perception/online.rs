@@ -22,7 +22,7 @@ use super::PerceptionError;
 use super::clip::Observation;
 use super::mesh::ToolModel;
 use super::pipeline::PipelineConfig;
-use super::segment::{DepthSegmenter, Mask, Segmenter, drop_small_regions};
+use super::segment::{DepthSegmenter, Mask, Segmenter};
 use super::track::Tracker;
 use crate::episode::Intrinsics;
 
@@ -150,23 +150,17 @@ pub struct OnlineTracker {
     /// The last estimate and the gripper's pose then.
     last: Option<(Pose, Option<Pose>)>,
     started: Option<f64>,
-    /// Regions smaller than this (px) are dropped once the robot is taken out.
-    min_region: usize,
 }
 
-/// `mask` less `own`, without the specks that leaves (slivers along the robot's outline).
-fn without(mask: &Mask, own: &Mask, min_region: usize) -> Mask {
-    let rest = Mask {
+/// `mask` less `own`. What is left is kept however small: the pieces of a held tool between the
+/// fingers are small (dropping regions under the segment stage's minimum after the cut lost the
+/// held knife of `engine/tests/online.rs` in every frame).
+fn without(mask: &Mask, own: &Mask) -> Mask {
+    Mask {
         width: mask.width,
         height: mask.height,
         data: mask.data.iter().zip(&own.data).map(|(&m, &o)| m && !o).collect(),
-    };
-    drop_small_regions(&rest, min_region)
-}
-
-/// The segment stage's smallest region (px) for `fraction` of a `k`-sized image.
-fn min_region(fraction: f64, k: &Intrinsics) -> usize {
-    ((fraction * f64::from(k.width * k.height)).ceil() as usize).max(1)
+    }
 }
 
 impl std::fmt::Debug for OnlineTracker {
@@ -199,7 +193,6 @@ impl OnlineTracker {
             camera: camera.clone(),
             last: None,
             started: None,
-            min_region: min_region(config.segment.min_region_fraction, &camera.intrinsics),
         })
     }
 
@@ -249,7 +242,7 @@ impl OnlineTracker {
         let (mut candidates, _) = self.segmenter.segment(0, &observation, k)?;
         if let (Some(filter), Some(robot)) = (self.filter.as_mut(), robot) {
             let own = filter.mask(&self.camera, &robot.q, robot.finger, depth)?;
-            candidates = without(&candidates, &own, self.min_region);
+            candidates = without(&candidates, &own);
         }
         let world_from_camera = self.camera.world_from_camera;
         let mut guesses = Vec::new();
@@ -282,24 +275,12 @@ pub struct WithoutRobot {
     inner: Box<dyn Segmenter>,
     filter: RobotSelfFilter,
     robot: Vec<Option<([f64; 6], f64)>>,
-    min_region_fraction: f64,
 }
 
 impl WithoutRobot {
-    /// `inner` with the robot of `filter` taken out, at `robot[index]` for frame `index`;
-    /// regions under `min_region_fraction` of the image left by the cut are dropped.
-    pub fn new(
-        inner: Box<dyn Segmenter>,
-        filter: RobotSelfFilter,
-        robot: Vec<Option<([f64; 6], f64)>>,
-        min_region_fraction: f64,
-    ) -> Self {
-        Self {
-            inner,
-            filter,
-            robot,
-            min_region_fraction,
-        }
+    /// `inner` with the robot of `filter` taken out, at `robot[index]` for frame `index`.
+    pub fn new(inner: Box<dyn Segmenter>, filter: RobotSelfFilter, robot: Vec<Option<([f64; 6], f64)>>) -> Self {
+        Self { inner, filter, robot }
     }
 }
 
@@ -324,10 +305,7 @@ impl Segmenter for WithoutRobot {
         {
             let camera = Camera::new(intrinsics.clone(), pose);
             let own = self.filter.mask(&camera, q, *finger, depth)?;
-            return Ok((
-                without(&mask, &own, min_region(self.min_region_fraction, intrinsics)),
-                score,
-            ));
+            return Ok((without(&mask, &own), score));
         }
         Ok((mask, score))
     }

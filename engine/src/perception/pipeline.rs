@@ -786,12 +786,7 @@ fn process(
             message: format!("a robot episode, but the robot's model cannot be loaded to filter it out: {e}"),
         })?;
         let filter = super::online::RobotSelfFilter::new(assets)?;
-        segmenter = Box::new(super::online::WithoutRobot::new(
-            segmenter,
-            filter,
-            clip.robot.clone(),
-            config.segment.min_region_fraction,
-        ));
+        segmenter = Box::new(super::online::WithoutRobot::new(segmenter, filter, clip.robot.clone()));
     }
     let mut tracked = track_clip(&clip, &tool, segmenter.as_mut(), config, cancelled)?;
     // The mesh stage's fit: the template's scale from the first pass's depth, then a second pass
