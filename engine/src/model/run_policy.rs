@@ -582,3 +582,38 @@ impl Policy for LearnedPolicy {
         self.inner.as_ref().and_then(Policy::predicted_tool_poses)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    #[test]
+    fn the_pose_history_is_read_by_time_between_the_poses_seen() {
+        let mut poses = VecDeque::new();
+        assert!(pose_at(&poses, 1.0).is_none());
+        poses.push_back((1.0, Pose::from_translation(0.0, 0.0, 0.0)));
+        poses.push_back((1.5, Pose::from_translation(0.1, 0.0, 0.0)));
+        poses.push_back((2.0, Pose::from_translation(0.1, 0.2, 0.0)));
+        let x = |t: f64| pose_at(&poses, t).unwrap().translation();
+        // Before the first: the first (as in training); after the last: the last.
+        assert_eq!(x(0.2).x, 0.0);
+        assert!((x(9.0).y - 0.2).abs() < 1e-12);
+        // At a pose: that pose; between two: linear in time.
+        assert!((x(1.5).x - 0.1).abs() < 1e-12);
+        assert!((x(1.25).x - 0.05).abs() < 1e-12);
+        let mid = x(1.75);
+        assert!((mid.x - 0.1).abs() < 1e-12 && (mid.y - 0.1).abs() < 1e-12, "{mid:?}");
+    }
+
+    #[test]
+    fn tracking_figures_are_medians_and_90th_percentiles_in_centimetres() {
+        assert!(PoseTracking::of(&[], 0).is_none());
+        let errors: Vec<f64> = (1..=10).map(|k| f64::from(k) * 0.01).collect();
+        let t = PoseTracking::of(&errors, 2).unwrap();
+        assert_eq!((t.plans, t.lost), (10, 2));
+        // Ten values 1…10 cm: the median rounds to the 6th, the 90th percentile to the 9th.
+        assert!((t.median_error_cm - 6.0).abs() < 1e-9, "{t:?}");
+        assert!((t.p90_error_cm - 9.0).abs() < 1e-9, "{t:?}");
+    }
+}
