@@ -335,27 +335,39 @@ pub(super) fn demo_policy(
     policy::train_policy(&request, &progress, &Quiet).map_err(|e| e.to_string())
 }
 
-/// Runs the end-to-end demo.
-pub fn run_pipeline(args: PipelineArgs, quiet: bool) -> Result<(), Failure> {
-    use p2pt_engine::sim::TaskKind;
-    // A fresh folder per run: recordings are never overwritten, and a rerun never collides.
-    let out = p2pt_engine::outputs::new_run_folder(&args.out).map_err(super::output::output_failure)?;
-    let mut robot_files = Vec::new();
-    for task in TaskKind::ALL {
+/// `demos` expert demonstrations of every task into `out` (320×240, seeds from `seed`; with
+/// `overwrite`, episodes of those seeds already there are made again): the files kept.
+pub(super) fn collect_every_task(
+    out: &std::path::Path,
+    demos: usize,
+    seed: u64,
+    overwrite: bool,
+    quiet: bool,
+) -> Result<Vec<PathBuf>, Failure> {
+    let mut files = Vec::new();
+    for task in p2pt_engine::sim::TaskKind::ALL {
         let collect = super::sim::CollectArgs {
             task: task.name().into(),
-            episodes: args.demos,
-            out: out.join("robot"),
-            seed: args.seed,
+            episodes: demos,
+            out: out.to_owned(),
+            seed,
             size: "320x240".into(),
             no_images: false,
             keep_failures: false,
             thresholds: None,
-            overwrite: false,
+            overwrite,
             json: true,
         };
-        robot_files.extend(super::sim::collect_report(&collect, quiet || args.json)?.files);
+        files.extend(super::sim::collect_report(&collect, quiet)?.files);
     }
+    Ok(files)
+}
+
+/// Runs the end-to-end demo.
+pub fn run_pipeline(args: PipelineArgs, quiet: bool) -> Result<(), Failure> {
+    // A fresh folder per run: recordings are never overwritten, and a rerun never collides.
+    let out = p2pt_engine::outputs::new_run_folder(&args.out).map_err(super::output::output_failure)?;
+    let robot_files = collect_every_task(&out.join("robot"), args.demos, args.seed, false, quiet || args.json)?;
     let human = super::sim::HumanArgs {
         clips: args.clips,
         out: out.join("human"),

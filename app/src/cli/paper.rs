@@ -21,7 +21,6 @@ use clap::{Args, Subcommand};
 use serde::{Deserialize, Serialize};
 
 use p2pt_engine::model::expert::PoseConditioning;
-use p2pt_engine::sim::TaskKind;
 use p2pt_engine::sim::eval::wilson_interval;
 
 use super::output::{Failure, bad_input, other, print_json};
@@ -196,11 +195,17 @@ fn stage(
     save(out, state)
 }
 
-/// A tracking stage with clips that failed (or were cut off) is not done: the rerun tracks them
-/// again (the finished ones are skipped) rather than training on a partial set.
-fn refuse_failures(report: &p2pt_engine::perception::pipeline::PipelineReport) -> Result<(), Failure> {
+/// Tracks the clips of `input` into `output` with the built-in stages; their ADD-S AUC against
+/// the simulator's ground truth. A tracking stage with clips that failed (or were cut off) is
+/// not done: the rerun tracks them again (the finished ones are skipped) rather than training
+/// on a partial set.
+fn track(input: &Path, output: &Path, quiet: bool) -> Result<Option<f64>, Failure> {
+    let args = super::pipeline::RunArgs::defaults(input.to_owned(), output.to_owned());
+    let (report, _) = super::pipeline::pipeline_report(&args, quiet)?;
     let Some(first) = report.failed.first() else {
-        return Ok(());
+        let clips: Vec<_> = report.clips().collect();
+        let (_, all) = p2pt_engine::perception::pipeline::category_table(&clips).map_err(other)?;
+        return Ok(all.add_s_auc);
     };
     Err(other(anyhow!(
         "{} clip(s) could not be tracked (first: {}: {}); run the ablation again to retry them, or remove the clip from its folder to go on without it",
@@ -278,24 +283,9 @@ fn ablation(args: &AblationArgs, quiet: bool) -> Result<(), Failure> {
     let inner_quiet = quiet || args.json;
 
     stage(out, &mut state, "collect robot demonstrations", quiet, |state| {
-        let mut n = 0;
-        for task in TaskKind::ALL {
-            let collect = super::sim::CollectArgs {
-                task: task.name().into(),
-                episodes: args.demos,
-                out: out.join("robot"),
-                seed: args.seed,
-                size: "320x240".into(),
-                no_images: false,
-                keep_failures: false,
-                thresholds: None,
-                // A stage cut off halfway left some of its episodes: they are made again.
-                overwrite: true,
-                json: true,
-            };
-            n += super::sim::collect_report(&collect, inner_quiet)?.files.len();
-        }
-        state.robot_demos = n;
+        // A stage cut off halfway left some of its episodes: they are made again.
+        let files = super::demo::collect_every_task(&out.join("robot"), args.demos, args.seed, true, inner_quiet)?;
+        state.robot_demos = files.len();
         Ok(())
     })?;
     let needs_world_model = variants.iter().any(|v| v.uses_world_model());
@@ -313,26 +303,12 @@ fn ablation(args: &AblationArgs, quiet: bool) -> Result<(), Failure> {
             Ok(())
         })?;
         stage(out, &mut state, "track human clips", quiet, |state| {
-            let (report, _) = super::pipeline::pipeline_report(
-                &super::pipeline::RunArgs::defaults(out.join("human"), out.join("tracked")),
-                inner_quiet,
-            )?;
-            refuse_failures(&report)?;
-            let clips: Vec<_> = report.clips().collect();
-            let (_, all) = p2pt_engine::perception::pipeline::category_table(&clips).map_err(other)?;
-            state.human_tracking_add_s_auc = all.add_s_auc;
+            state.human_tracking_add_s_auc = track(&out.join("human"), &out.join("tracked"), inner_quiet)?;
             Ok(())
         })?;
     }
     stage(out, &mut state, "track robot demonstrations", quiet, |state| {
-        let (report, _) = super::pipeline::pipeline_report(
-            &super::pipeline::RunArgs::defaults(out.join("robot"), out.join("robot_tracked")),
-            inner_quiet,
-        )?;
-        refuse_failures(&report)?;
-        let clips: Vec<_> = report.clips().collect();
-        let (_, all) = p2pt_engine::perception::pipeline::category_table(&clips).map_err(other)?;
-        state.robot_tracking_add_s_auc = all.add_s_auc;
+        state.robot_tracking_add_s_auc = track(&out.join("robot"), &out.join("robot_tracked"), inner_quiet)?;
         Ok(())
     })?;
     if needs_world_model {

@@ -540,18 +540,11 @@ impl EvalReport {
         ci.push_str(" | |");
         let mut tracking = String::new();
         if self.tasks.iter().any(|t| t.pose_error_cm.is_some()) {
-            let lost: usize = self
+            let (lost, plans) = self
                 .trials
                 .iter()
                 .filter_map(|t| t.pose_tracking.as_ref())
-                .map(|p| p.lost)
-                .sum();
-            let plans: usize = self
-                .trials
-                .iter()
-                .filter_map(|t| t.pose_tracking.as_ref())
-                .map(|p| p.plans)
-                .sum();
+                .fold((0, 0), |(l, n), p| (l + p.lost, n + p.plans));
             tracking.push_str("| tracked tool pose, median error |");
             for t in &self.tasks {
                 match t.pose_error_cm {
