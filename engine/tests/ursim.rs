@@ -240,6 +240,64 @@ fn malformed_packets_get_a_clear_error_and_no_panic() {
 }
 
 #[test]
+fn the_emulator_answers_start_before_it_streams() {
+    // The driver once read a data package where the start reply was due: the emulator's
+    // stream thread wrote before the reply. Many starts in a row find the reply first.
+    let sim = emulator();
+    for _ in 0..30 {
+        let mut raw = TcpStream::connect(("127.0.0.1", sim.ports().rtde)).unwrap();
+        raw.set_read_timeout(Some(Duration::from_secs(2))).unwrap();
+        let mut body = 500.0f64.to_be_bytes().to_vec();
+        body.extend(b"timestamp,actual_q");
+        rtde::write_packet(&mut raw, code::SETUP_OUTPUTS, &body, "test").unwrap();
+        let (kind, _) = rtde::read_packet(&mut raw, "ursim").unwrap();
+        assert_eq!(kind, code::SETUP_OUTPUTS);
+        rtde::write_packet(&mut raw, code::START, &[], "test").unwrap();
+        let (kind, payload) = rtde::read_packet(&mut raw, "ursim").unwrap();
+        assert_eq!(kind, code::START, "packet {kind:#04x} came before the start reply");
+        assert_eq!(payload, [1]);
+        let (kind, _) = rtde::read_packet(&mut raw, "ursim").unwrap();
+        assert_eq!(kind, code::DATA_PACKAGE);
+    }
+}
+
+/// A proxy in front of the emulator's RTDE port that sends the client a data package of its own
+/// just before it passes the client's start request on: a stream already running when the
+/// reply is due (a controller that streams before it answers).
+fn streaming_before_start_reply(rtde_port: u16) -> u16 {
+    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = listener.local_addr().unwrap().port();
+    std::thread::spawn(move || {
+        let (client, _) = listener.accept().unwrap();
+        let server = TcpStream::connect(("127.0.0.1", rtde_port)).unwrap();
+        let (mut client_in, mut client_out) = (client.try_clone().unwrap(), client);
+        let (mut server_in, mut server_out) = (server.try_clone().unwrap(), server);
+        std::thread::spawn(move || std::io::copy(&mut server_in, &mut client_out));
+        while let Ok((kind, payload)) = rtde::read_packet(&mut client_in, "client") {
+            if kind == code::START {
+                let mut early = client_in.try_clone().unwrap();
+                rtde::write_packet(&mut early, code::DATA_PACKAGE, &[1, 0, 0, 0], "proxy").unwrap();
+            }
+            if rtde::write_packet(&mut server_out, kind, &payload, "proxy").is_err() {
+                break;
+            }
+        }
+    });
+    port
+}
+
+#[test]
+fn a_data_package_before_the_start_reply_is_skipped() {
+    let sim = emulator();
+    let config = UrConfig {
+        rtde_port: streaming_before_start_reply(sim.ports().rtde),
+        ..driver_config(&sim)
+    };
+    let mut driver = UrDriver::connect(config).unwrap();
+    assert!(eventually(1.0, || driver.state().is_ok_and(|s| s.ready())));
+}
+
+#[test]
 fn nothing_listens_is_a_clear_error() {
     let listener = TcpListener::bind("127.0.0.1:0").unwrap();
     let port = listener.local_addr().unwrap().port();

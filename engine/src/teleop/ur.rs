@@ -250,11 +250,25 @@ impl LineSocket {
 const GRIPPER_READ_EVERY: u64 = 3;
 
 /// Reads packets until one of `kind` arrives (text messages on the way are kept as faults).
+/// Data packages on the way are skipped, as UR's own RTDE client does: a stream already running
+/// (a restart, or a controller that streams before its reply) is not a protocol error.
 fn expect(stream: &mut TcpStream, kind: u8, peer: &str, faults: &Mutex<Vec<String>>) -> Result<Vec<u8>, TeleopError> {
+    // Skipped packages do not wait forever: the reply is due within the socket's read timeout.
+    let wait = stream.read_timeout().ok().flatten().unwrap_or(Duration::from_secs(5));
+    let until = Instant::now() + wait;
     loop {
         let (got, payload) = rtde::read_packet(stream, peer)?;
         if got == kind {
             return Ok(payload);
+        }
+        if got == code::DATA_PACKAGE && kind != code::DATA_PACKAGE {
+            if Instant::now() > until {
+                return Err(TeleopError::Protocol {
+                    peer: peer.to_owned(),
+                    message: format!("no '{}' reply within {wait:?}, only data packages", kind as char),
+                });
+            }
+            continue;
         }
         if got == code::TEXT_MESSAGE {
             let mut p = Payload::new(&payload, "text message", peer);

@@ -619,13 +619,16 @@ fn handle_rtde(
             let Some((recipe, frequency)) = conn.output.clone() else {
                 return reply(kind, &[0]);
             };
+            // The reply goes out before the stream's first package: a controller answers the
+            // start request, then streams.
+            reply(kind, &[1])?;
             if conn.streaming.is_none() {
                 let flag = Arc::new(AtomicBool::new(true));
                 let (f, w, s, p) = (flag.clone(), writer.clone(), shared.clone(), peer.to_owned());
                 let handle = std::thread::spawn(move || stream_outputs(&recipe, frequency, &f, &w, &s, generation, &p));
                 conn.streaming = Some((flag, handle));
             }
-            reply(kind, &[1])
+            Ok(())
         }
         code::PAUSE => {
             if let Some((flag, handle)) = conn.streaming.take() {
