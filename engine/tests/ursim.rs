@@ -182,6 +182,18 @@ fn a_protective_stop_is_reported_and_the_safety_layer_refuses_to_move() {
     assert!((sim.q()[0] - state.q[0]).abs() < 1e-3);
 }
 
+/// A raw client of the emulator's RTDE port that has asked for an output recipe of `names`
+/// (comma-separated) at 500 Hz, and the emulator's reply.
+fn setup_outputs(sim: &Ursim, names: &str) -> (TcpStream, (u8, Vec<u8>)) {
+    let mut raw = TcpStream::connect(("127.0.0.1", sim.ports().rtde)).unwrap();
+    raw.set_read_timeout(Some(Duration::from_secs(2))).unwrap();
+    let mut body = 500.0f64.to_be_bytes().to_vec();
+    body.extend(names.as_bytes());
+    rtde::write_packet(&mut raw, code::SETUP_OUTPUTS, &body, "test").unwrap();
+    let reply = rtde::read_packet(&mut raw, "ursim").unwrap();
+    (raw, reply)
+}
+
 #[test]
 fn malformed_packets_get_a_clear_error_and_no_panic() {
     let sim = emulator();
@@ -196,12 +208,7 @@ fn malformed_packets_get_a_clear_error_and_no_panic() {
     let mut rest = Vec::new();
     let _ = raw.read_to_end(&mut rest);
     // A data package for a recipe never set up, and an unknown variable.
-    let mut raw = TcpStream::connect(("127.0.0.1", sim.ports().rtde)).unwrap();
-    raw.set_read_timeout(Some(Duration::from_secs(2))).unwrap();
-    let mut body = 500.0f64.to_be_bytes().to_vec();
-    body.extend(b"actual_q,no_such_variable");
-    rtde::write_packet(&mut raw, code::SETUP_OUTPUTS, &body, "test").unwrap();
-    let (kind, payload) = rtde::read_packet(&mut raw, "ursim").unwrap();
+    let (mut raw, (kind, payload)) = setup_outputs(&sim, "actual_q,no_such_variable");
     assert_eq!(kind, code::SETUP_OUTPUTS);
     assert_eq!(payload[0], 0, "a recipe with an unknown name gets id 0");
     assert_eq!(String::from_utf8_lossy(&payload[1..]), "VECTOR6D,NOT_FOUND");
@@ -245,12 +252,7 @@ fn the_emulator_answers_start_before_it_streams() {
     // stream thread wrote before the reply. Many starts in a row find the reply first.
     let sim = emulator();
     for _ in 0..30 {
-        let mut raw = TcpStream::connect(("127.0.0.1", sim.ports().rtde)).unwrap();
-        raw.set_read_timeout(Some(Duration::from_secs(2))).unwrap();
-        let mut body = 500.0f64.to_be_bytes().to_vec();
-        body.extend(b"timestamp,actual_q");
-        rtde::write_packet(&mut raw, code::SETUP_OUTPUTS, &body, "test").unwrap();
-        let (kind, _) = rtde::read_packet(&mut raw, "ursim").unwrap();
+        let (mut raw, (kind, _)) = setup_outputs(&sim, "timestamp,actual_q");
         assert_eq!(kind, code::SETUP_OUTPUTS);
         rtde::write_packet(&mut raw, code::START, &[], "test").unwrap();
         let (kind, payload) = rtde::read_packet(&mut raw, "ursim").unwrap();

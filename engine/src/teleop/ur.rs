@@ -261,7 +261,7 @@ fn expect(stream: &mut TcpStream, kind: u8, peer: &str, faults: &Mutex<Vec<Strin
         if got == kind {
             return Ok(payload);
         }
-        if got == code::DATA_PACKAGE && kind != code::DATA_PACKAGE {
+        if got == code::DATA_PACKAGE {
             if Instant::now() > until {
                 return Err(TeleopError::Protocol {
                     peer: peer.to_owned(),
