@@ -127,6 +127,10 @@ pub struct SceneBuilder {
     links: Vec<(usize, ShadedMesh, [u8; 3])>,
     /// The tool's parts, shaded: (mesh in the part frame, tool_from_part, colour).
     tool_parts: Vec<(ShadedMesh, Pose, [u8; 3])>,
+    /// Actions drawn as the chunk instead of the recorded chunk at the playhead (one step's
+    /// joint targets then the gripper command each): a denoising iteration being stepped
+    /// through in the live view.
+    pub chunk_override: Option<Vec<Vec<f64>>>,
 }
 
 /// Most bytes of decoded pictures a builder keeps.
@@ -252,6 +256,7 @@ impl SceneBuilder {
             tcp_covered: 0,
             links,
             tool_parts,
+            chunk_override: None,
         }
     }
 
@@ -485,14 +490,17 @@ impl SceneBuilder {
 
     /// The action chunk at `t`: the TCP path of its joint targets and ghost arms along it.
     fn chunk(&self, playback: &Playback, t: f64, scene: &mut Scene, view: &View) {
-        let Some(chunk) = playback.chunks.at(t) else {
+        let Some(actions) = self
+            .chunk_override
+            .as_ref()
+            .or_else(|| playback.chunks.at(t).map(|c| &c.actions))
+        else {
             return;
         };
         let Some(tcp) = self.tcp else {
             return;
         };
-        let configurations: Vec<Vec<Pose>> = chunk
-            .actions
+        let configurations: Vec<Vec<Pose>> = actions
             .iter()
             .filter_map(|a| {
                 let arm: [f64; 6] = a.get(..6)?.try_into().ok()?;
@@ -695,6 +703,23 @@ mod tests {
         assert_eq!(chunk.ghosts.triangles(), 3 * robot.meshes.triangles());
         assert!(chunk.ghosts.vertices.iter().all(|v| v.colour[3] < 0.3));
         assert!(chunk.lines.triangles() > 0);
+        // A denoising iteration stepped to replaces the recorded chunk: other ghosts.
+        let mut other = p.chunks.at(0.0).unwrap().actions.clone();
+        for a in &mut other {
+            a[0] += 0.5;
+        }
+        builder.chunk_override = Some(other);
+        let stepped = builder.scene(&p, 0.0, &Layers { chunk: true, ..none }, &view);
+        assert_eq!(stepped.ghosts.triangles(), chunk.ghosts.triangles());
+        let moved = stepped
+            .ghosts
+            .vertices
+            .iter()
+            .zip(&chunk.ghosts.vertices)
+            .filter(|(a, b)| (a.position[0] - b.position[0]).abs() > 1e-3)
+            .count();
+        assert!(moved > stepped.ghosts.vertices.len() / 2, "{moved}");
+        builder.chunk_override = None;
         // Props: the table and the hammer task's nail block, regenerated from the seed.
         let props = builder.scene(&p, 0.0, &Layers { props: true, ..none }, &view);
         assert!(props.meshes.triangles() > 12, "{}", props.meshes.triangles());

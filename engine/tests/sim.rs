@@ -62,6 +62,26 @@ fn seeds(assets: &SimAssets, task: TaskKind) -> [u64; 2] {
 }
 
 #[test]
+fn the_control_rate_is_kept_over_time_not_rounded_to_whole_substeps() {
+    // 500 Hz physics under 30 Hz control: periods of 17 and 16 substeps that average 1/30 s.
+    let assets = assets();
+    let mut world = World::new(assets.clone(), no_cameras(), instance(&assets, TaskKind::Cup, 0), HOME).unwrap();
+    let hold = Action {
+        joint_targets: HOME,
+        gripper: 0.1,
+    };
+    for step in 1..=300_u32 {
+        world.step(&hold).unwrap();
+        let t = world.state().t;
+        assert!(
+            (t - f64::from(step) / 30.0).abs() <= 0.5 / 500.0 + 1e-9,
+            "step {step}: t = {t}"
+        );
+    }
+    assert_eq!(world.counters().substeps, 5000, "10 s of 500 Hz physics");
+}
+
+#[test]
 fn thresholds_file_parses_and_bad_values_name_the_field() {
     let t = Thresholds::shipped().unwrap();
     assert_eq!(t.hammer.face_normal_max_deg, 15.0);

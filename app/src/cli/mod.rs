@@ -6,7 +6,7 @@ mod doctor;
 mod episode;
 mod log_rerun;
 mod output;
-mod paper;
+pub(crate) mod paper;
 mod pipeline;
 mod progress;
 mod record;

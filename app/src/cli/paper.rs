@@ -71,75 +71,82 @@ pub struct AblationArgs {
 
 /// What makes two ablation runs the same run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-struct Settings {
-    seed: u64,
-    demos: usize,
-    clips: usize,
-    wm_steps: usize,
-    policy_steps: usize,
-    trials: usize,
-    max_seconds: f64,
+pub(crate) struct Settings {
+    pub(crate) seed: u64,
+    pub(crate) demos: usize,
+    pub(crate) clips: usize,
+    pub(crate) wm_steps: usize,
+    pub(crate) policy_steps: usize,
+    pub(crate) trials: usize,
+    pub(crate) max_seconds: f64,
 }
 
 /// One task's row of a variant's evaluation.
 #[derive(Debug, Clone, Serialize, Deserialize)]
-struct TaskRow {
-    task: String,
-    successes: usize,
-    trials: usize,
-    ci95: (f64, f64),
+pub(crate) struct TaskRow {
+    pub(crate) task: String,
+    pub(crate) successes: usize,
+    pub(crate) trials: usize,
+    pub(crate) ci95: (f64, f64),
     /// Median tracked-pose error against the simulator's (cm).
-    pose_error_cm: Option<f64>,
+    pub(crate) pose_error_cm: Option<f64>,
 }
 
 /// A variant: its training and its evaluation.
 #[derive(Debug, Clone, Serialize, Deserialize)]
-struct VariantResult {
-    variant: String,
-    policy: String,
-    parameters: i64,
-    train_steps: usize,
-    train_wall_s: f64,
-    train_episodes: usize,
-    tasks: Vec<TaskRow>,
-    successes: usize,
-    trials: usize,
+pub(crate) struct VariantResult {
+    pub(crate) variant: String,
+    pub(crate) policy: String,
+    pub(crate) parameters: i64,
+    pub(crate) train_steps: usize,
+    pub(crate) train_wall_s: f64,
+    pub(crate) train_episodes: usize,
+    pub(crate) tasks: Vec<TaskRow>,
+    pub(crate) successes: usize,
+    pub(crate) trials: usize,
     /// Mean of the per-task success rates (the paper's average).
-    average: f64,
+    pub(crate) average: f64,
     /// Pooled over every trial.
-    pooled_ci95: (f64, f64),
-    execution_rate_hz: f64,
-    policy_latency_p50_ms: f64,
-    eval_wall_s: f64,
+    pub(crate) pooled_ci95: (f64, f64),
+    pub(crate) execution_rate_hz: f64,
+    pub(crate) policy_latency_p50_ms: f64,
+    pub(crate) eval_wall_s: f64,
 }
 
 /// The world model's pose-prediction error at one horizon step (ADD-S, cm).
 #[derive(Debug, Clone, Serialize, Deserialize)]
-struct HorizonRow {
-    ahead_s: f64,
-    model_cm: f64,
-    constant_pose_cm: f64,
-    constant_velocity_cm: f64,
+pub(crate) struct HorizonRow {
+    pub(crate) ahead_s: f64,
+    pub(crate) model_cm: f64,
+    pub(crate) constant_pose_cm: f64,
+    pub(crate) constant_velocity_cm: f64,
 }
 
 /// Everything the run has done so far (`report.json`).
 #[derive(Debug, Clone, Serialize, Deserialize)]
-struct State {
-    settings: Settings,
+pub(crate) struct State {
+    pub(crate) settings: Settings,
     /// Finished stages and their wall time (s).
-    stages: BTreeMap<String, f64>,
-    robot_demos: usize,
-    robot_tracking_add_s_auc: Option<f64>,
-    human_clips: usize,
-    human_tracking_add_s_auc: Option<f64>,
-    world_model_steps: usize,
-    world_model_clips: usize,
-    horizon: Vec<HorizonRow>,
-    horizon_against: String,
+    pub(crate) stages: BTreeMap<String, f64>,
+    pub(crate) robot_demos: usize,
+    pub(crate) robot_tracking_add_s_auc: Option<f64>,
+    pub(crate) human_clips: usize,
+    pub(crate) human_tracking_add_s_auc: Option<f64>,
+    pub(crate) world_model_steps: usize,
+    pub(crate) world_model_clips: usize,
+    pub(crate) horizon: Vec<HorizonRow>,
+    pub(crate) horizon_against: String,
     /// Why the world model was not evaluated, when it was not.
-    horizon_skipped: Option<String>,
-    variants: BTreeMap<String, VariantResult>,
-    threads: usize,
+    pub(crate) horizon_skipped: Option<String>,
+    pub(crate) variants: BTreeMap<String, VariantResult>,
+    pub(crate) threads: usize,
+}
+
+/// Reads the record of an ablation run (`report.json` in `dir`), for the app.
+pub(crate) fn read_report(dir: &Path) -> anyhow::Result<State> {
+    let path = state_path(dir);
+    let text = std::fs::read_to_string(&path).map_err(|e| anyhow!("{}: {e}", path.display()))?;
+    serde_json::from_str(&text).map_err(|e| anyhow!("{}: not an ablation record: {e}", path.display()))
 }
 
 /// Runs `p2pt paper`.

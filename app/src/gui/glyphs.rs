@@ -255,6 +255,8 @@ fn every_painted_text_has_a_glyph() {
         size: "1600x900".into(),
         collect: None,
         teleop: None,
+        watch: None,
+        watch_task: "hammer".into(),
     };
     let mut app = Workstation::with_settings(&ctx, Settings::default(), false, args, Arc::default());
     let input = || egui::RawInput {

@@ -4,23 +4,24 @@
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::mpsc::{Receiver, Sender, channel};
+use std::sync::mpsc::{Receiver, channel};
 use std::sync::{Arc, Mutex, OnceLock};
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
+use p2pt_engine::episode::Record;
 use p2pt_engine::episode::dataset::Dataset;
-use p2pt_engine::episode::{EpisodeMeta, Record, Source};
 use p2pt_engine::model::train::{RunRequest, Scalars, TrainConfig, TrainObserver, TrainReport};
 use p2pt_engine::perception::pipeline::{self, PipelineConfig, PipelineReport, RunOptions};
 use p2pt_engine::progress::Progress;
-use p2pt_engine::sim::collect::{CollectConfig, CollectReport, collect, step_records};
-use p2pt_engine::sim::eval::{EvalConfig, EvalReport, RolloutOptions, evaluate, rollout_observed};
+use p2pt_engine::sim::SimAssets;
+use p2pt_engine::sim::collect::{CollectConfig, CollectReport, collect};
+use p2pt_engine::sim::eval::{EvalConfig, EvalReport, evaluate};
 use p2pt_engine::sim::policy::PolicySpec;
-use p2pt_engine::sim::task::TaskStatus;
-use p2pt_engine::sim::{SimAssets, SimConfig, TaskInstance, TaskKind, Thresholds, World};
 
 use crate::playback::Playback;
 use crate::scene3d::SceneBuilder;
+
+use super::live::LiveRollout;
 
 /// The simulator's assets (robot model, meshes, tools), loaded once per process.
 pub fn assets() -> Result<Arc<SimAssets>, String> {
@@ -469,219 +470,28 @@ pub fn save_rrd(input: PathBuf, output: PathBuf, open: bool) -> impl FnOnce(&Job
     }
 }
 
-/// What a live rollout sends the UI per control step.
-pub struct LiveStep {
-    /// The step's records (joint state, gripper, tool pose, action, chunk).
-    pub records: Vec<Record>,
-    /// The success test.
-    pub status: TaskStatus,
-}
-
-/// A rollout running in the simulator while the UI watches, paced to real time × `speed`.
-pub struct LiveRollout {
-    /// What the UI shows (records appended as they arrive).
-    pub playback: Playback,
-    /// Its scene builder (props of the task instance).
-    pub builder: SceneBuilder,
-    /// The success test's latest state.
-    pub status: Option<TaskStatus>,
-    /// Set when finished: the result line (taken by the UI to show it once).
-    pub finished: Option<String>,
-    /// The rollout has ended (finished, failed or stopped): the recording stays to scrub.
-    pub ended: bool,
-    receiver: Receiver<LiveStep>,
-    done: Receiver<String>,
-    cancel: Arc<AtomicBool>,
-}
-
-impl LiveRollout {
-    /// A job starting `policy` on `task` with `seed` (loading assets and the policy happens on
-    /// the worker, not the UI thread).
-    pub fn job(
-        task: TaskKind,
-        seed: u64,
-        spec: PolicySpec,
-        speed: f64,
-        ctx: egui::Context,
-    ) -> impl FnOnce(&JobProgress) -> Outcome + Send + 'static {
-        move |progress| {
-            progress.begin("starting the rollout", 1);
-            match Self::start(&ctx, task, seed, spec, speed) {
-                Ok(live) => Outcome::Live(Box::new(live)),
-                Err(e) => Outcome::Failed(e),
-            }
+/// Waits for `job` (tests), failing after five minutes.
+#[cfg(test)]
+#[allow(clippy::panic)]
+pub(super) fn wait_for(job: &Job) -> Outcome {
+    let started = Instant::now();
+    loop {
+        if let Some(outcome) = job.poll() {
+            return outcome;
         }
-    }
-
-    /// Starts `policy` on `task` with `seed`.
-    pub fn start(ctx: &egui::Context, task: TaskKind, seed: u64, spec: PolicySpec, speed: f64) -> Result<Self, String> {
-        let assets = assets()?;
-        let thresholds = Thresholds::shipped().map_err(|e| e.to_string())?;
-        let tool = assets.tool(task.tool()).map_err(|e| e.to_string())?.clone();
-        let instance = TaskInstance::generate(task, seed, &tool, &thresholds).map_err(|e| e.to_string())?;
-        let config = SimConfig {
-            cameras: Vec::new(),
-            ..SimConfig::default()
-        };
-        let mut meta = EpisodeMeta::new(
-            task.name(),
-            task.tool(),
-            instance.instruction.clone(),
-            Source::Rollout,
-            config.control_hz,
+        assert!(
+            started.elapsed() < std::time::Duration::from_secs(300),
+            "job '{}' did not finish",
+            job.name
         );
-        meta.seed = Some(seed);
-        let playback = Playback::live(&format!("live {} seed {seed}", task.name()), meta);
-        let builder = SceneBuilder::new(assets.clone(), &playback);
-        let factory = spec
-            .factory(&assets, config.control_hz, false)
-            .map_err(|e| e.to_string())?;
-        let mut world =
-            World::new(assets, config, instance, p2pt_engine::sim::expert::HOME).map_err(|e| e.to_string())?;
-        let (sender, receiver): (Sender<LiveStep>, _) = channel();
-        let (done_sender, done) = channel();
-        let cancel = Arc::new(AtomicBool::new(false));
-        let stop = cancel.clone();
-        let ctx = ctx.clone();
-        std::thread::spawn(move || {
-            let mut policy = factory.make();
-            let started = Instant::now();
-            let mut observer = |step: &p2pt_engine::sim::eval::StepView<'_>| {
-                if stop.load(Ordering::Relaxed) {
-                    return false;
-                }
-                // Real-time pacing: wait until the wall clock catches up with the simulation.
-                let due = Duration::from_secs_f64((step.state.t / speed.max(0.05)).max(0.0));
-                if let Some(wait) = due.checked_sub(started.elapsed()) {
-                    std::thread::sleep(wait.min(Duration::from_millis(200)));
-                }
-                let mut records = step_records(step.state, step.action, step.chunk, step.control_dt);
-                // The policy's own tracked pose and predicted horizon, drawn beside the truth.
-                records.extend(step.policy_records.iter().cloned());
-                let ok = sender
-                    .send(LiveStep {
-                        records,
-                        status: step.status.clone(),
-                    })
-                    .is_ok();
-                ctx.request_repaint();
-                ok
-            };
-            let options = RolloutOptions {
-                max_seconds: 60.0,
-                stop_after_success_s: Some(1.0),
-            };
-            let line = match rollout_observed(&mut world, policy.as_mut(), &options, None, &mut observer) {
-                Ok(result) => format!(
-                    "{}: {} after {:.1} s — {}",
-                    result.task,
-                    if result.success { "success" } else { "failure" },
-                    result.sim_seconds,
-                    result.message
-                ),
-                Err(e) => format!("stopped: {e}"),
-            };
-            let _ = done_sender.send(line);
-            ctx.request_repaint();
-        });
-        Ok(Self {
-            playback,
-            builder,
-            status: None,
-            finished: None,
-            ended: false,
-            receiver,
-            done,
-            cancel,
-        })
-    }
-
-    /// Takes what arrived; returns whether anything did.
-    pub fn poll(&mut self) -> bool {
-        let mut any = false;
-        while let Ok(step) = self.receiver.try_recv() {
-            for record in step.records {
-                self.playback.add(record);
-            }
-            self.status = Some(step.status);
-            any = true;
-        }
-        if !self.ended {
-            match self.done.try_recv() {
-                Ok(line) => {
-                    self.finished = Some(line);
-                    self.ended = true;
-                    any = true;
-                }
-                Err(std::sync::mpsc::TryRecvError::Disconnected) => {
-                    self.finished = Some("the rollout thread stopped".into());
-                    self.ended = true;
-                    any = true;
-                }
-                Err(std::sync::mpsc::TryRecvError::Empty) => {}
-            }
-        }
-        any
-    }
-
-    /// Stops the rollout.
-    pub fn stop(&self) {
-        self.cancel.store(true, Ordering::Relaxed);
-    }
-}
-
-impl Drop for LiveRollout {
-    fn drop(&mut self) {
-        self.stop();
+        std::thread::sleep(std::time::Duration::from_millis(20));
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn wait_for(job: &Job) -> Outcome {
-        let started = Instant::now();
-        loop {
-            if let Some(outcome) = job.poll() {
-                return outcome;
-            }
-            assert!(
-                started.elapsed() < Duration::from_secs(300),
-                "job '{}' did not finish",
-                job.name
-            );
-            std::thread::sleep(Duration::from_millis(20));
-        }
-    }
-
-    #[test]
-    fn a_live_rollout_streams_the_episode_and_the_success_test() {
-        let ctx = egui::Context::default();
-        let job = Job::spawn(
-            &ctx,
-            "live".into(),
-            LiveRollout::job(TaskKind::Hammer, 0, PolicySpec::Expert, 50.0, ctx.clone()),
-        );
-        let Outcome::Live(mut live) = wait_for(&job) else {
-            panic!("no live rollout");
-        };
-        let started = Instant::now();
-        while !live.ended {
-            live.poll();
-            assert!(started.elapsed() < Duration::from_secs(300), "the rollout did not end");
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        let line = live.finished.take().unwrap();
-        assert!(line.contains("success"), "{line}");
-        assert!(live.status.as_ref().is_some_and(|s| s.success), "{:?}", live.status);
-        // The view has the robot, the tool and the chunks of the whole rollout, in time order.
-        let p = &live.playback;
-        assert!(p.joints.0.len() > 100 && p.tool_ground_truth.0.len() == p.joints.0.len());
-        assert!(!p.chunks.0.is_empty());
-        assert!(p.joints.0.windows(2).all(|w| w[0].0 <= w[1].0));
-        assert!(p.world_from_tool(p.duration).is_some());
-    }
+    use p2pt_engine::sim::{SimConfig, TaskKind, Thresholds};
 
     #[test]
     fn a_cancelled_collection_stops_early_and_says_so() {

@@ -11,7 +11,9 @@ mod camera;
 #[cfg(test)]
 mod glyphs;
 mod jobs;
+mod live;
 mod panels;
+mod report;
 mod runner;
 mod teleop;
 mod verification;
@@ -30,7 +32,8 @@ use p2pt_viewer::camera::OrbitCamera;
 use crate::cli::Failure;
 use crate::playback::Playback;
 use crate::scene3d::{Layers, SceneBuilder};
-use jobs::{Job, LiveRollout, OpenedRecording, Outcome, QcFlag};
+use jobs::{Job, OpenedRecording, Outcome, QcFlag};
+use live::LiveRollout;
 
 /// Arguments of `p2pt app`.
 #[derive(Debug, Args)]
@@ -60,6 +63,13 @@ pub struct AppArgs {
     /// armed (hammer, cup, brush, screwdriver, knife or spoon).
     #[arg(long)]
     pub teleop: Option<String>,
+    /// Watch this policy act live at start-up: `expert`, `replay:<folder>` or a
+    /// `p2pt train policy` run folder (which runs through the real-time executor).
+    #[arg(long)]
+    pub watch: Option<String>,
+    /// The task `--watch` runs.
+    #[arg(long, default_value = "hammer", requires = "watch")]
+    pub watch_task: String,
 }
 
 /// Settings kept between runs (eframe storage).
@@ -242,6 +252,8 @@ pub enum PlotTab {
     Prediction,
     /// The world model's training curves.
     Training,
+    /// A trained policy's plan times and missed deadlines, live.
+    Plans,
 }
 
 /// A screenshot in flight.
@@ -273,8 +285,11 @@ pub struct Workstation {
     args_frames: Option<u64>,
     screenshot: Option<PathBuf>,
     shot: Shot,
-    /// A finished evaluation's table.
+    /// The pipeline's discard table of the clips just tracked.
     last_report: Option<String>,
+    /// An evaluation's or an ablation's success table, and whether its window is open.
+    success_table: Option<report::SuccessTable>,
+    show_success_table: bool,
     /// Runner choices.
     runner_task: usize,
     live_seed: u64,
@@ -289,6 +304,8 @@ pub struct Workstation {
     training: Arc<std::sync::Mutex<Vec<p2pt_engine::model::train::Scalars>>>,
     /// Time between the predicted horizon's steps (s).
     prediction_dt: f64,
+    /// The denoising iteration stepped to in the live view's plan at the playhead.
+    denoise: Option<live::DenoiseStep>,
 }
 
 /// Runs the app (blocks until the window closes).
@@ -393,6 +410,8 @@ impl Workstation {
             screenshot: args.screenshot,
             shot: Shot::None,
             last_report: None,
+            success_table: None,
+            show_success_table: false,
             runner_task: 0,
             live_seed: 0,
             teleop_task: 0,
@@ -402,6 +421,7 @@ impl Workstation {
             figures,
             training: Arc::default(),
             prediction_dt: 1.0 / 30.0,
+            denoise: None,
         };
         for path in &args.open {
             app.open(ctx, path);
@@ -416,6 +436,21 @@ impl Workstation {
                     app.connect_teleop(ctx);
                 }
                 Err(e) => app.say(format!("--teleop: {e}"), true),
+            }
+        }
+        if let Some(policy) = &args.watch {
+            let spec: Result<p2pt_engine::sim::policy::PolicySpec, _> = policy.parse();
+            match (spec, args.watch_task.parse::<p2pt_engine::sim::TaskKind>()) {
+                (Ok(spec), Ok(task)) => {
+                    app.settings.policy = policy.clone();
+                    app.runner_task = p2pt_engine::sim::TaskKind::ALL
+                        .iter()
+                        .position(|t| *t == task)
+                        .unwrap_or(0);
+                    app.watch_live(ctx, task, spec);
+                }
+                (Err(e), _) => app.say(format!("--watch: {e}"), true),
+                (_, Err(e)) => app.say(format!("--watch-task: {e}"), true),
             }
         }
         if let Some(n) = args.collect {
@@ -439,6 +474,24 @@ impl Workstation {
         }
     }
 
+    /// Opens the window of a success table.
+    fn show_table(&mut self, table: report::SuccessTable) {
+        self.success_table = Some(table);
+        self.show_success_table = true;
+    }
+
+    /// The success table's window, while open.
+    fn success_table_ui(&mut self, ctx: &egui::Context) {
+        let Some(table) = &self.success_table else { return };
+        egui::Window::new(table.title.clone())
+            .id(egui::Id::unique("p2pt success table"))
+            .open(&mut self.show_success_table)
+            .default_width(640.0)
+            .show(ctx, |ui| {
+                egui::ScrollArea::vertical().show(ui, |ui| table.ui(ui));
+            });
+    }
+
     /// Opens an episode or a folder (on a worker thread).
     fn open(&mut self, ctx: &egui::Context, path: &Path) {
         if !path.exists() {
@@ -454,9 +507,9 @@ impl Workstation {
             // An ablation run (`p2pt paper ablation -o DIR`): its report, and the saved trials of
             // its P2P-T variant (or of the first variant evaluated) as the dataset.
             if path.join("report.md").is_file() && path.join("report.json").is_file() {
-                match std::fs::read_to_string(path.join("report.md")) {
-                    Ok(report) => self.last_report = Some(report),
-                    Err(e) => self.say(format!("{}: {e}", path.join("report.md").display()), true),
+                match report::SuccessTable::read_ablation(path) {
+                    Ok(table) => self.show_table(table),
+                    Err(e) => self.say(e, true),
                 }
                 let trials = std::iter::once(path.join("eval_p2pt/episodes"))
                     .chain(["dp", "current-pose", "none"].map(|v| path.join(format!("eval_{v}/episodes"))));
@@ -465,9 +518,9 @@ impl Workstation {
                 }
             }
             if path.join("eval.json").is_file() {
-                match std::fs::read_to_string(path.join("eval.md")) {
-                    Ok(table) => self.last_report = Some(table),
-                    Err(e) => self.say(format!("{}: {e}", path.join("eval.md").display()), true),
+                match report::SuccessTable::read_eval(&path.join("eval.json")) {
+                    Ok(table) => self.show_table(table),
+                    Err(e) => self.say(e, true),
                 }
                 if path.join("episodes").is_dir() {
                     folder = path.join("episodes");
@@ -571,7 +624,7 @@ impl Workstation {
                         format!("evaluated {}: average {:.1}%", report.policy, 100.0 * report.average),
                         false,
                     );
-                    self.last_report = Some(report.table());
+                    self.show_table(report::SuccessTable::from_eval(&report));
                 }
                 Outcome::Rrd(path, open) => {
                     self.say(format!("wrote {}", path.display()), false);
@@ -647,8 +700,10 @@ impl Workstation {
                 Outcome::Live(live) => {
                     self.live = Some(*live);
                     self.textures = panels::Textures::default();
-                    self.playing = false;
+                    // Playing follows the rollout as it goes; pausing holds the view on a step.
+                    self.playing = true;
                     self.time = 0.0;
+                    self.denoise = None;
                 }
                 Outcome::Failed(message) => self.say(format!("{}: {message}", job.name), true),
             }
@@ -657,7 +712,9 @@ impl Workstation {
             && !live.ended
             && live.poll()
         {
-            self.time = live.playback.duration;
+            if self.playing {
+                self.time = live.playback.duration;
+            }
             if let Some(line) = live.finished.take() {
                 self.say(line, false);
             }
@@ -812,7 +869,9 @@ impl Workstation {
         self.status_bar_ui(ui);
         self.timeline_and_plots_ui(ui);
         self.side_panels_ui(ui);
+        self.update_chunk_override();
         self.central_ui(ui);
+        self.success_table_ui(&ctx);
         if self.settings.debug_overlay {
             self.debug_overlay_ui(&ctx);
         }

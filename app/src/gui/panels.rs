@@ -185,9 +185,14 @@ impl Workstation {
         egui::Panel::bottom("timeline").show(ui, |ui| {
             ui.horizontal(|ui| {
                 let live = self.live.as_ref().is_some_and(|l| !l.ended);
+                let hint = if live {
+                    "Space: pause holds the view on a step while the rollout goes on; play follows it again"
+                } else {
+                    "Space"
+                };
                 if ui
                     .button(if self.playing { "Pause" } else { "Play" })
-                    .on_hover_text("Space")
+                    .on_hover_text(hint)
                     .clicked()
                 {
                     self.playing = !self.playing;
@@ -203,7 +208,7 @@ impl Workstation {
                 }
                 ui.spacing_mut().slider_width = (ui.available_width() - 330.0).max(100.0);
                 ui.add_enabled(
-                    !live,
+                    !live || !self.playing,
                     egui::Slider::new(&mut self.time, 0.0..=duration.max(1e-3))
                         .show_value(false)
                         .smart_aim(false),
@@ -239,9 +244,15 @@ impl Workstation {
                         .on_hover_text("error of the world model's predicted poses at the playhead, per step ahead");
                     ui.selectable_value(&mut self.plot_tab, PlotTab::Training, "Training")
                         .on_hover_text("the world model's training curves");
+                    ui.selectable_value(&mut self.plot_tab, PlotTab::Plans, "Plans")
+                        .on_hover_text("a trained policy's plan times and missed deadlines, live");
                 });
                 let time = self.time;
                 let tab = self.plot_tab;
+                if tab == PlotTab::Plans {
+                    self.plans_plot_ui(ui);
+                    return;
+                }
                 if tab == PlotTab::Training {
                     let scalars = self.training.lock().map(|s| s.clone()).unwrap_or_default();
                     if scalars.is_empty() {
@@ -390,7 +401,7 @@ impl Workstation {
                             Some(Color32::from_rgb(150, 150, 150)),
                         ));
                     }
-                    PlotTab::Training => {}
+                    PlotTab::Training | PlotTab::Plans => {}
                 }
                 if lines.is_empty() {
                     ui.label("nothing recorded for this plot");
@@ -497,6 +508,7 @@ impl Workstation {
                     ui.label(format!("{name}: {v:.3}"));
                 }
             }
+            self.live_plans_ui(ui);
         }
     }
 

@@ -10,7 +10,8 @@ use p2pt_engine::sim::world::default_cameras;
 use p2pt_engine::sim::{SimConfig, Thresholds};
 
 use super::Workstation;
-use super::jobs::{self, Job, LiveRollout};
+use super::jobs::{self, Job};
+use super::live::LiveRollout;
 use super::panels::Textures;
 
 impl Workstation {
@@ -53,17 +54,7 @@ impl Workstation {
             }
             if self.live.as_ref().is_none_or(|l| l.ended) && ui.button("Watch live").clicked() {
                 match &spec {
-                    Ok(spec) => {
-                        let name = format!("live {} seed {}", task.name(), self.live_seed);
-                        let work = LiveRollout::job(
-                            task,
-                            self.live_seed,
-                            spec.clone(),
-                            self.settings.speed,
-                            ui.ctx().clone(),
-                        );
-                        self.jobs.push(Job::spawn(ui.ctx(), name, work));
-                    }
+                    Ok(spec) => self.watch_live(ui.ctx(), task, spec.clone()),
                     Err(e) => self.say(e.clone(), true),
                 }
             }
@@ -89,7 +80,12 @@ impl Workstation {
                             trials: self.settings.eval_trials,
                             seed: 1,
                             sim: SimConfig {
-                                cameras: Vec::new(),
+                                // A trained policy sees its cameras (as in `p2pt eval`).
+                                cameras: if matches!(spec, PolicySpec::Learned(_)) {
+                                    default_cameras(super::live::POLICY_CAMERA.0, super::live::POLICY_CAMERA.1)
+                                } else {
+                                    Vec::new()
+                                },
                                 ..SimConfig::default()
                             },
                             thresholds,
@@ -131,6 +127,11 @@ impl Workstation {
         }
         if let Some(report) = &self.last_report {
             ui.label(egui::RichText::new(report).monospace().size(10.0));
+        }
+        if let Some(table) = &self.success_table {
+            let title = table.title.clone();
+            ui.toggle_value(&mut self.show_success_table, "Success table")
+                .on_hover_text(title);
         }
         ui.separator();
         self.world_model_ui(ui);
@@ -221,6 +222,13 @@ impl Workstation {
 
     /// Starts collecting `settings.collect_episodes` expert demonstrations of `task` (seeds from
     /// the runner's seed) into `<collect_dir>/<task>` on a worker thread.
+    /// Starts watching `spec` act on `task` live (seed: the runner's).
+    pub(super) fn watch_live(&mut self, ctx: &egui::Context, task: TaskKind, spec: PolicySpec) {
+        let name = format!("live {} seed {}", task.name(), self.live_seed);
+        let work = LiveRollout::job(task, self.live_seed, spec, self.settings.speed, ctx.clone());
+        self.jobs.push(Job::spawn(ctx, name, work));
+    }
+
     pub(super) fn start_collect(&mut self, ctx: &egui::Context, task: TaskKind) {
         match Thresholds::shipped() {
             Ok(thresholds) => {

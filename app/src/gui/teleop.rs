@@ -880,6 +880,8 @@ mod tests {
             size: "1600x900".into(),
             collect: None,
             teleop: Some("hammer".into()),
+            watch: None,
+            watch_task: "hammer".into(),
         };
         let mut app = Workstation::with_settings(&ctx, settings, false, args, Arc::default());
         assert!(app.teleop.is_some(), "--teleop connects the panel");

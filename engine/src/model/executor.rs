@@ -38,6 +38,29 @@ pub trait ControlTarget {
     fn apply(&mut self, action: &Action) -> Result<(), SimError>;
     /// The task state (for the report; the policy never sees it).
     fn status(&self) -> TaskStatus;
+    /// Sees every tick right after its action was applied, with the executor's counts so far
+    /// (a live view shows missed deadlines as they happen). The default does nothing.
+    fn ticked(&mut self, _tick: &Tick) {}
+    /// Whether the run ends now, before its step budget (an operator stopped it, or the
+    /// episode is over); asked before every tick. The default never ends early.
+    fn finished(&mut self) -> bool {
+        false
+    }
+}
+
+/// One tick of the control loop, as [`ControlTarget::ticked`] sees it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct Tick {
+    /// The step just sent (0 for the first).
+    pub step: usize,
+    /// It went out more than half a period after its time.
+    pub late: bool,
+    /// The chunk had run dry: the last target was held.
+    pub starved: bool,
+    /// Missed deadlines so far, this tick included (late or starved ticks, each once).
+    pub missed_so_far: usize,
+    /// Plans received so far (the first, before the loop, included).
+    pub plans: usize,
 }
 
 /// What makes plans on the planner thread: a trained policy ([`DiffusionPolicy`]), or
@@ -174,7 +197,7 @@ impl Latency {
 pub struct ExecutorReport {
     /// Settings.
     pub config: ExecutorConfig,
-    /// Actions sent.
+    /// Actions sent (fewer than asked for when the target finished early).
     pub steps: usize,
     /// Plans made (the first, before the loop starts, included).
     pub plans: usize,
@@ -261,7 +284,8 @@ pub fn merge_chunks(
         .collect()
 }
 
-/// Runs `policy` on `target` for `steps` control steps.
+/// Runs `policy` on `target` for `steps` control steps, or until the target says it has
+/// [finished](ControlTarget::finished).
 pub fn run_executor(
     policy: impl Planner,
     target: &mut dyn ControlTarget,
@@ -329,11 +353,11 @@ pub fn run_executor(
     };
     let mut latencies = Vec::new();
     let mut delay_max = 0;
-    let mut plans = 0;
+    let plans = std::cell::Cell::new(0);
     let mut receive = |reply: Reply, now: usize| -> Result<(Vec<Action>, usize), SimError> {
         latencies.push(reply.sent.elapsed().as_secs_f64());
         delay_max = delay_max.max(now.saturating_sub(reply.step));
-        plans += 1;
+        plans.set(plans.get() + 1);
         let trace = reply.trace.map_err(|e| error(e.to_string()))?;
         on_plan(&trace);
         Ok((to_actions(&trace.chunk), reply.step))
@@ -357,16 +381,20 @@ pub fn run_executor(
     let start = Instant::now();
     let mut outstanding = false;
     let mut recent = Vec::new();
+    let mut sent = 0;
     for step in 0..steps {
+        if target.finished() {
+            break;
+        }
         let due = start + period * step as u32;
-        let mut missed_here = false;
+        let mut late_here = false;
         if config.real_time {
             let now = Instant::now();
             if now < due {
                 std::thread::sleep(due - now);
             } else if now - due > period / 2 {
                 late += 1;
-                missed_here = true;
+                late_here = true;
             }
         }
         let tick = Instant::now();
@@ -384,16 +412,23 @@ pub fn run_executor(
                 }
             }
         }
-        let action = match chunk.get(step - chunk_start) {
-            Some(a) => *a,
+        let (action, starved_here) = match chunk.get(step - chunk_start) {
+            Some(a) => (*a, false),
             None => {
                 starved += 1;
-                missed_here = true;
-                last
+                (last, true)
             }
         };
-        missed += usize::from(missed_here);
+        missed += usize::from(late_here || starved_here);
         target.apply(&action)?;
+        sent += 1;
+        target.ticked(&Tick {
+            step,
+            late: late_here,
+            starved: starved_here,
+            missed_so_far: missed,
+            plans: plans.get(),
+        });
         last = action;
         recent.push(target.state());
         if (step + 1) % config.replan_every == 0 && step + 1 < steps && !outstanding {
@@ -423,15 +458,15 @@ pub fn run_executor(
     let status = target.status();
     Ok(ExecutorReport {
         config: config.clone(),
-        steps,
-        plans,
+        steps: sent,
+        plans: plans.get(),
         late_ticks: late,
         starved_ticks: starved,
         missed_deadlines: missed,
         plan_latency: Latency::of(&latencies),
         plan_delay_steps_max: delay_max,
         tick_work: Latency::of(&work),
-        achieved_hz: steps as f64 / wall_s.max(1e-9),
+        achieved_hz: sent as f64 / wall_s.max(1e-9),
         wall_s,
         success: status.success,
     })
@@ -500,6 +535,20 @@ mod accounting {
     struct Recorder {
         step: usize,
         sent: Vec<Action>,
+        ticks: Vec<Tick>,
+        /// Ends the run before this step, when set.
+        end_at: Option<usize>,
+    }
+
+    impl Recorder {
+        fn new() -> Self {
+            Self {
+                step: 0,
+                sent: Vec::new(),
+                ticks: Vec::new(),
+                end_at: None,
+            }
+        }
     }
 
     impl ControlTarget for Recorder {
@@ -529,6 +578,12 @@ mod accounting {
         fn status(&self) -> TaskStatus {
             TaskStatus::default()
         }
+        fn ticked(&mut self, tick: &Tick) {
+            self.ticks.push(*tick);
+        }
+        fn finished(&mut self) -> bool {
+            self.end_at.is_some_and(|end| self.step >= end)
+        }
     }
 
     #[test]
@@ -540,10 +595,7 @@ mod accounting {
             blend: 0,
             real_time: false,
         };
-        let mut target = Recorder {
-            step: 0,
-            sent: Vec::new(),
-        };
+        let mut target = Recorder::new();
         let report = run_executor(Fixed { len: 2 }, &mut target, &config, 12, &mut |_| {}).unwrap();
         assert_eq!(report.steps, 12);
         assert_eq!(report.starved_ticks, 6, "{report:?}");
@@ -553,12 +605,32 @@ mod accounting {
         // What went out: each plan's targets for its two steps, then the last one held.
         let sent: Vec<f64> = target.sent.iter().map(|a| a.joint_targets[0]).collect();
         assert_eq!(sent, [0.0, 0.0, 0.0, 0.0, 4.0, 4.0, 4.0, 4.0, 8.0, 8.0, 8.0, 8.0]);
+        // The target saw every tick as it happened, with the counts so far.
+        let starved: Vec<usize> = target.ticks.iter().filter(|t| t.starved).map(|t| t.step).collect();
+        assert_eq!(starved, [2, 3, 6, 7, 10, 11]);
+        assert!(target.ticks.iter().all(|t| !t.late));
+        let last = target.ticks.last().unwrap();
+        assert_eq!((last.step, last.missed_so_far, last.plans), (11, 6, 3));
+        assert_eq!(target.ticks[4].plans, 2, "the second plan arrives at step 4");
         // Chunks as long as the period never starve.
-        let mut target = Recorder {
-            step: 0,
-            sent: Vec::new(),
-        };
+        let mut target = Recorder::new();
         let report = run_executor(Fixed { len: 64 }, &mut target, &config, 40, &mut |_| {}).unwrap();
         assert_eq!(report.missed_deadlines, 0, "{report:?}");
+    }
+
+    #[test]
+    fn a_target_that_finishes_ends_the_run_early() {
+        let config = ExecutorConfig {
+            real_time: false,
+            ..ExecutorConfig::default()
+        };
+        let mut target = Recorder {
+            end_at: Some(10),
+            ..Recorder::new()
+        };
+        let report = run_executor(Fixed { len: 64 }, &mut target, &config, 100, &mut |_| {}).unwrap();
+        assert_eq!(report.steps, 10, "{report:?}");
+        assert_eq!(target.sent.len(), 10);
+        assert_eq!(target.ticks.len(), 10);
     }
 }

@@ -126,48 +126,9 @@ impl EpisodeRecorder {
         images: &[(String, crate::render::Camera, Frame)],
         records: Vec<Record>,
     ) -> Result<(), SimError> {
-        if !self.calibrated {
-            for (name, camera, _) in images {
-                self.writer.write(Record::Calibration {
-                    t,
-                    camera: name.clone(),
-                    intrinsics: camera.intrinsics.clone(),
-                })?;
-                self.writer.write(Record::Transform {
-                    t,
-                    parent: "world".into(),
-                    child: format!("{name}_optical"),
-                    parent_from_child: camera.world_from_camera,
-                })?;
-            }
-            self.calibrated = true;
-        }
-        for (name, _, frame) in images {
-            self.writer.write(Record::Image {
-                t,
-                camera: name.clone(),
-                format: ImageFormat::Jpeg,
-                data: frame
-                    .encode_jpeg(self.options.jpeg_quality)
-                    .map_err(|e| SimError::Prop {
-                        name: "jpeg encoder".into(),
-                        message: e.to_string(),
-                    })?,
-            })?;
-            // A camera without depth (all 0): no depth record.
-            if !frame.depth().iter().any(|d| *d > 0.0) {
-                continue;
-            }
-            let millimetres = frame.depth_millimetres();
-            self.writer.write(Record::Depth {
-                t,
-                camera: name.clone(),
-                width: frame.width() as u32,
-                height: frame.height() as u32,
-                millimetres,
-            })?;
-        }
-        for record in records {
+        let views = view_records(t, images, !self.calibrated, self.options.jpeg_quality)?;
+        self.calibrated |= !images.is_empty();
+        for record in views.into_iter().chain(records) {
             self.writer.write(record)?;
         }
         Ok(())
@@ -295,6 +256,56 @@ pub fn step_records(state: &RobotState, action: &Action, chunk: Option<&ActionCh
         });
     }
     records
+}
+
+/// The records of camera views at time `t`: with `calibrate`, each camera's intrinsics and
+/// `world → <name>_optical` transform first; then each view as JPEG (`jpeg_quality`) and, for a
+/// camera with depth (not all 0), its depth in millimetres.
+pub fn view_records(
+    t: f64,
+    images: &[(String, crate::render::Camera, Frame)],
+    calibrate: bool,
+    jpeg_quality: u8,
+) -> Result<Vec<Record>, SimError> {
+    let mut out = Vec::new();
+    if calibrate {
+        for (name, camera, _) in images {
+            out.push(Record::Calibration {
+                t,
+                camera: name.clone(),
+                intrinsics: camera.intrinsics.clone(),
+            });
+            out.push(Record::Transform {
+                t,
+                parent: "world".into(),
+                child: format!("{name}_optical"),
+                parent_from_child: camera.world_from_camera,
+            });
+        }
+    }
+    for (name, _, frame) in images {
+        out.push(Record::Image {
+            t,
+            camera: name.clone(),
+            format: ImageFormat::Jpeg,
+            data: frame.encode_jpeg(jpeg_quality).map_err(|e| SimError::Prop {
+                name: "jpeg encoder".into(),
+                message: e.to_string(),
+            })?,
+        });
+        // A camera without depth (all 0): no depth record.
+        if !frame.depth().iter().any(|d| *d > 0.0) {
+            continue;
+        }
+        out.push(Record::Depth {
+            t,
+            camera: name.clone(),
+            width: frame.width() as u32,
+            height: frame.height() as u32,
+            millimetres: frame.depth_millimetres(),
+        });
+    }
+    Ok(out)
 }
 
 /// One collected episode: its file (none when dropped) and result, or the seed and why it failed.

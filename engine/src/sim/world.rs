@@ -681,7 +681,10 @@ impl World {
         self.target = action.joint_targets;
         self.gripper_command = action.gripper.clamp(0.0, self.assets.gripper.stroke);
         self.command_time = self.time;
-        let end = self.time + self.config.control_dt();
+        // The period ends at (steps + 1) × control_dt from the start, not control_dt from now:
+        // periods of a whole number of substeps (17 or 16 at 500 / 30 Hz) then average the
+        // control rate instead of drifting from it (17 every time would be 29.4 Hz).
+        let end = (self.counters.control_steps + 1) as f64 * self.config.control_dt();
         let dt = self.config.physics_dt();
         while self.time + 0.5 * dt < end {
             self.substep(dt)?;
