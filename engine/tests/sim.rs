@@ -62,8 +62,8 @@ fn seeds(assets: &SimAssets, task: TaskKind) -> [u64; 2] {
 }
 
 #[test]
-fn the_control_rate_is_kept_over_time_not_rounded_to_whole_substeps() {
-    // 500 Hz physics under 30 Hz control: periods of 17 and 16 substeps that average 1/30 s.
+fn the_control_rate_is_kept_exactly_and_a_ramp_is_followed_at_a_steady_speed() {
+    // 500 Hz physics under 30 Hz control: periods of 17 equal substeps, exactly 1/30 s each.
     let assets = assets();
     let mut world = World::new(assets.clone(), no_cameras(), instance(&assets, TaskKind::Cup, 0), HOME).unwrap();
     let hold = Action {
@@ -73,12 +73,28 @@ fn the_control_rate_is_kept_over_time_not_rounded_to_whole_substeps() {
     for step in 1..=300_u32 {
         world.step(&hold).unwrap();
         let t = world.state().t;
-        assert!(
-            (t - f64::from(step) / 30.0).abs() <= 0.5 / 500.0 + 1e-9,
-            "step {step}: t = {t}"
-        );
+        assert!((t - f64::from(step) / 30.0).abs() < 1e-9, "step {step}: t = {t}");
     }
-    assert_eq!(world.counters().substeps, 5000, "10 s of 500 Hz physics");
+    assert_eq!(world.counters().substeps, 300 * 17, "substeps of at most 2 ms");
+    // A steady ramp of targets (0.3 rad/s on the base joint) is followed at a steady speed,
+    // each period reaching its target at its end.
+    let mut target = HOME;
+    let mut speeds = Vec::new();
+    for _ in 0..120 {
+        target[0] += 0.3 / 30.0;
+        world
+            .step(&Action {
+                joint_targets: target,
+                gripper: 0.1,
+            })
+            .unwrap();
+        speeds.push(world.state().qd[0]);
+    }
+    for (k, v) in speeds.iter().enumerate().skip(30) {
+        assert!((v - 0.3).abs() < 0.003, "step {k}: base joint at {v} rad/s");
+    }
+    let lag = target[0] - world.state().q[0];
+    assert!(lag.abs() < 1e-3, "{lag} rad behind the target");
 }
 
 #[test]

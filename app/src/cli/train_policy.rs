@@ -254,14 +254,16 @@ fn print_report(r: &PolicyTrainReport) {
         r.left_out.1
     );
     if let Some(s) = &r.last {
-        println!(
-            "  last step: denoising loss {:.4e}{}; holding the current joints scores {:.4e}",
-            s.loss,
-            s.val_loss
-                .map(|v| format!(", validation chunk error {v:.4e} (normalized MSE, sampled)"))
-                .unwrap_or_default(),
-            r.val_hold_loss
-        );
+        // Without validation episodes there is nothing to score the chunks on.
+        let validation = match s.val_loss.filter(|v| v.is_finite()) {
+            Some(v) if r.val_hold_loss.is_finite() => format!(
+                ", validation chunk error {v:.4e} (normalized MSE, sampled); holding the current joints scores {:.4e}",
+                r.val_hold_loss
+            ),
+            _ if r.samples.1 == 0 => "; no validation episodes to score chunks on".to_owned(),
+            _ => String::new(),
+        };
+        println!("  last step: denoising loss {:.4e}{validation}", s.loss);
     }
     println!(
         "  run folder {} (model.safetensors, checkpoint.safetensors, scalars.csv, train.rrd)",

@@ -4,7 +4,7 @@
 //! speed. A trained Stage-2 policy runs the way it runs on a robot: through the receding-horizon
 //! executor at 30 Hz, planning on its own thread from the cameras (online tracker → world model
 //! → DPM-Solver), so what the view shows (plan time, missed deadlines) is what the robot would
-//! get. Each plan keeps its denoising iterations, which the runner steps through.
+//! get. Each plan keeps its denoising iterations, which the episode panel steps through.
 
 use std::path::Path;
 use std::sync::Arc;
@@ -42,7 +42,7 @@ type Views = Vec<(String, Camera, Frame)>;
 /// What a live rollout sends the UI: a control step's records, or a plan.
 pub struct LiveStep {
     /// The records (joint state, gripper, tool pose, action; at a plan, its chunk, tracked
-    /// pose and predicted horizon).
+    /// pose and predicted horizon; the camera views a plan was made from).
     pub records: Vec<Record>,
     /// The success test after the step.
     pub status: Option<TaskStatus>,
@@ -124,6 +124,8 @@ pub struct LiveRollout {
     pub plans: Vec<LivePlan>,
     /// The executor's counts after the latest step.
     pub tick: Option<Tick>,
+    /// Trained policies: seconds between plans, and seconds of actions per chunk.
+    pub timing: Option<(f64, f64)>,
     /// Simulation times of the steps that missed their deadline.
     pub missed_at: Vec<f64>,
     receiver: Receiver<LiveStep>,
@@ -249,9 +251,14 @@ impl LiveRollout {
         let cancel = Arc::new(AtomicBool::new(false));
         let stop = cancel.clone();
         let ctx = ctx.clone();
+        let mut timing = None;
         match &spec {
             PolicySpec::Learned(run) => {
-                let (policy, replan_every) = trained_policy(run, &assets, &instance)?;
+                let (policy, replan_every, chunk) = trained_policy(run, &assets, &instance)?;
+                timing = Some((
+                    replan_every as f64 / config.control_hz,
+                    chunk as f64 / config.control_hz,
+                ));
                 let world = World::new(assets, config.clone(), instance, p2pt_engine::sim::expert::HOME)
                     .map_err(|e| e.to_string())?;
                 std::thread::spawn(move || {
@@ -283,6 +290,7 @@ impl LiveRollout {
             executor,
             plans: Vec::new(),
             tick: None,
+            timing,
             missed_at: Vec::new(),
             receiver,
             done,
@@ -292,6 +300,29 @@ impl LiveRollout {
 
     /// Takes what arrived; returns whether anything did.
     pub fn poll(&mut self) -> bool {
+        let mut any = self.drain();
+        if !self.ended {
+            match self.done.try_recv() {
+                Ok(line) => {
+                    self.finished = Some(line);
+                    self.ended = true;
+                    any = true;
+                }
+                Err(std::sync::mpsc::TryRecvError::Disconnected) => {
+                    self.finished = Some("the rollout thread stopped".into());
+                    self.ended = true;
+                    any = true;
+                }
+                Err(std::sync::mpsc::TryRecvError::Empty) => {}
+            }
+            // What was sent before the end line (the thread sends it last).
+            any |= self.ended && self.drain();
+        }
+        any
+    }
+
+    /// Takes the steps that arrived; returns whether any did.
+    fn drain(&mut self) -> bool {
         let mut any = false;
         while let Ok(step) = self.receiver.try_recv() {
             let t = step.records.first().map(Record::time);
@@ -311,21 +342,6 @@ impl LiveRollout {
                 self.plans.push(plan);
             }
             any = true;
-        }
-        if !self.ended {
-            match self.done.try_recv() {
-                Ok(line) => {
-                    self.finished = Some(line);
-                    self.ended = true;
-                    any = true;
-                }
-                Err(std::sync::mpsc::TryRecvError::Disconnected) => {
-                    self.finished = Some("the rollout thread stopped".into());
-                    self.ended = true;
-                    any = true;
-                }
-                Err(std::sync::mpsc::TryRecvError::Empty) => {}
-            }
         }
         any
     }
@@ -359,7 +375,7 @@ pub struct DenoiseStep {
 impl super::Workstation {
     /// The live rollout's executor and planner: missed deadlines, plan times and the tracker so
     /// far; then the plan at the playhead, whose denoising iterations can be stepped through
-    /// (the 3D view and the camera panels draw the selected one as the chunk).
+    /// (the 3D view draws the selected one as the chunk).
     pub(super) fn live_plans_ui(&mut self, ui: &mut egui::Ui) {
         let time = self.time;
         let Some(live) = &self.live else { return };
@@ -486,12 +502,7 @@ impl super::Workstation {
             .iter()
             .filter_map(|p| p.tracking.map(|t| [p.t, t.latency_s * 1e3]))
             .collect();
-        let period_ms = live
-            .plans
-            .windows(2)
-            .map(|w| (w[1].t - w[0].t) * 1e3)
-            .next()
-            .unwrap_or(f64::NAN);
+        let (period_ms, chunk_ms) = live.timing.map_or((f64::NAN, f64::NAN), |(p, c)| (p * 1e3, c * 1e3));
         let missed: Vec<[f64; 2]> = live.missed_at.iter().map(|t| [*t, 0.0]).collect();
         Plot::new("plans")
             .legend(egui_plot::Legend::default())
@@ -505,9 +516,20 @@ impl super::Workstation {
                 }
                 if period_ms.is_finite() {
                     plot.hline(
-                        HLine::new("replanning period: a slower plan starves the chunk", period_ms)
+                        HLine::new("replanning period: a slower plan delays the next", period_ms)
                             .color(egui::Color32::GRAY)
                             .style(egui_plot::LineStyle::dashed_loose()),
+                    );
+                }
+                if chunk_ms > period_ms {
+                    // A plan asked for at a replan must arrive before the chunk in use runs out.
+                    plot.hline(
+                        HLine::new(
+                            "chunk left at a replan: a slower plan starves the robot",
+                            chunk_ms - period_ms,
+                        )
+                        .color(egui::Color32::LIGHT_RED)
+                        .style(egui_plot::LineStyle::dashed_loose()),
                     );
                 }
                 if !missed.is_empty() {
@@ -522,20 +544,21 @@ impl super::Workstation {
     }
 }
 
-/// The trained policy of `run` on the online tracker, reset for `instance`, and the steps
-/// between its plans.
+/// The trained policy of `run` on the online tracker, reset for `instance`, the steps between
+/// its plans and its chunk length.
 fn trained_policy(
     run: &Path,
     assets: &Arc<SimAssets>,
     instance: &TaskInstance,
-) -> Result<(DiffusionPolicy, usize), String> {
+) -> Result<(DiffusionPolicy, usize, usize), String> {
     let failed = |e: &dyn std::fmt::Display| format!("{}: {e}", run.display());
     let trained = load_policy(run, p2pt_engine::external::tch::Device::Cpu).map_err(|e| failed(&e))?;
-    let execute = LEARNED_EXECUTE.min(trained.info.config.chunk as usize).max(1);
+    let chunk = trained.info.config.chunk as usize;
+    let execute = LEARNED_EXECUTE.min(chunk).max(1);
     let mut policy =
         DiffusionPolicy::new(trained, execute, PoseInput::Tracked(assets.clone())).map_err(|e| failed(&e))?;
     Policy::reset(&mut policy, instance).map_err(|e| failed(&e))?;
-    Ok((policy, execute))
+    Ok((policy, execute, chunk))
 }
 
 /// Runs a trained policy through the real-time executor; returns the result line.
@@ -560,7 +583,7 @@ fn run_trained(
     let (views, encode) = channel::<(f64, Views)>();
     let pictures = sender.clone();
     let repaint = ctx.clone();
-    std::thread::spawn(move || {
+    let encoder = std::thread::spawn(move || {
         let mut calibrate = true;
         while let Ok((t, frames)) = encode.recv() {
             match view_records(t, &frames, calibrate, 80) {
@@ -601,20 +624,35 @@ fn run_trained(
         });
         ctx.request_repaint();
     });
-    match result {
-        Ok(r) => format!(
-            "{name}: {} after {:.1} s — {} plans, plan p50 {:.0} ms / p99 {:.0} ms, {} missed deadlines in {} steps ({:.1} Hz)",
-            if r.success { "success" } else { "failure" },
-            target.world.state().t,
-            r.plans,
-            r.plan_latency.p50_ms,
-            r.plan_latency.p99_ms,
-            r.missed_deadlines,
-            r.steps,
-            r.achieved_hz
-        ),
+    let line = match result {
+        Ok(r) => {
+            let status = target.world.status();
+            let outcome = if r.success {
+                "success".to_owned()
+            } else if status.failed {
+                format!("failure ({})", status.message)
+            } else if target.stop.load(Ordering::Relaxed) {
+                "stopped".to_owned()
+            } else {
+                format!("failure (no success in {MAX_SECONDS:.0} s)")
+            };
+            format!(
+                "{name}: {outcome} after {:.1} s — {} plans, plan p50 {:.0} ms / p99 {:.0} ms, {} missed deadlines in {} steps ({:.1} Hz)",
+                target.world.state().t,
+                r.plans,
+                r.plan_latency.p50_ms,
+                r.plan_latency.p99_ms,
+                r.missed_deadlines,
+                r.steps,
+                r.achieved_hz
+            )
+        }
         Err(e) => format!("{name} stopped: {e}"),
-    }
+    };
+    // The last views are encoded and sent before the end line.
+    drop(target);
+    let _ = encoder.join();
+    line
 }
 
 /// Runs a scripted policy step by step, paced to real time × `speed`; returns the result line.
@@ -789,7 +827,10 @@ mod tests {
         live.stop();
         run_to_end(&mut live);
         let line = live.finished.take().unwrap();
-        assert!(line.contains("plans") && line.contains("missed deadlines"), "{line}");
+        assert!(
+            line.contains("stopped after") && line.contains("missed deadlines"),
+            "{line}"
+        );
         assert!(live.plans.len() >= 3, "{line}");
         let solver = DiffusionConfig::default().inference_steps;
         let p = &live.playback;

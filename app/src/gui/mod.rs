@@ -716,6 +716,8 @@ impl Workstation {
                 self.time = live.playback.duration;
             }
             if let Some(line) = live.finished.take() {
+                // Hold the view on the end (playing on would loop back to the start).
+                self.playing = false;
                 self.say(line, false);
             }
         }

@@ -220,8 +220,6 @@ impl Workstation {
         }
     }
 
-    /// Starts collecting `settings.collect_episodes` expert demonstrations of `task` (seeds from
-    /// the runner's seed) into `<collect_dir>/<task>` on a worker thread.
     /// Starts watching `spec` act on `task` live (seed: the runner's).
     pub(super) fn watch_live(&mut self, ctx: &egui::Context, task: TaskKind, spec: PolicySpec) {
         let name = format!("live {} seed {}", task.name(), self.live_seed);
@@ -229,6 +227,8 @@ impl Workstation {
         self.jobs.push(Job::spawn(ctx, name, work));
     }
 
+    /// Starts collecting `settings.collect_episodes` expert demonstrations of `task` (seeds from
+    /// the runner's seed) into `<collect_dir>/<task>` on a worker thread.
     pub(super) fn start_collect(&mut self, ctx: &egui::Context, task: TaskKind) {
         match Thresholds::shipped() {
             Ok(thresholds) => {

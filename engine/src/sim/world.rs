@@ -87,7 +87,8 @@ impl CameraSpec {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SimConfig {
-    /// Internal integration rate (Hz).
+    /// Internal integration rate (Hz), at least: each control period is integrated in equal
+    /// substeps no longer than `1 / physics_hz`.
     pub physics_hz: f64,
     /// Rate at which actions are applied (Hz).
     pub control_hz: f64,
@@ -173,7 +174,7 @@ impl SimConfig {
         Ok(())
     }
 
-    /// Seconds per physics substep.
+    /// The longest physics substep (s).
     pub fn physics_dt(&self) -> f64 {
         1.0 / self.physics_hz
     }
@@ -681,12 +682,13 @@ impl World {
         self.target = action.joint_targets;
         self.gripper_command = action.gripper.clamp(0.0, self.assets.gripper.stroke);
         self.command_time = self.time;
-        // The period ends at (steps + 1) × control_dt from the start, not control_dt from now:
-        // periods of a whole number of substeps (17 or 16 at 500 / 30 Hz) then average the
-        // control rate instead of drifting from it (17 every time would be 29.4 Hz).
-        let end = (self.counters.control_steps + 1) as f64 * self.config.control_dt();
-        let dt = self.config.physics_dt();
-        while self.time + 0.5 * dt < end {
+        // A period is a whole number of equal substeps no longer than 1/physics_hz (17 of
+        // 1.96 ms at 500 / 30 Hz): the control rate is kept exactly, where substeps of exactly
+        // 2 ms would make periods of 34 ms (29.4 Hz) or, alternating 16 and 17, uneven ones.
+        let period = self.config.control_dt();
+        let substeps = (period / self.config.physics_dt() - 1e-9).ceil().max(1.0) as usize;
+        let dt = period / substeps as f64;
+        for _ in 0..substeps {
             self.substep(dt)?;
         }
         self.counters.control_steps += 1;
