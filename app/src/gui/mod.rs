@@ -487,6 +487,7 @@ impl Workstation {
             .id(egui::Id::unique("p2pt success table"))
             .open(&mut self.show_success_table)
             .default_width(640.0)
+            .default_height(720.0)
             .show(ctx, |ui| {
                 egui::ScrollArea::vertical().show(ui, |ui| table.ui(ui));
             });

@@ -347,12 +347,13 @@ impl SuccessTable {
                     for (i, cell) in c.cells.iter().enumerate() {
                         if let Some(cell) = cell {
                             let x = i as f64 + offset;
+                            // Named and coloured as the bars: one legend entry per policy.
                             plot.line(
                                 Line::new(
-                                    format!("{} 95 %", c.name),
+                                    c.name.clone(),
                                     PlotPoints::from(vec![[x, cell.ci95.0], [x, cell.ci95.1]]),
                                 )
-                                .color(Color32::WHITE),
+                                .color(colour),
                             );
                         }
                     }
