@@ -19,7 +19,7 @@ use p2pt_engine::model::run_policy::{DiffusionPolicy, PlanTrace, PoseInput, Trac
 use p2pt_engine::progress::Progress;
 use p2pt_engine::render::{Camera, Frame};
 use p2pt_engine::sim::collect::{step_records, view_records};
-use p2pt_engine::sim::eval::{RolloutOptions, rollout_observed};
+use p2pt_engine::sim::eval::{RolloutOptions, estimate_records, rollout_observed};
 use p2pt_engine::sim::policy::{LEARNED_EXECUTE, Policy, PolicySpec};
 use p2pt_engine::sim::task::TaskStatus;
 use p2pt_engine::sim::world::{Action, RobotState, default_cameras};
@@ -67,9 +67,13 @@ pub struct LivePlan {
     pub denoising: Vec<Vec<Vec<f64>>>,
 }
 
+/// A chunk as the playback keeps it: a row of joint targets then the gripper per step.
+fn rows(chunk: &[[f64; 7]]) -> Vec<Vec<f64>> {
+    chunk.iter().map(|a| a.to_vec()).collect()
+}
+
 impl LivePlan {
     fn of(trace: &PlanTrace) -> Self {
-        let rows = |chunk: &[[f64; 7]]| chunk.iter().map(|a| a.to_vec()).collect::<Vec<_>>();
         Self {
             t: trace.t,
             latency_ms: trace.latency_s * 1e3,
@@ -86,23 +90,10 @@ fn plan_records(trace: &PlanTrace, control_dt: f64) -> Vec<Record> {
     let mut out = vec![Record::ActionChunk {
         t: trace.t,
         dt: control_dt,
-        actions: trace.chunk.iter().map(|a| a.to_vec()).collect(),
+        actions: rows(&trace.chunk),
     }];
-    if trace.tracking.is_some() {
-        out.push(Record::ToolPose {
-            t: trace.t,
-            frame: "world".into(),
-            frame_from_tool: trace.pose,
-            ground_truth: false,
-        });
-    }
-    if !trace.predicted.is_empty() {
-        out.push(Record::PredictedPoses {
-            t: trace.t,
-            frame: "world".into(),
-            poses: trace.predicted.clone(),
-        });
-    }
+    let tracked = trace.tracking.map(|_| trace.pose);
+    out.extend(estimate_records(trace.t, tracked, trace.predicted.clone()));
     out
 }
 
@@ -118,13 +109,12 @@ pub struct LiveRollout {
     pub finished: Option<String>,
     /// The rollout has ended (finished, failed or stopped): the recording stays to scrub.
     pub ended: bool,
-    /// It runs through the real-time executor (a trained policy).
-    pub executor: bool,
     /// The plans so far, in time order (trained policies only).
     pub plans: Vec<LivePlan>,
     /// The executor's counts after the latest step.
     pub tick: Option<Tick>,
-    /// Trained policies: seconds between plans, and seconds of actions per chunk.
+    /// Seconds between plans and seconds of actions per chunk, when it runs through the
+    /// real-time executor (a trained policy).
     pub timing: Option<(f64, f64)>,
     /// Simulation times of the steps that missed their deadline.
     pub missed_at: Vec<f64>,
@@ -144,6 +134,8 @@ struct LiveTarget {
     /// The step's records, sent with its tick.
     pending: Vec<Record>,
     success_at: Option<f64>,
+    /// The success test said the task failed (at the last tick).
+    failed: bool,
     /// The views each plan is made from, to the encoder thread (JPEG costs the control loop
     /// nothing there).
     views: Sender<(f64, Views)>,
@@ -179,6 +171,7 @@ impl ControlTarget for LiveTarget {
         if status.success && self.success_at.is_none() {
             self.success_at = Some(self.world.state().t);
         }
+        self.failed = status.failed;
         let sent = self.sender.send(LiveStep {
             records: std::mem::take(&mut self.pending),
             status: Some(status),
@@ -194,9 +187,7 @@ impl ControlTarget for LiveTarget {
 
     fn finished(&mut self) -> bool {
         let t = self.world.state().t;
-        self.stop.load(Ordering::Relaxed)
-            || self.world.status().failed
-            || self.success_at.is_some_and(|s| t >= s + AFTER_SUCCESS_S)
+        self.stop.load(Ordering::Relaxed) || self.failed || self.success_at.is_some_and(|s| t >= s + AFTER_SUCCESS_S)
     }
 }
 
@@ -287,7 +278,6 @@ impl LiveRollout {
             status: None,
             finished: None,
             ended: false,
-            executor,
             plans: Vec::new(),
             tick: None,
             timing,
@@ -346,6 +336,11 @@ impl LiveRollout {
         any
     }
 
+    /// Whether it runs through the real-time executor (a trained policy).
+    pub fn executor(&self) -> bool {
+        self.timing.is_some()
+    }
+
     /// The index of the plan the chunk at `t` came from (the latest planned at or before it).
     pub fn plan_at(&self, t: f64) -> Option<usize> {
         self.plans.partition_point(|p| p.t <= t + 1e-9).checked_sub(1)
@@ -379,7 +374,7 @@ impl super::Workstation {
     pub(super) fn live_plans_ui(&mut self, ui: &mut egui::Ui) {
         let time = self.time;
         let Some(live) = &self.live else { return };
-        if !live.executor {
+        if !live.executor() {
             return;
         }
         ui.label(egui::RichText::new("Executor (real time, 30 Hz)").strong());
@@ -492,7 +487,7 @@ impl super::Workstation {
     pub(super) fn plans_plot_ui(&mut self, ui: &mut egui::Ui) {
         use egui_plot::{HLine, Line, Plot, PlotPoints, Points, VLine};
         let time = self.time;
-        let Some(live) = self.live.as_ref().filter(|l| l.executor) else {
+        let Some(live) = self.live.as_ref().filter(|l| l.executor()) else {
             ui.label("plan times show while a trained policy runs live (runner: policy = a run folder, Watch live)");
             return;
         };
@@ -612,6 +607,7 @@ fn run_trained(
         control_dt,
         pending: Vec::new(),
         success_at: None,
+        failed: false,
         views,
     };
     let steps = (MAX_SECONDS * config.control_hz).round() as usize;
@@ -733,7 +729,7 @@ mod tests {
         let line = live.finished.take().unwrap();
         assert!(line.contains("success"), "{line}");
         assert!(live.status.as_ref().is_some_and(|s| s.success), "{:?}", live.status);
-        assert!(!live.executor && live.plans.is_empty() && live.tick.is_none());
+        assert!(!live.executor() && live.plans.is_empty() && live.tick.is_none());
         // The view has the robot, the tool and the chunks of the whole rollout, in time order.
         let p = &live.playback;
         assert!(p.joints.0.len() > 100 && p.tool_ground_truth.0.len() == p.joints.0.len());
@@ -817,7 +813,7 @@ mod tests {
             Outcome::Failed(e) => panic!("{e}"),
             _ => panic!("no live rollout"),
         };
-        assert!(live.executor);
+        assert!(live.executor());
         let started = Instant::now();
         while live.plans.len() < 3 && !live.ended {
             live.poll();

@@ -92,8 +92,19 @@ pub struct StepView<'a> {
 
 /// The policy's own records at a new chunk (see [`StepView::policy_records`]).
 fn policy_records(policy: &dyn Policy, t: f64) -> Vec<Record> {
+    estimate_records(
+        t,
+        policy.tool_estimate(),
+        policy.predicted_tool_poses().unwrap_or_default(),
+    )
+}
+
+/// What a policy estimated itself at time `t`, in the world frame: the tool pose it tracked
+/// (`/tool/pose`, when it tracked one) and the future poses it predicted (`/tool/predicted`,
+/// when there are any).
+pub fn estimate_records(t: f64, tool: Option<crate::pose::Pose>, predicted: Vec<crate::pose::Pose>) -> Vec<Record> {
     let mut out = Vec::new();
-    if let Some(pose) = policy.tool_estimate() {
+    if let Some(pose) = tool {
         out.push(Record::ToolPose {
             t,
             frame: "world".into(),
@@ -101,11 +112,11 @@ fn policy_records(policy: &dyn Policy, t: f64) -> Vec<Record> {
             ground_truth: false,
         });
     }
-    if let Some(poses) = policy.predicted_tool_poses().filter(|p| !p.is_empty()) {
+    if !predicted.is_empty() {
         out.push(Record::PredictedPoses {
             t,
             frame: "world".into(),
-            poses,
+            poses: predicted,
         });
     }
     out
