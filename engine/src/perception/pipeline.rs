@@ -43,7 +43,7 @@ use super::segment::{
     ColourSegmenter, ColourSegmenterConfig, DepthSegmenter, DepthSegmenterConfig, Mask, MaskFolder, Segmenter,
 };
 use super::torchscript::TorchScriptSegmenter;
-use super::track::{FrameEstimate, Tracker, TrackerConfig};
+use super::track::{Comparison, FrameEstimate, TrackFrame, Tracker, TrackerConfig, select_tracks};
 
 /// Settings of the whole pipeline (`assets/configs/pipeline.toml`).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -364,12 +364,14 @@ pub fn track_clip(
     let started = Instant::now();
     let tries = config.track.anchor_frames.clamp(1, n.max(1));
     let mut anchor: Option<(usize, Pose, f64)> = None;
+    let mut anchors: Vec<(usize, Pose)> = Vec::new();
     for k in 0..tries {
         let index = k * n / tries;
         let (Some(frame), Some(mask)) = (clip.frames.get(index), candidates.get(index)) else {
             continue;
         };
         let (pose, confidence) = tracker.register(frame, mask)?;
+        anchors.push((index, pose));
         if anchor.is_none_or(|(_, _, best)| confidence > best) {
             anchor = Some((index, pose, confidence));
         }
@@ -393,6 +395,12 @@ pub fn track_clip(
             estimate.registered |= index == start;
             estimates[index] = Some(estimate);
         }
+    }
+    if let AnyTracker::Depth(depth) = &mut tracker
+        && config.track.anchor_tracks
+        && anchors.len() > 1
+    {
+        choose_among_anchor_tracks(depth, clip, &candidates, &anchors, &mut estimates, cancelled)?;
     }
     out.times.track_s += started.elapsed().as_secs_f64();
     // The neighbourhood of the silhouette in which the mask IoU is measured.
@@ -432,6 +440,109 @@ pub fn track_clip(
     fill_jitter(&out.camera_from_tool, dt, &mut out.quality);
     out.candidates = candidates;
     Ok(out)
+}
+
+/// Follows every anchor's registration through the clip (forward from its frame to the end,
+/// backward to the start; tracking only) and replaces each frame's estimate of the main track
+/// with the one [`select_tracks`] chooses among the main track and these.
+fn choose_among_anchor_tracks(
+    tracker: &mut Tracker,
+    clip: &Clip,
+    candidates: &[Mask],
+    anchors: &[(usize, Pose)],
+    estimates: &mut [Option<FrameEstimate>],
+    cancelled: &dyn Fn() -> bool,
+) -> Result<(), PerceptionError> {
+    let n = estimates.len();
+    let k = anchors.len();
+    let mut followed: Vec<Vec<Option<(Pose, Comparison)>>> = vec![vec![None; n]; k];
+    let mut poses: Vec<Option<Pose>> = vec![None; k];
+    // Forward: each track from its anchor frame on; then backward from the frame before it.
+    let order = (0..n).map(|t| (t, true)).chain((0..n).rev().map(|t| (t, false)));
+    for (t, forward) in order {
+        if cancelled() {
+            return Err(PerceptionError::Cancelled);
+        }
+        let mut active = Vec::new();
+        for (a, &(index, pose)) in anchors.iter().enumerate() {
+            let here = if forward { t >= index } else { t < index };
+            if !here {
+                continue;
+            }
+            if t == index || (!forward && t + 1 == index) {
+                poses[a] = Some(pose);
+            }
+            if let Some(p) = poses[a] {
+                active.push((a, p));
+            }
+        }
+        if active.is_empty() {
+            continue;
+        }
+        let (Some(frame), Some(mask)) = (clip.frames.get(t), candidates.get(t)) else {
+            continue;
+        };
+        let starts: Vec<Pose> = active.iter().map(|&(_, p)| p).collect();
+        for ((a, _), (pose, comparison)) in active.into_iter().zip(tracker.follow(frame, mask, &starts)?) {
+            poses[a] = Some(pose);
+            followed[a][t] = Some((pose, comparison));
+        }
+    }
+    let mut tracks: Vec<Vec<Option<TrackFrame>>> = Vec::with_capacity(k + 1);
+    tracks.push(
+        estimates
+            .iter()
+            .map(|e| {
+                e.as_ref().map(|e| TrackFrame {
+                    pose: e.camera_from_tool,
+                    rank: e.comparison.rank(),
+                })
+            })
+            .collect(),
+    );
+    for track in &followed {
+        tracks.push(
+            track
+                .iter()
+                .map(|f| f.map(|(pose, c)| TrackFrame { pose, rank: c.rank() }))
+                .collect(),
+        );
+    }
+    let chosen = select_tracks(&tracks, tracker.config().switch_cost, &|a, b| {
+        tracker.pose_distance(a, b)
+    });
+    // Re-express each stretch of one track in the symmetric equivalent nearest the frame
+    // before it, so that a switch does not flip a symmetric tool.
+    let mut symmetry = Pose::identity();
+    let mut last: Option<Pose> = None;
+    for t in 0..n {
+        let s = chosen[t];
+        let switched = t > 0 && chosen[t - 1] != s;
+        if switched {
+            symmetry = Pose::identity();
+        }
+        let (pose, comparison) = if s == 0 {
+            let Some(e) = estimates[t].as_ref() else { continue };
+            (e.camera_from_tool, e.comparison)
+        } else {
+            let Some(f) = followed[s - 1][t] else { continue };
+            f
+        };
+        if switched && let Some(previous) = last {
+            symmetry = tracker.closest_symmetry(&pose, &previous);
+        }
+        let pose = pose * symmetry;
+        last = Some(pose);
+        if s == 0 && symmetry == Pose::identity() {
+            continue;
+        }
+        let (Some(frame), Some(_)) = (clip.frames.get(t), candidates.get(t)) else {
+            continue;
+        };
+        let registered = s > 0 && anchors[s - 1].0 == t;
+        estimates[t] = Some(tracker.estimate_at(frame, pose, comparison, registered)?);
+    }
+    Ok(())
 }
 
 /// Scores a tracked clip against its ground truth (`None` without one). Errors are measured in

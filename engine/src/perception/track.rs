@@ -82,6 +82,13 @@ pub struct TrackerConfig {
     /// pulled onto the observed outline (depth edges), which point-to-plane alone cannot do for
     /// a flat tool sliding in its own plane.
     pub edge_weight: f64,
+    /// Follow every anchor frame's registration through the whole clip as well (tracking only,
+    /// no re-registration) and choose, frame by frame, among those tracks and the main one
+    /// ([`select_tracks`]); `false` keeps the main track alone.
+    pub anchor_tracks: bool,
+    /// What a switch between two tracks that disagree costs in that choice, in frames of the
+    /// frame's best rank: tracks 2 cm or more apart pay it in full, nearer ones in proportion.
+    pub switch_cost: f64,
 }
 
 impl Default for TrackerConfig {
@@ -103,6 +110,8 @@ impl Default for TrackerConfig {
             retry_after_frames: 10,
             anchor_frames: 6,
             edge_weight: 1.0,
+            anchor_tracks: true,
+            switch_cost: 2.0,
         }
     }
 }
@@ -141,6 +150,13 @@ impl TrackerConfig {
         }
         if !(self.edge_weight >= 0.0 && self.edge_weight <= 100.0) {
             return bad("track.edge_weight", self.edge_weight.to_string(), "must be in [0, 100]");
+        }
+        if !(self.switch_cost >= 0.0 && self.switch_cost <= 1000.0) {
+            return bad(
+                "track.switch_cost",
+                self.switch_cost.to_string(),
+                "must be in [0, 1000]",
+            );
         }
         if !(0.0..1.0).contains(&self.lost_confidence) {
             return bad(
@@ -571,6 +587,11 @@ impl Tracker {
     pub fn start_from(&mut self, camera_from_tool: Pose) {
         self.previous = Some(camera_from_tool);
         self.cooldown = 0;
+    }
+
+    /// Its settings.
+    pub fn config(&self) -> &TrackerConfig {
+        &self.config
     }
 
     /// The pose of the last frame, if any.
@@ -1283,6 +1304,158 @@ impl Tracker {
     pub fn closest_equivalent(&self, pose: &Pose, reference: &Pose) -> Pose {
         self.model.symmetries.closest_equivalent(pose, reference)
     }
+
+    /// The symmetry transform `s` (tool frame) that makes `pose * s` the equivalent of `pose`
+    /// nearest `reference` (the identity for an asymmetric tool).
+    pub fn closest_symmetry(&self, pose: &Pose, reference: &Pose) -> Pose {
+        self.model.symmetries.closest_transform(pose, reference)
+    }
+
+    /// Refines each of `poses` in `frame` by one tracking step (no re-registration) and renders
+    /// it against the frame: several hypotheses followed through a clip side by side, the
+    /// frame's segments and outlines computed once for all of them.
+    pub fn follow(
+        &mut self,
+        frame: &Observation,
+        candidates: &Mask,
+        poses: &[Pose],
+    ) -> Result<Vec<(Pose, Comparison)>, PerceptionError> {
+        self.check_frame(frame, candidates)?;
+        let (w, h) = (self.intrinsics.width as usize, self.intrinsics.height as usize);
+        self.segments = Segments::of(frame, candidates, w, h);
+        self.edges = EdgeField::of(frame, candidates, w, h, self.config.match_tolerance_m as f32);
+        let iterations = self.config.track_iterations;
+        poses
+            .iter()
+            .map(|&start| {
+                let pose = self.refine(frame, candidates, start, iterations)?;
+                Ok((pose, self.compare(frame, &pose)?))
+            })
+            .collect()
+    }
+
+    /// The estimate of `frame` at a pose found and compared elsewhere (say, by
+    /// [`Tracker::follow`]): its masks rendered, lost when below the lost confidence.
+    pub fn estimate_at(
+        &mut self,
+        frame: &Observation,
+        camera_from_tool: Pose,
+        comparison: Comparison,
+        registered: bool,
+    ) -> Result<FrameEstimate, PerceptionError> {
+        let (visible, silhouette) = self.masks(frame, &camera_from_tool)?;
+        let confidence = comparison.confidence();
+        Ok(FrameEstimate {
+            camera_from_tool,
+            comparison,
+            confidence,
+            lost: confidence < self.config.lost_confidence,
+            registered,
+            visible,
+            silhouette,
+        })
+    }
+
+    /// Mean distance (m) between the model's surface at `a` and at the symmetric equivalent of
+    /// `b` nearest `a`, over 64 of its sample points.
+    pub fn pose_distance(&self, a: &Pose, b: &Pose) -> f64 {
+        let b = self.closest_equivalent(b, a);
+        let samples = &self.model.samples;
+        let step = (samples.len() / 64).max(1);
+        let (sum, n) = samples.iter().step_by(step).fold((0.0, 0usize), |(sum, n), s| {
+            (
+                sum + (a.transform_point(&s.point) - b.transform_point(&s.point)).norm(),
+                n + 1,
+            )
+        });
+        if n == 0 { 0.0 } else { sum / n as f64 }
+    }
+}
+
+/// One track's estimate of one frame, for [`select_tracks`]: its rank and its pose.
+#[derive(Debug, Clone, Copy)]
+pub struct TrackFrame {
+    /// The tool in the camera frame.
+    pub pose: Pose,
+    /// [`Comparison::rank`] at the pose.
+    pub rank: f64,
+}
+
+/// Chooses one track per frame (Viterbi): the sequence with the greatest sum of ranks, each
+/// frame's ranks divided by the magnitude of its best (so that every frame counts alike, a
+/// small distant tool as a large near one; a rank of "explains nothing" counts as −2), less
+/// `switch_cost` for every switch between tracks whose poses at the switch lie 2 cm or more
+/// apart (`distance`, in metres) and in proportion below that. `tracks[s][t]` is track `s` at
+/// frame `t` (`None`: not followed there). Returns the chosen track per frame (track 0 where
+/// no track has the frame).
+pub fn select_tracks(
+    tracks: &[Vec<Option<TrackFrame>>],
+    switch_cost: f64,
+    distance: &dyn Fn(&Pose, &Pose) -> f64,
+) -> Vec<usize> {
+    let n = tracks.iter().map(Vec::len).max().unwrap_or(0);
+    let states = tracks.len();
+    if states == 0 {
+        return vec![0; n];
+    }
+    let at = |s: usize, t: usize| tracks[s].get(t).copied().flatten();
+    let mut value = vec![f64::NEG_INFINITY; states];
+    let mut from = vec![vec![0usize; states]; n];
+    for (t, back) in from.iter_mut().enumerate() {
+        let best = (0..states)
+            .filter_map(|s| at(s, t).map(|f| f.rank))
+            .fold(f64::NEG_INFINITY, f64::max);
+        let scale = best.abs().max(1.0);
+        let mut next = vec![f64::NEG_INFINITY; states];
+        for s in 0..states {
+            let Some(here) = at(s, t) else { continue };
+            let gain = (here.rank / scale).max(-2.0);
+            if t == 0 || value.iter().all(|v| v.is_infinite()) {
+                next[s] = gain;
+                back[s] = s;
+                continue;
+            }
+            let mut best_prev = (f64::NEG_INFINITY, s);
+            for (p, &v) in value.iter().enumerate() {
+                if v.is_infinite() {
+                    continue;
+                }
+                let cost = if p == s {
+                    0.0
+                } else {
+                    match at(p, t) {
+                        Some(there) => switch_cost * (distance(&there.pose, &here.pose) / 0.02).min(1.0),
+                        None => switch_cost,
+                    }
+                };
+                if v - cost > best_prev.0 {
+                    best_prev = (v - cost, p);
+                }
+            }
+            next[s] = best_prev.0 + gain;
+            back[s] = best_prev.1;
+        }
+        if next.iter().any(|v| v.is_finite()) {
+            value = next;
+        } else {
+            // No track has this frame: carry the values over it.
+            for (s, b) in back.iter_mut().enumerate() {
+                *b = s;
+            }
+        }
+    }
+    let mut chosen = vec![0usize; n];
+    let Some(mut s) = (0..states)
+        .filter(|&s| value[s].is_finite())
+        .max_by(|&a, &b| value[a].total_cmp(&value[b]))
+    else {
+        return chosen;
+    };
+    for t in (0..n).rev() {
+        chosen[t] = s;
+        s = from[t][s];
+    }
+    chosen
 }
 
 /// A tool's symmetries as both trackers use them.
@@ -1327,14 +1500,20 @@ impl Symmetries {
 
     /// Among the poses that look the same as `pose`, the one nearest `reference`.
     pub(crate) fn closest_equivalent(&self, pose: &Pose, reference: &Pose) -> Pose {
+        pose * &self.closest_transform(pose, reference)
+    }
+
+    /// The symmetry transform that makes `pose * s` the equivalent nearest `reference`.
+    pub(crate) fn closest_transform(&self, pose: &Pose, reference: &Pose) -> Pose {
         self.transforms
             .iter()
-            .map(|s| pose * s)
             .min_by(|a, b| {
-                a.rotation_distance_deg(reference)
-                    .total_cmp(&b.rotation_distance_deg(reference))
+                (pose * a)
+                    .rotation_distance_deg(reference)
+                    .total_cmp(&(pose * b).rotation_distance_deg(reference))
             })
-            .unwrap_or(*pose)
+            .copied()
+            .unwrap_or(Pose::identity())
     }
 }
 
@@ -1586,5 +1765,65 @@ mod tests {
             ..Comparison::default()
         };
         assert!(bad.confidence() < 0.5 && bad.score() < 0.0);
+    }
+
+    /// Tracks of `ranks[s][t]`, track `s` sitting at `x = offsets[s]` metres.
+    fn tracks_of(ranks: &[Vec<f64>], offsets: &[f64]) -> Vec<Vec<Option<TrackFrame>>> {
+        ranks
+            .iter()
+            .zip(offsets)
+            .map(|(r, &x)| {
+                r.iter()
+                    .map(|&rank| {
+                        Some(TrackFrame {
+                            pose: Pose::from_translation(x, 0.0, 0.5),
+                            rank,
+                        })
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+
+    fn apart(a: &Pose, b: &Pose) -> f64 {
+        (a.translation() - b.translation()).norm()
+    }
+
+    #[test]
+    fn a_better_track_is_taken_over_a_stretch_but_not_for_one_frame() {
+        // Track 1 is far better over the second half: one switch, there.
+        let ranks = [vec![100.0; 10], [vec![-50.0; 5], vec![100.0; 5]].concat()];
+        let first = [vec![100.0; 10], [vec![100.0; 5], vec![-50.0; 5]].concat()];
+        let tracks = tracks_of(&[first[0].clone(), ranks[1].clone()], &[0.0, 0.1]);
+        assert_eq!(select_tracks(&tracks, 2.0, &apart), vec![0; 10]);
+        let tracks = tracks_of(&[first[1].clone(), ranks[1].clone()], &[0.0, 0.1]);
+        assert_eq!(select_tracks(&tracks, 2.0, &apart), [vec![0; 5], vec![1; 5]].concat());
+        // One frame where the other track ranks higher is not worth two switches.
+        let mut blip = vec![60.0; 10];
+        blip[4] = 160.0;
+        let tracks = tracks_of(&[vec![100.0; 10], blip.clone()], &[0.0, 0.1]);
+        assert_eq!(select_tracks(&tracks, 2.0, &apart), vec![0; 10]);
+        // Unless the tracks agree there: then switching costs nothing.
+        let tracks = tracks_of(&[vec![100.0; 10], blip], &[0.0, 0.0]);
+        let chosen = select_tracks(&tracks, 2.0, &apart);
+        assert_eq!(chosen[4], 1);
+        // Without a switch cost every frame takes its best track.
+        let tracks = tracks_of(&[vec![100.0, 10.0, 100.0], vec![10.0, 100.0, 10.0]], &[0.0, 0.5]);
+        assert_eq!(select_tracks(&tracks, 0.0, &apart), vec![0, 1, 0]);
+    }
+
+    #[test]
+    fn frames_a_track_does_not_have_are_left_to_the_others() {
+        let mut tracks = tracks_of(&[vec![10.0; 6], vec![100.0; 6]], &[0.0, 0.1]);
+        for frame in tracks[1].iter_mut().take(3) {
+            *frame = None;
+        }
+        let chosen = select_tracks(&tracks, 1.0, &apart);
+        assert_eq!(&chosen[..3], &[0, 0, 0]);
+        assert_eq!(&chosen[3..], &[1, 1, 1]);
+        // A pose that explains nothing (rank − 1e9) counts as −2, not as minus a billion.
+        let tracks = tracks_of(&[vec![100.0, -1e9, 100.0], vec![-1e9, 100.0, -1e9]], &[0.0, 0.1]);
+        assert_eq!(select_tracks(&tracks, 2.5, &apart), vec![0, 0, 0]);
+        assert!(select_tracks(&[], 1.0, &apart).is_empty());
     }
 }
