@@ -14,6 +14,8 @@
 
 use std::sync::Arc;
 
+use serde::{Deserialize, Serialize};
+
 use crate::pose::Pose;
 use crate::render::{Camera, Frame, ObjectId, Renderer, Scene};
 use crate::sim::world::SimAssets;
@@ -163,6 +165,42 @@ fn without(mask: &Mask, own: &Mask) -> Mask {
     }
 }
 
+/// The online tracker's own settings (`[online]`): its registrations happen between a policy's
+/// plans, so their search is narrower than the offline pipeline's (`[track]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct OnlineConfig {
+    /// Registration seed points in the candidate mask (replaces `track.seeds`).
+    pub seeds: usize,
+    /// Registration hypotheses rendered, refined and scored in full (replaces `track.refine_top`).
+    pub refine_top: usize,
+}
+
+impl Default for OnlineConfig {
+    fn default() -> Self {
+        Self {
+            seeds: 6,
+            refine_top: 24,
+        }
+    }
+}
+
+impl OnlineConfig {
+    /// Checks the fields; the error names the one out of range.
+    pub fn validate(&self) -> Result<(), PerceptionError> {
+        for (field, value) in [("online.seeds", self.seeds), ("online.refine_top", self.refine_top)] {
+            if value == 0 {
+                return Err(PerceptionError::Config {
+                    field,
+                    value: value.to_string(),
+                    reason: "must be at least 1",
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
 impl std::fmt::Debug for OnlineTracker {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("OnlineTracker")
@@ -186,6 +224,9 @@ impl OnlineTracker {
         // registered again at the next frame but one, not ten frames (five seconds) later.
         let mut track = config.track.clone();
         track.retry_after_frames = track.retry_after_frames.min(1);
+        // A registration must fit between two plans: the narrower search of `[online]`.
+        track.seeds = config.online.seeds;
+        track.refine_top = config.online.refine_top;
         Ok(Self {
             tracker: Tracker::new(tool, &camera.intrinsics, track)?,
             segmenter: DepthSegmenter::new(config.segment.clone())?,

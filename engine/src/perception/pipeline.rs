@@ -37,6 +37,7 @@ use super::import::{
     is_video, to_bop,
 };
 use super::mesh::{MeshSource, ToolModel};
+use super::online::OnlineConfig;
 use super::qc::{ClipQuality, FrameQuality, QcThresholds, fill_jitter, median};
 use super::rgb::{RgbTracker, RgbTrackerConfig};
 use super::segment::{
@@ -61,6 +62,8 @@ pub struct PipelineConfig {
     pub qc: QcThresholds,
     /// The mesh stage's fit of the template to the footage.
     pub mesh: MeshFitConfig,
+    /// The online tracker's narrower registration search (a policy's view of the tool).
+    pub online: OnlineConfig,
 }
 
 impl PipelineConfig {
@@ -96,6 +99,7 @@ impl PipelineConfig {
         self.track.validate()?;
         self.track_rgb.validate()?;
         self.mesh.validate()?;
+        self.online.validate()?;
         self.qc.validate()
     }
 }
@@ -1278,4 +1282,26 @@ pub fn category_table_text(rows: &[CategoryRow], total: &CategoryRow) -> String 
     }
     s.push_str(&line("all", total));
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_shipped_config_holds_the_defaults_and_names_a_bad_online_value() {
+        let path = crate::assets::asset_path("configs/pipeline.toml");
+        let shipped = PipelineConfig::from_file(&path).unwrap();
+        assert_eq!(
+            shipped,
+            PipelineConfig::default(),
+            "{} and the defaults differ",
+            path.display()
+        );
+        // The online tracker's search is narrower than the pipeline's, and a zero is refused by name.
+        assert!(shipped.online.seeds < shipped.track.seeds && shipped.online.refine_top < shipped.track.refine_top);
+        let bad: PipelineConfig = toml::from_str("[online]\nrefine_top = 0\n").unwrap();
+        let message = bad.validate().unwrap_err().to_string();
+        assert!(message.contains("online.refine_top"), "{message}");
+    }
 }
