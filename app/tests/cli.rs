@@ -27,6 +27,14 @@ fn bad_input(args: &[&str], needle: &str) {
     assert!(!stderr.contains("panicked"), "{stderr}");
 }
 
+/// `p2pt sim human --json` of `clips` clips at `size` into `out`, with `extra` arguments.
+fn sim_human(clips: usize, size: &str, out: &str, extra: &[&str]) -> Value {
+    let clips = clips.to_string();
+    let mut args = vec!["sim", "human", "--clips", &clips, "--size", size, "-o", out, "--json"];
+    args.extend_from_slice(extra);
+    json(&args)
+}
+
 #[test]
 fn every_subcommand_has_help() {
     let commands: &[&[&str]] = &[
@@ -421,17 +429,7 @@ fn sim_collect_human_and_eval_write_what_they_report() {
     let info = json(&["info", "--json", &d("robot")]);
     assert_eq!(info["episodes"].as_array().map(Vec::len), Some(2), "{info}");
 
-    let out = json(&[
-        "sim",
-        "human",
-        "--clips",
-        "3",
-        "--size",
-        "64x48",
-        "-o",
-        &d("human"),
-        "--json",
-    ]);
+    let out = sim_human(3, "64x48", &d("human"), &[]);
     assert_eq!(out["files"].as_array().unwrap().len(), 3, "{out}");
 
     let out = json(&[
@@ -622,6 +620,44 @@ fn sim_collect_human_and_eval_write_what_they_report() {
             &d("x"),
         ],
         "/nonexistent/t.toml",
+    );
+}
+
+#[test]
+fn sim_human_with_the_balanced_mix_covers_every_category_and_names_a_bad_mix() {
+    let dir = tempfile::tempdir().unwrap();
+    let mix = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../assets/configs/human_corpus_balanced.toml"
+    );
+    let out_dir = dir.path().join("human");
+    let out = sim_human(17, "32x24", out_dir.to_str().unwrap(), &["--mix", mix]);
+    let per_category = out["per_category"].as_array().unwrap();
+    assert_eq!(per_category.len(), 17, "{out}");
+    for entry in per_category {
+        assert_eq!(entry[1], 1, "one clip of each category: {out}");
+    }
+    assert_eq!(out["files"].as_array().unwrap().len(), 17, "{out}");
+    // The paper's mix leaves the rarest categories out at this size.
+    let paper = sim_human(17, "32x24", dir.path().join("paper").to_str().unwrap(), &[]);
+    let empty = paper["per_category"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| e[1] == 0)
+        .count();
+    assert!(empty > 0, "{paper}");
+
+    let bad = dir.path().join("bad_mix.toml");
+    std::fs::write(&bad, "[clips]\nspork = 3\n").unwrap();
+    let other = dir.path().join("other").to_str().unwrap().to_owned();
+    let args = ["sim", "human", "--mix", bad.to_str().unwrap(), "-o", &other];
+    bad_input(&args, "bad_mix.toml");
+    bad_input(&args, "spork");
+    let missing = dir.path().join("missing.toml");
+    bad_input(
+        &["sim", "human", "--mix", missing.to_str().unwrap(), "-o", &other],
+        "missing.toml",
     );
 }
 

@@ -372,6 +372,7 @@ pub fn run_pipeline(args: PipelineArgs, quiet: bool) -> Result<(), Failure> {
         clips: args.clips,
         out: out.join("human"),
         seed: args.seed,
+        mix: None,
         size: "320x240".into(),
         overwrite: false,
         json: true,

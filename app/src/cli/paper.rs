@@ -302,6 +302,7 @@ fn ablation(args: &AblationArgs, quiet: bool) -> Result<(), Failure> {
                 clips: args.clips,
                 out: out.join("human"),
                 seed: args.seed,
+                mix: None,
                 size: "320x240".into(),
                 overwrite: true,
                 json: true,

@@ -68,9 +68,14 @@ pub struct CollectArgs {
 /// Arguments of `sim human`.
 #[derive(Debug, Args)]
 pub struct HumanArgs {
-    /// Number of clips (split over the categories like the paper's corpus).
+    /// Number of clips (split over the categories like the paper's corpus, or as `--mix`).
     #[arg(long, default_value_t = 20)]
     pub clips: usize,
+    /// A category mix in the layout of `assets/configs/human_corpus.toml` instead of the
+    /// paper's (`assets/configs/human_corpus_balanced.toml`: every category alike, so that
+    /// `--clips 34` holds two clips of each of the 17).
+    #[arg(long, value_name = "FILE")]
+    pub mix: Option<PathBuf>,
     /// Output folder.
     #[arg(short, long)]
     pub out: PathBuf,
@@ -267,7 +272,10 @@ pub fn human_report(args: &HumanArgs, quiet: bool) -> Result<human::CorpusReport
         ..HumanClipConfig::default()
     };
     let library = ToolLibrary::try_builtin().map_err(other)?;
-    let mix = human::CorpusMix::paper().map_err(other)?;
+    let mix = match &args.mix {
+        Some(path) => human::CorpusMix::load(path).map_err(bad_input)?,
+        None => human::CorpusMix::paper().map_err(other)?,
+    };
     let planned = human::planned_files(&mix, args.clips, args.seed, &args.out);
     outputs::claim(&planned, Overwrite::allowed(args.overwrite)).map_err(output_failure)?;
     let progress = TerminalProgress::new(quiet || args.json);
