@@ -367,19 +367,20 @@ pub fn track_clip(
     // forward from it to the end, then backward from it to the start.
     let started = Instant::now();
     let tries = config.track.anchor_frames.clamp(1, n.max(1));
-    let mut anchor: Option<(usize, Pose, f64)> = None;
-    let mut anchors: Vec<(usize, Pose)> = Vec::new();
+    let mut anchors: Vec<(usize, Pose, f64)> = Vec::new();
     for k in 0..tries {
         let index = k * n / tries;
         let (Some(frame), Some(mask)) = (clip.frames.get(index), candidates.get(index)) else {
             continue;
         };
         let (pose, confidence) = tracker.register(frame, mask)?;
-        anchors.push((index, pose));
-        if anchor.is_none_or(|(_, _, best)| confidence > best) {
-            anchor = Some((index, pose, confidence));
-        }
+        anchors.push((index, pose, confidence));
     }
+    // The most confident; the earliest of equals.
+    let anchor = anchors
+        .iter()
+        .copied()
+        .reduce(|best, a| if a.2 > best.2 { a } else { best });
     let mut estimates: Vec<Option<FrameEstimate>> = vec![None; n];
     if let Some((start, pose, _)) = anchor {
         let order = (start..n)
@@ -453,7 +454,7 @@ fn choose_among_anchor_tracks(
     tracker: &mut Tracker,
     clip: &Clip,
     candidates: &[Mask],
-    anchors: &[(usize, Pose)],
+    anchors: &[(usize, Pose, f64)],
     estimates: &mut [Option<FrameEstimate>],
     cancelled: &dyn Fn() -> bool,
 ) -> Result<(), PerceptionError> {
@@ -468,7 +469,7 @@ fn choose_among_anchor_tracks(
             return Err(PerceptionError::Cancelled);
         }
         let mut active = Vec::new();
-        for (a, &(index, pose)) in anchors.iter().enumerate() {
+        for (a, &(index, pose, _)) in anchors.iter().enumerate() {
             let here = if forward { t >= index } else { t < index };
             if !here {
                 continue;

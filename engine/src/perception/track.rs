@@ -615,10 +615,7 @@ impl Tracker {
         candidates: &Mask,
         guesses: &[Pose],
     ) -> Result<FrameEstimate, PerceptionError> {
-        self.check_frame(frame, candidates)?;
-        let (w, h) = (self.intrinsics.width as usize, self.intrinsics.height as usize);
-        self.segments = Segments::of(frame, candidates, w, h);
-        self.edges = EdgeField::of(frame, candidates, w, h, self.config.match_tolerance_m as f32);
+        self.prepare(frame, candidates)?;
         let mut registered = false;
         let (mut pose, mut comparison) = match self.previous {
             Some(previous) => {
@@ -649,20 +646,17 @@ impl Tracker {
         if registered && let Some(previous) = self.previous {
             pose = self.closest_equivalent(&pose, &previous);
         }
-        let confidence = comparison.confidence();
-        let lost = confidence < self.config.lost_confidence;
-        // Render once more at the final pose for the masks.
-        let (visible, silhouette) = self.masks(frame, &pose)?;
         self.previous = Some(pose);
-        Ok(FrameEstimate {
-            camera_from_tool: pose,
-            comparison,
-            confidence,
-            lost,
-            registered,
-            visible,
-            silhouette,
-        })
+        self.estimate_at(frame, pose, comparison, registered)
+    }
+
+    /// Checks `frame` and computes its segments and outlines for the steps that follow.
+    fn prepare(&mut self, frame: &Observation, candidates: &Mask) -> Result<(), PerceptionError> {
+        self.check_frame(frame, candidates)?;
+        let (w, h) = (self.intrinsics.width as usize, self.intrinsics.height as usize);
+        self.segments = Segments::of(frame, candidates, w, h);
+        self.edges = EdgeField::of(frame, candidates, w, h, self.config.match_tolerance_m as f32);
+        Ok(())
     }
 
     fn check_frame(&self, frame: &Observation, candidates: &Mask) -> Result<(), PerceptionError> {
@@ -687,10 +681,7 @@ impl Tracker {
 
     /// Registration with no initial guess (see the module docs): the best pose and its score.
     pub fn register(&mut self, frame: &Observation, candidates: &Mask) -> Result<(Pose, Comparison), PerceptionError> {
-        self.check_frame(frame, candidates)?;
-        let (w, h) = (self.intrinsics.width as usize, self.intrinsics.height as usize);
-        self.segments = Segments::of(frame, candidates, w, h);
-        self.edges = EdgeField::of(frame, candidates, w, h, self.config.match_tolerance_m as f32);
+        self.prepare(frame, candidates)?;
         self.register_segmented(frame, candidates, None)
     }
 
@@ -1320,10 +1311,7 @@ impl Tracker {
         candidates: &Mask,
         poses: &[Pose],
     ) -> Result<Vec<(Pose, Comparison)>, PerceptionError> {
-        self.check_frame(frame, candidates)?;
-        let (w, h) = (self.intrinsics.width as usize, self.intrinsics.height as usize);
-        self.segments = Segments::of(frame, candidates, w, h);
-        self.edges = EdgeField::of(frame, candidates, w, h, self.config.match_tolerance_m as f32);
+        self.prepare(frame, candidates)?;
         let iterations = self.config.track_iterations;
         poses
             .iter()
@@ -1791,12 +1779,13 @@ mod tests {
 
     #[test]
     fn a_better_track_is_taken_over_a_stretch_but_not_for_one_frame() {
-        // Track 1 is far better over the second half: one switch, there.
-        let ranks = [vec![100.0; 10], [vec![-50.0; 5], vec![100.0; 5]].concat()];
-        let first = [vec![100.0; 10], [vec![100.0; 5], vec![-50.0; 5]].concat()];
-        let tracks = tracks_of(&[first[0].clone(), ranks[1].clone()], &[0.0, 0.1]);
+        let good_late = [vec![-50.0; 5], vec![100.0; 5]].concat();
+        let good_early = [vec![100.0; 5], vec![-50.0; 5]].concat();
+        // Against a track good throughout, the late one is never taken.
+        let tracks = tracks_of(&[vec![100.0; 10], good_late.clone()], &[0.0, 0.1]);
         assert_eq!(select_tracks(&tracks, 2.0, &apart), vec![0; 10]);
-        let tracks = tracks_of(&[first[1].clone(), ranks[1].clone()], &[0.0, 0.1]);
+        // Track 1 is far better over the second half: one switch, there.
+        let tracks = tracks_of(&[good_early, good_late], &[0.0, 0.1]);
         assert_eq!(select_tracks(&tracks, 2.0, &apart), [vec![0; 5], vec![1; 5]].concat());
         // One frame where the other track ranks higher is not worth two switches.
         let mut blip = vec![60.0; 10];
