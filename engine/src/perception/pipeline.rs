@@ -461,7 +461,8 @@ fn choose_among_anchor_tracks(
     let n = estimates.len();
     let k = anchors.len();
     let mut followed: Vec<Vec<Option<(Pose, Comparison)>>> = vec![vec![None; n]; k];
-    let mut poses: Vec<Option<Pose>> = vec![None; k];
+    // Each track's last pose and the one of the frame before it (for the motion guess).
+    let mut poses: Vec<Option<(Pose, Option<Pose>)>> = vec![None; k];
     // Forward: each track from its anchor frame on; then backward from the frame before it.
     let order = (0..n).map(|t| (t, true)).chain((0..n).rev().map(|t| (t, false)));
     for (t, forward) in order {
@@ -475,7 +476,7 @@ fn choose_among_anchor_tracks(
                 continue;
             }
             if t == index || (!forward && t + 1 == index) {
-                poses[a] = Some(pose);
+                poses[a] = Some((pose, None));
             }
             if let Some(p) = poses[a] {
                 active.push((a, p));
@@ -487,9 +488,9 @@ fn choose_among_anchor_tracks(
         let (Some(frame), Some(mask)) = (clip.frames.get(t), candidates.get(t)) else {
             continue;
         };
-        let starts: Vec<Pose> = active.iter().map(|&(_, p)| p).collect();
-        for ((a, _), (pose, comparison)) in active.into_iter().zip(tracker.follow(frame, mask, &starts)?) {
-            poses[a] = Some(pose);
+        let starts: Vec<(Pose, Option<Pose>)> = active.iter().map(|&(_, p)| p).collect();
+        for ((a, (last, _)), (pose, comparison)) in active.into_iter().zip(tracker.follow(frame, mask, &starts)?) {
+            poses[a] = Some((pose, Some(last)));
             followed[a][t] = Some((pose, comparison));
         }
     }
@@ -1304,5 +1305,8 @@ mod tests {
         let bad: PipelineConfig = toml::from_str("[online]\nrefine_top = 0\n").unwrap();
         let message = bad.validate().unwrap_err().to_string();
         assert!(message.contains("online.refine_top"), "{message}");
+        let bad: PipelineConfig = toml::from_str("[track]\noccluder_gate_fraction = 2.0\n").unwrap();
+        let message = bad.validate().unwrap_err().to_string();
+        assert!(message.contains("track.occluder_gate_fraction"), "{message}");
     }
 }

@@ -10,9 +10,12 @@
 //!   render-and-compare; the best score wins. A re-registration during a track refines the
 //!   tracked pose alongside its best hypotheses, so a track that is nearly right competes on
 //!   equal terms with poses found afresh.
-//! - **Tracking**: from the previous pose, point-to-plane ICP with projective data association
-//!   (each visible model point meets the observed point at its pixel; an observation well in
-//!   front of the model point is an occluder, e.g. the hand, and is skipped), visibility from a
+//! - **Tracking**: from the previous pose (and with `motion_guess` from that pose moved on by the
+//!   last frame's translation, the better-ranked refinement kept), point-to-plane ICP with
+//!   projective data association (each visible model point meets the observed point at its
+//!   pixel; an observation farther in front of the model point than the occluder threshold,
+//!   `occluder_m` or `occluder_gate_fraction` of the gate, is an occluder, e.g. the hand, and is
+//!   skipped), visibility from a
 //!   render of the model at the current estimate, Geman–McClure weights, a shrinking association
 //!   gate. A contour term joins it: the model's outline points (visible, surface seen edge-on)
 //!   are pulled onto the observed outline through a distance transform of the candidate mask's
@@ -89,6 +92,17 @@ pub struct TrackerConfig {
     /// What a switch between two tracks that disagree costs in that choice, in frames of the
     /// frame's best rank: tracks 2 cm or more apart pay it in full, nearer ones in proportion.
     pub switch_cost: f64,
+    /// Start each tracked frame from the motion guess as well ([`constant_motion`]: the last
+    /// pose moved on by the last frame's translation), keeping the better-ranked refinement.
+    pub motion_guess: bool,
+    /// A model point whose pixel shows something more than this in front of it (m) is hidden
+    /// (a finger on the handle) and has no partner in ICP; nearer, the observation is taken for
+    /// its own surface a little off. At least `occluder_gate_fraction` of the current gate.
+    pub occluder_m: f64,
+    /// The occluder threshold's share of the current association gate (0: `occluder_m` alone).
+    /// Before 2026-12-24 the threshold was half the gate, at least 1 cm: fingers wrapped round a
+    /// handle lie nearer than that and pulled the model onto the hand.
+    pub occluder_gate_fraction: f64,
 }
 
 impl Default for TrackerConfig {
@@ -112,6 +126,9 @@ impl Default for TrackerConfig {
             edge_weight: 1.0,
             anchor_tracks: true,
             switch_cost: 2.0,
+            motion_guess: false,
+            occluder_m: 0.01,
+            occluder_gate_fraction: 0.5,
         }
     }
 }
@@ -150,6 +167,16 @@ impl TrackerConfig {
         }
         if !(self.edge_weight >= 0.0 && self.edge_weight <= 100.0) {
             return bad("track.edge_weight", self.edge_weight.to_string(), "must be in [0, 100]");
+        }
+        if !(self.occluder_m > 0.0 && self.occluder_m < 0.2) {
+            return bad("track.occluder_m", self.occluder_m.to_string(), "must be in (0, 0.2) m");
+        }
+        if !(0.0..=1.0).contains(&self.occluder_gate_fraction) {
+            return bad(
+                "track.occluder_gate_fraction",
+                self.occluder_gate_fraction.to_string(),
+                "must be in [0, 1]",
+            );
         }
         if !(self.switch_cost >= 0.0 && self.switch_cost <= 1000.0) {
             return bad(
@@ -488,6 +515,9 @@ pub struct Tracker {
     model: Model,
     view: ModelView,
     previous: Option<Pose>,
+    /// The pose of the frame before `previous` when both were tracked (no registration between
+    /// them): with `previous` it gives the motion guess of [`Tracker::step_from`].
+    before: Option<Pose>,
     /// Frames to wait before the next re-registration attempt.
     cooldown: usize,
     /// The current frame's segments, for [`Comparison::explained`].
@@ -571,6 +601,7 @@ impl Tracker {
             },
             view: ModelView::new(tool, intrinsics)?,
             previous: None,
+            before: None,
             cooldown: 0,
             segments: Segments::default(),
             edges: EdgeField::default(),
@@ -580,12 +611,14 @@ impl Tracker {
     /// Forgets the track: the next frame is registered afresh.
     pub fn reset(&mut self) {
         self.previous = None;
+        self.before = None;
         self.cooldown = 0;
     }
 
     /// Continues the track from `camera_from_tool` as if the last frame had ended there.
     pub fn start_from(&mut self, camera_from_tool: Pose) {
         self.previous = Some(camera_from_tool);
+        self.before = None;
         self.cooldown = 0;
     }
 
@@ -609,6 +642,12 @@ impl Tracker {
     /// (`camera_from_tool`; say, the previous pose carried along by the gripper that may hold
     /// the tool) is refined as well, and the best-ranked result is kept. Without a previous pose
     /// the frame is registered, the first guess joining the hypotheses refined in full.
+    ///
+    /// With [`TrackerConfig::motion_guess`] the motion guess is among the starting points once
+    /// two frames have been tracked in a row: the previous pose moved on by the motion between the two frames before
+    /// ([`constant_motion`]). A tool slid along its own flat face (a knife slicing) gives
+    /// point-to-plane ICP nothing to pull on but its outline, which a few millimetres a frame
+    /// outrun; from the guess there is little left to pull.
     pub fn step_from(
         &mut self,
         frame: &Observation,
@@ -622,7 +661,11 @@ impl Tracker {
                 let iterations = self.config.track_iterations;
                 let pose = self.refine(frame, candidates, previous, iterations)?;
                 let mut best = (pose, self.compare(frame, &pose)?);
-                for &start in guesses {
+                let motion = self
+                    .before
+                    .filter(|_| self.config.motion_guess)
+                    .map(|before| constant_motion(&before, &previous));
+                for &start in motion.iter().chain(guesses) {
                     let pose = self.refine(frame, candidates, start, iterations)?;
                     let comparison = self.compare(frame, &pose)?;
                     if comparison.rank() > best.1.rank() {
@@ -646,6 +689,8 @@ impl Tracker {
         if registered && let Some(previous) = self.previous {
             pose = self.closest_equivalent(&pose, &previous);
         }
+        // A registration's pose may lie anywhere: no motion is known across it.
+        self.before = if registered { None } else { self.previous };
         self.previous = Some(pose);
         self.estimate_at(frame, pose, comparison, registered)
     }
@@ -988,7 +1033,7 @@ impl Tracker {
         let sigma = huber.max(0.25 * gate);
         // How far in front of a model point the observation may be and still be its surface
         // (the tool has moved toward the camera), rather than an occluder.
-        let occluder = (0.5 * gate).max(self.config.match_tolerance_m);
+        let occluder = (self.config.occluder_gate_fraction * gate).max(self.config.occluder_m);
         for &i in indices.iter().step_by(stride) {
             let s = &self.model.samples[i];
             let c = pose.transform_point(&s.point);
@@ -1302,22 +1347,32 @@ impl Tracker {
         self.model.symmetries.closest_transform(pose, reference)
     }
 
-    /// Refines each of `poses` in `frame` by one tracking step (no re-registration) and renders
-    /// it against the frame: several hypotheses followed through a clip side by side, the
-    /// frame's segments and outlines computed once for all of them.
+    /// Refines each of `tracks` in `frame` by one tracking step (no re-registration) and
+    /// renders it against the frame: several hypotheses followed through a clip side by side, the
+    /// frame's segments and outlines computed once for all of them. Each track is its last pose
+    /// and, when known, the pose of the frame before; with it the motion guess is refined too
+    /// (as in [`Tracker::step_from`]) and the better-ranked result kept.
     pub fn follow(
         &mut self,
         frame: &Observation,
         candidates: &Mask,
-        poses: &[Pose],
+        tracks: &[(Pose, Option<Pose>)],
     ) -> Result<Vec<(Pose, Comparison)>, PerceptionError> {
         self.prepare(frame, candidates)?;
         let iterations = self.config.track_iterations;
-        poses
+        tracks
             .iter()
-            .map(|&start| {
-                let pose = self.refine(frame, candidates, start, iterations)?;
-                Ok((pose, self.compare(frame, &pose)?))
+            .map(|&(last, before)| {
+                let pose = self.refine(frame, candidates, last, iterations)?;
+                let mut best = (pose, self.compare(frame, &pose)?);
+                if let Some(before) = before.filter(|_| self.config.motion_guess) {
+                    let pose = self.refine(frame, candidates, constant_motion(&before, &last), iterations)?;
+                    let comparison = self.compare(frame, &pose)?;
+                    if comparison.rank() > best.1.rank() {
+                        best = (pose, comparison);
+                    }
+                }
+                Ok(best)
             })
             .collect()
     }
@@ -1358,6 +1413,15 @@ impl Tracker {
         });
         if n == 0 { 0.0 } else { sum / n as f64 }
     }
+}
+
+/// `last` moved on by the translation from `before` to it (both `camera_from_tool`, one frame
+/// apart), its rotation kept: the pose a constant velocity of the tool's origin predicts for the
+/// next frame. The rotation is not carried on: a thin tool's rotation is known to a degree or
+/// two per frame, and extrapolating that noise (twice the last change, about the origin, which
+/// may lie far from the visible part) put the guess farther off than the previous pose.
+pub fn constant_motion(before: &Pose, last: &Pose) -> Pose {
+    Pose::from_parts(2.0 * last.translation() - before.translation(), last.rotation())
 }
 
 /// One track's estimate of one frame, for [`select_tracks`]: its rank and its pose.
@@ -1608,18 +1672,19 @@ fn interleave<T: Clone>(items: &mut Vec<T>) {
 mod tests {
     use super::*;
 
-    /// A bar (12 × 5 × 1.2 cm: a bar of soap, a brush's back) slid 8 mm and 4° along the
-    /// table from where it is seen. Point-to-plane on its top face cannot see that slide (every
-    /// point still lies on the observed face); with the contour term — the model's outline onto
-    /// the observed one — the same steps pull it back: the edge field, its gradient and the
-    /// Jacobian point the right way.
-    #[test]
-    fn the_outline_pulls_back_a_slide_the_face_cannot_see() {
+    /// A bar of `size` (m) at `world_from_tool` on a table, with `others` (mesh, pose, instance
+    /// id) beside it, seen from 45 cm behind and 55 cm above: the tool, the camera, the
+    /// observation and the rendered frame (its instance ids for masks).
+    fn bar_on_a_table(
+        size: [f64; 3],
+        world_from_tool: Pose,
+        others: &[(crate::mesh::TriMesh, Pose, u16)],
+    ) -> (ToolModel, Camera, Observation, Frame) {
         let k = Intrinsics::d435(320, 240);
         let tool = ToolModel {
             origin: "bar".into(),
             category: None,
-            mesh: crate::mesh::primitives::box_mesh([0.12, 0.05, 0.012]).unwrap(),
+            mesh: crate::mesh::primitives::box_mesh(size).unwrap(),
             symmetry: Default::default(),
         };
         let camera = Camera::look_at(
@@ -1629,16 +1694,15 @@ mod tests {
             Vector3::z(),
         )
         .unwrap();
-        let world_from_tool = Pose::from_parts(
-            Vector3::new(0.02, 0.01, 0.03),
-            UnitQuaternion::from_euler_angles(0.0, 0.0, 0.6),
-        );
         let mut scene = Scene::new();
         let table = crate::mesh::primitives::box_mesh([1.6, 1.6, 0.04]).unwrap();
         scene
             .add(&table, Pose::from_translation(0.0, 0.0, -0.02), 2, [120, 110, 100])
             .unwrap();
         scene.add(&tool.mesh, world_from_tool, 1, [200, 60, 40]).unwrap();
+        for (mesh, pose, id) in others {
+            scene.add(mesh, *pose, *id, [190, 140, 110]).unwrap();
+        }
         let mut frame = Frame::new(k.width, k.height);
         Renderer::new().render(&scene, &camera, &mut frame).unwrap();
         let observation = Observation {
@@ -1647,6 +1711,22 @@ mod tests {
             depth: Some(frame.depth().to_vec()),
             world_from_camera: Some(camera.world_from_camera),
         };
+        (tool, camera, observation, frame)
+    }
+
+    /// A bar (12 × 5 × 1.2 cm: a bar of soap, a brush's back) slid 8 mm and 4° along the
+    /// table from where it is seen. Point-to-plane on its top face cannot see that slide (every
+    /// point still lies on the observed face); with the contour term — the model's outline onto
+    /// the observed one — the same steps pull it back: the edge field, its gradient and the
+    /// Jacobian point the right way.
+    #[test]
+    fn the_outline_pulls_back_a_slide_the_face_cannot_see() {
+        let world_from_tool = Pose::from_parts(
+            Vector3::new(0.02, 0.01, 0.03),
+            UnitQuaternion::from_euler_angles(0.0, 0.0, 0.6),
+        );
+        let (tool, camera, observation, frame) = bar_on_a_table([0.12, 0.05, 0.012], world_from_tool, &[]);
+        let k = camera.intrinsics.clone();
         let mask = Mask {
             width: frame.width(),
             height: frame.height(),
@@ -1710,6 +1790,79 @@ mod tests {
             "with the outline ADD {:.1} mm → {:.1} mm",
             start * 1e3,
             errors[1] * 1e3
+        );
+    }
+
+    /// The motion guess carries the tool's origin on by its last step and keeps the last
+    /// rotation (a thin tool's rotation noise is not extrapolated).
+    #[test]
+    fn the_motion_guess_carries_the_translation_on_and_keeps_the_rotation() {
+        let before = Pose::from_parts(
+            Vector3::new(0.10, -0.02, 0.60),
+            UnitQuaternion::from_euler_angles(0.1, 0.0, 0.3),
+        );
+        let last = Pose::from_parts(
+            Vector3::new(0.106, -0.017, 0.59),
+            UnitQuaternion::from_euler_angles(0.1, 0.05, 0.35),
+        );
+        let guess = constant_motion(&before, &last);
+        assert!((guess.translation() - Vector3::new(0.112, -0.014, 0.58)).norm() < 1e-12);
+        assert!(guess.rotation_distance_deg(&last) < 1e-9);
+    }
+
+    /// A bar on the table with a finger 1 mm above one end of it, 5 mm thick: seen from 39°
+    /// off vertical, the finger lies about 8 mm in front of the bar's face along the rays — nearer
+    /// than the threshold of before 2026-12-24 (half the gate, at least 1 cm), farther than
+    /// `occluder_m`. Tracking from the true pose on this one frame by the depth term alone (the
+    /// contour term is off: it is pulled by the finger's outline whatever the threshold), the old
+    /// threshold takes the finger for the bar's own surface and drags the bar off by centimetres
+    /// (47 mm ADD when written); the shipped one leaves it within a millimetre or so (0.95 mm).
+    #[test]
+    fn a_finger_just_above_the_tool_is_an_occluder_not_its_surface() {
+        let world_from_tool = Pose::from_translation(0.0, 0.0, 0.006);
+        // Over the bar's far end: its top face at 1.2 cm + 1 mm + 5 mm.
+        let finger = crate::mesh::primitives::box_mesh([0.05, 0.06, 0.005]).unwrap();
+        let (tool, camera, observation, frame) = bar_on_a_table(
+            [0.14, 0.03, 0.012],
+            world_from_tool,
+            &[(finger, Pose::from_translation(0.05, 0.0, 0.0155), 3)],
+        );
+        let k = camera.intrinsics.clone();
+        // The segment stage keeps whatever stands above the table: the bar and the finger.
+        let mask = Mask {
+            width: frame.width(),
+            height: frame.height(),
+            data: frame.mask().iter().map(|&id| id == 1 || id == 3).collect(),
+        };
+        let truth = camera.world_from_camera.inverse() * world_from_tool;
+        let points = tool.mesh.sample_surface(300, 5);
+        let mut errors = Vec::new();
+        for (occluder_m, occluder_gate_fraction) in [(0.01, 0.5), (0.0065, 0.0)] {
+            let config = TrackerConfig {
+                occluder_m,
+                occluder_gate_fraction,
+                edge_weight: 0.0,
+                // Tracking only: the finger hides a third of the bar, and a re-registration
+                // would test something else.
+                lost_confidence: 0.0,
+                ..TrackerConfig::default()
+            };
+            let mut tracker = Tracker::new(&tool, &k, config).unwrap();
+            tracker.start_from(truth);
+            let estimate = tracker.step(&observation, &mask).unwrap();
+            assert!(!estimate.registered, "tracked, not registered afresh");
+            errors.push(crate::metrics::add(&estimate.camera_from_tool, &truth, &points).unwrap());
+        }
+        assert!(
+            errors[0] > 10e-3,
+            "the old threshold moved the bar only {:.2} mm: the finger does not test it",
+            errors[0] * 1e3
+        );
+        assert!(
+            errors[1] < 0.1 * errors[0] && errors[1] < 1.5e-3,
+            "the shipped threshold moved the bar {:.2} mm (the old one {:.2} mm)",
+            errors[1] * 1e3,
+            errors[0] * 1e3
         );
     }
 
