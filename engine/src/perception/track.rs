@@ -644,10 +644,10 @@ impl Tracker {
     /// the frame is registered, the first guess joining the hypotheses refined in full.
     ///
     /// With [`TrackerConfig::motion_guess`] the motion guess is among the starting points once
-    /// two frames have been tracked in a row: the previous pose moved on by the motion between the two frames before
-    /// ([`constant_motion`]). A tool slid along its own flat face (a knife slicing) gives
-    /// point-to-plane ICP nothing to pull on but its outline, which a few millimetres a frame
-    /// outrun; from the guess there is little left to pull.
+    /// two frames have been tracked in a row: the previous pose moved on by the translation
+    /// between the two frames before ([`constant_motion`]). A tool slid along its own flat face
+    /// (a knife slicing) gives point-to-plane ICP nothing to pull on but its outline, which a
+    /// few millimetres a frame outrun; from the guess there is little left to pull.
     pub fn step_from(
         &mut self,
         frame: &Observation,
@@ -657,23 +657,7 @@ impl Tracker {
         self.prepare(frame, candidates)?;
         let mut registered = false;
         let (mut pose, mut comparison) = match self.previous {
-            Some(previous) => {
-                let iterations = self.config.track_iterations;
-                let pose = self.refine(frame, candidates, previous, iterations)?;
-                let mut best = (pose, self.compare(frame, &pose)?);
-                let motion = self
-                    .before
-                    .filter(|_| self.config.motion_guess)
-                    .map(|before| constant_motion(&before, &previous));
-                for &start in motion.iter().chain(guesses) {
-                    let pose = self.refine(frame, candidates, start, iterations)?;
-                    let comparison = self.compare(frame, &pose)?;
-                    if comparison.rank() > best.1.rank() {
-                        best = (pose, comparison);
-                    }
-                }
-                best
-            }
+            Some(previous) => self.track_from(frame, candidates, previous, self.before, guesses)?,
             None => {
                 registered = true;
                 self.register_segmented(frame, candidates, guesses.first().copied())?
@@ -693,6 +677,33 @@ impl Tracker {
         self.before = if registered { None } else { self.previous };
         self.previous = Some(pose);
         self.estimate_at(frame, pose, comparison, registered)
+    }
+
+    /// One tracking step on a prepared frame: refined from `last`, from the motion guess when
+    /// `before` is known and [`TrackerConfig::motion_guess`] is on, and from each of `guesses`;
+    /// the best-ranked refinement (the earliest of equals).
+    fn track_from(
+        &mut self,
+        frame: &Observation,
+        candidates: &Mask,
+        last: Pose,
+        before: Option<Pose>,
+        guesses: &[Pose],
+    ) -> Result<(Pose, Comparison), PerceptionError> {
+        let iterations = self.config.track_iterations;
+        let motion = before
+            .filter(|_| self.config.motion_guess)
+            .map(|before| constant_motion(&before, &last));
+        let pose = self.refine(frame, candidates, last, iterations)?;
+        let mut best = (pose, self.compare(frame, &pose)?);
+        for &start in motion.iter().chain(guesses) {
+            let pose = self.refine(frame, candidates, start, iterations)?;
+            let comparison = self.compare(frame, &pose)?;
+            if comparison.rank() > best.1.rank() {
+                best = (pose, comparison);
+            }
+        }
+        Ok(best)
     }
 
     /// Checks `frame` and computes its segments and outlines for the steps that follow.
@@ -1359,21 +1370,9 @@ impl Tracker {
         tracks: &[(Pose, Option<Pose>)],
     ) -> Result<Vec<(Pose, Comparison)>, PerceptionError> {
         self.prepare(frame, candidates)?;
-        let iterations = self.config.track_iterations;
         tracks
             .iter()
-            .map(|&(last, before)| {
-                let pose = self.refine(frame, candidates, last, iterations)?;
-                let mut best = (pose, self.compare(frame, &pose)?);
-                if let Some(before) = before.filter(|_| self.config.motion_guess) {
-                    let pose = self.refine(frame, candidates, constant_motion(&before, &last), iterations)?;
-                    let comparison = self.compare(frame, &pose)?;
-                    if comparison.rank() > best.1.rank() {
-                        best = (pose, comparison);
-                    }
-                }
-                Ok(best)
-            })
+            .map(|&(last, before)| self.track_from(frame, candidates, last, before, &[]))
             .collect()
     }
 
