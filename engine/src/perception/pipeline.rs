@@ -1308,14 +1308,22 @@ mod tests {
         let bad: PipelineConfig = toml::from_str("[track]\noccluder_gate_fraction = 2.0\n").unwrap();
         let message = bad.validate().unwrap_err().to_string();
         assert!(message.contains("track.occluder_gate_fraction"), "{message}");
+        let bad: PipelineConfig = toml::from_str("[track]\nseed_spacing_m = 0.0\n").unwrap();
+        let message = bad.validate().unwrap_err().to_string();
+        assert!(message.contains("track.seed_spacing_m"), "{message}");
         // The paper-mix config is the shipped one with the tracker's three settings its figures
-        // were measured with (docs/pipeline.md).
+        // were measured with, and the segment and seed settings of that day pinned
+        // (docs/pipeline.md).
         let paper_mix =
             PipelineConfig::from_file(&crate::assets::asset_path("configs/pipeline_paper_mix.toml")).unwrap();
         let mut expected = PipelineConfig::default();
         expected.track.motion_guess = true;
         expected.track.occluder_m = 0.0065;
         expected.track.occluder_gate_fraction = 0.0;
+        expected.segment.diagonal_neighbours = false;
+        expected.segment.background_quantile = 0.9;
+        expected.track.seeds = 12;
+        expected.track.seed_spacing_m = 1.0;
         assert_eq!(paper_mix, expected);
     }
 }

@@ -10,6 +10,8 @@
 use std::path::{Path, PathBuf};
 
 use image::ImageEncoder;
+pub use imageproc::region_labelling::Connectivity;
+use imageproc::region_labelling::connected_components;
 use nalgebra::{Point3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -320,7 +322,7 @@ impl Segmenter for ColourSegmenter {
             mask.data[i] = (0..3).any(|c| p[c].abs_diff(b[c]) > t);
         }
         let min_region = ((self.config.min_region_fraction * (w * h) as f64).ceil() as usize).max(1);
-        let mask = drop_small_regions(&mask, min_region);
+        let mask = drop_small_regions(&mask, min_region, Connectivity::Four);
         if mask.count() as f64 > self.config.max_foreground_fraction * (w * h) as f64 {
             return Ok((Mask::full(w, h), 0.0));
         }
@@ -344,11 +346,18 @@ pub struct DepthSegmenterConfig {
     pub min_plane_fraction: f64,
     /// Connected regions smaller than this fraction of the image are dropped.
     pub min_region_fraction: f64,
+    /// Pixels that touch only at a corner belong to one region (8-connected) when dropping
+    /// small ones: a whisk's one-pixel wires seen at a slant stay with the handle instead of
+    /// falling apart into specks. Off: 4-connected.
+    pub diagonal_neighbours: bool,
     /// With a static camera, a pixel is foreground only when it is this much nearer than the
     /// clip's background depth there (m): the table and props that never move drop out.
     pub background_margin_m: f64,
     /// The background depth of a pixel is this quantile of its depth over the clip (0–1; high,
-    /// because whatever passes in front is nearer than the background).
+    /// because whatever passes in front is nearer than the background). 0.97: a pixel the tool
+    /// leaves for 3 % of the clip still gets the table or prop behind it as its background; at
+    /// 0.9 a tool that hardly moves (scissors snipping, a screwdriver spinning in place) became
+    /// its own background and dropped out of its mask.
     pub background_quantile: f64,
 }
 
@@ -361,8 +370,9 @@ impl Default for DepthSegmenterConfig {
             ransac_iterations: 200,
             min_plane_fraction: 0.2,
             min_region_fraction: 0.0005,
+            diagonal_neighbours: true,
             background_margin_m: 0.012,
-            background_quantile: 0.9,
+            background_quantile: 0.97,
         }
     }
 }
@@ -612,52 +622,43 @@ impl Segmenter for DepthSegmenter {
             }
         }
         let min_region = ((self.config.min_region_fraction * (w * h) as f64).ceil() as usize).max(1);
-        let mask = drop_small_regions(&mask, min_region);
+        let mask = drop_small_regions(
+            &mask,
+            min_region,
+            if self.config.diagonal_neighbours {
+                Connectivity::Eight
+            } else {
+                Connectivity::Four
+            },
+        );
         Ok((mask, if plane.is_some() { 1.0 } else { 0.5 }))
     }
 }
 
-/// `mask` without its 4-connected regions of fewer than `min_pixels` pixels.
-pub fn drop_small_regions(mask: &Mask, min_pixels: usize) -> Mask {
+/// `mask` without its connected regions of fewer than `min_pixels` pixels. With
+/// `Connectivity::Eight`, pixels that touch only at a corner are connected, so that a thin part
+/// seen at a slant (a whisk's wire: one pixel wide, a staircase of pixels) stays one region with
+/// the rest of the tool instead of falling apart into specks that are dropped.
+pub fn drop_small_regions(mask: &Mask, min_pixels: usize, connectivity: Connectivity) -> Mask {
     let (w, h) = (mask.width, mask.height);
+    let image = image::GrayImage::from_fn(w as u32, h as u32, |u, v| {
+        image::Luma([u8::from(mask.data[v as usize * w + u as usize])])
+    });
+    let labels = connected_components(&image, connectivity, image::Luma([0u8]));
+    let mut size = Vec::new();
+    for label in labels.pixels() {
+        let l = label.0[0] as usize;
+        if l > 0 {
+            if size.len() <= l {
+                size.resize(l + 1, 0usize);
+            }
+            size[l] += 1;
+        }
+    }
     let mut out = mask.clone();
-    let mut seen = vec![false; w * h];
-    let mut stack = Vec::new();
-    let mut region = Vec::new();
-    for start in 0..w * h {
-        if !mask.data[start] || seen[start] {
-            continue;
-        }
-        region.clear();
-        stack.push(start);
-        seen[start] = true;
-        while let Some(i) = stack.pop() {
-            region.push(i);
-            let (u, v) = (i % w, i / w);
-            let mut visit = |j: usize| {
-                if mask.data[j] && !seen[j] {
-                    seen[j] = true;
-                    stack.push(j);
-                }
-            };
-            if u > 0 {
-                visit(i - 1);
-            }
-            if u + 1 < w {
-                visit(i + 1);
-            }
-            if v > 0 {
-                visit(i - w);
-            }
-            if v + 1 < h {
-                visit(i + w);
-            }
-        }
-        if region.len() < min_pixels {
-            for &i in &region {
-                out.data[i] = false;
-            }
-        }
+    for (keep, label) in out.data.iter_mut().zip(labels.pixels()) {
+        let l = label.0[0] as usize;
+        *keep = l > 0 && size[l] >= min_pixels;
     }
     out
 }
@@ -749,12 +750,37 @@ mod tests {
     #[test]
     fn small_regions_are_dropped() {
         let mut m = Mask::empty(10, 10);
-        for i in [0, 1, 10, 11, 55] {
+        for i in [0, 1, 10, 11, 55, 88] {
             m.data[i] = true;
         }
-        let out = drop_small_regions(&m, 2);
+        let out = drop_small_regions(&m, 2, Connectivity::Eight);
         assert_eq!(out.count(), 4);
-        assert!(!out.data[55]);
+        assert!(!out.data[55] && !out.data[88]);
+    }
+
+    #[test]
+    fn a_thin_slanted_part_stays_with_the_tool() {
+        // A 3x3 block (the handle) and a one-pixel diagonal wire leaving its corner: the
+        // wire's pixels touch only at their corners.
+        let mut m = Mask::empty(12, 12);
+        for v in 0..3 {
+            for u in 0..3 {
+                m.data[v * 12 + u] = true;
+            }
+        }
+        for k in 3..10 {
+            m.data[k * 12 + k] = true;
+        }
+        let out = drop_small_regions(&m, 12, Connectivity::Eight);
+        assert_eq!(out, m, "the wire is part of a 16-pixel region");
+        // Four-connected, the wire's pixels are specks of one.
+        let out = drop_small_regions(&m, 12, Connectivity::Four);
+        assert_eq!(out.count(), 0, "the handle alone is 9 pixels");
+        // Cut off from the handle, the wire alone is a speck of 6 and goes; the handle stays.
+        m.data[3 * 12 + 3] = false;
+        let out = drop_small_regions(&m, 8, Connectivity::Eight);
+        assert_eq!(out.count(), 9);
+        assert!(out.data[2 * 12 + 2] && !out.data[4 * 12 + 4]);
     }
 
     #[test]

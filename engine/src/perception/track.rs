@@ -71,6 +71,10 @@ pub struct TrackerConfig {
     pub in_plane: usize,
     /// Registration seed points in the candidate mask.
     pub seeds: usize,
+    /// Registration seeds lie at least this far apart (m), or a third of the tool's diameter if
+    /// that is less. A hypothesis converges only from within the coarse gate of the truth, so on
+    /// a large mask (arm, hand and a long tool) seeds a third of a 35 cm ladle apart miss it.
+    pub seed_spacing_m: f64,
     /// Coarse ICP steps per registration hypothesis.
     pub coarse_iterations: usize,
     /// Registration hypotheses rendered, refined and scored in full.
@@ -117,7 +121,8 @@ impl Default for TrackerConfig {
             lost_confidence: 0.4,
             views: 42,
             in_plane: 8,
-            seeds: 12,
+            seeds: 32,
+            seed_spacing_m: 0.05,
             coarse_iterations: 5,
             refine_top: 64,
             finalists: 4,
@@ -167,6 +172,13 @@ impl TrackerConfig {
         }
         if !(self.edge_weight >= 0.0 && self.edge_weight <= 100.0) {
             return bad("track.edge_weight", self.edge_weight.to_string(), "must be in [0, 100]");
+        }
+        if !(self.seed_spacing_m > 0.0 && self.seed_spacing_m <= 1.0) {
+            return bad(
+                "track.seed_spacing_m",
+                self.seed_spacing_m.to_string(),
+                "must be in (0, 1] m",
+            );
         }
         if !(self.occluder_m > 0.0 && self.occluder_m < 0.2) {
             return bad("track.occluder_m", self.occluder_m.to_string(), "must be in (0, 0.2) m");
@@ -857,8 +869,9 @@ impl Tracker {
             .unwrap_or(points[0]);
         let mut seeds = vec![first];
         let mut nearest: Vec<f64> = points.iter().map(|p| (p - first).norm()).collect();
-        // Seeds closer than a third of the tool apart add nothing.
-        let spacing = self.model.diameter / 3.0;
+        // Seeds closer than a third of the tool apart add nothing; farther than the coarse
+        // stage's reach apart, the tool may lie between them.
+        let spacing = (self.model.diameter / 3.0).min(self.config.seed_spacing_m);
         while seeds.len() < self.config.seeds {
             let Some((i, &d)) = nearest.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)) else {
                 break;
@@ -1863,6 +1876,65 @@ mod tests {
             errors[1] * 1e3,
             errors[0] * 1e3
         );
+    }
+
+    /// A 35 cm bar (a ladle's handle) beside a 45 × 12 cm slab (the forearm), both kept by the
+    /// segment stage. Seeds a third of the bar apart leave candidate points farther than the
+    /// coarse stage's reach from every seed; with `seed_spacing_m` every candidate lies within
+    /// it of a seed, and no two seeds are closer.
+    #[test]
+    fn registration_seeds_cover_the_candidates_within_the_spacing() {
+        let world_from_tool = Pose::from_parts(
+            Vector3::new(0.0, -0.05, 0.0075),
+            UnitQuaternion::from_euler_angles(0.0, 0.0, 0.3),
+        );
+        let arm = crate::mesh::primitives::box_mesh([0.45, 0.12, 0.08]).unwrap();
+        let (tool, camera, observation, frame) = bar_on_a_table(
+            [0.35, 0.02, 0.015],
+            world_from_tool,
+            &[(arm, Pose::from_translation(0.05, 0.12, 0.04), 3)],
+        );
+        let k = camera.intrinsics.clone();
+        let mask = Mask {
+            width: frame.width(),
+            height: frame.height(),
+            data: frame.mask().iter().map(|&id| id == 1 || id == 3).collect(),
+        };
+        let reach = |spacing: f64| {
+            let config = TrackerConfig {
+                seeds: 200,
+                seed_spacing_m: spacing,
+                ..TrackerConfig::default()
+            };
+            let tracker = Tracker::new(&tool, &k, config).unwrap();
+            let seeds = tracker.seeds(&observation, &mask);
+            let points = tracker.candidate_points(&observation, &mask, 4000);
+            let farthest = points
+                .iter()
+                .map(|p| {
+                    let p = Point3::new(p[0], p[1], p[2]);
+                    seeds.iter().map(|s| (s - p).norm()).fold(f64::INFINITY, f64::min)
+                })
+                .fold(0.0, f64::max);
+            let closest_pair = seeds
+                .iter()
+                .enumerate()
+                .flat_map(|(i, a)| seeds[i + 1..].iter().map(move |b| (a - b).norm()))
+                .fold(f64::INFINITY, f64::min);
+            (seeds.len(), farthest, closest_pair)
+        };
+        let (old_seeds, old_farthest, _) = reach(1.0);
+        assert!(
+            old_farthest > 0.08,
+            "a third of the bar apart ({old_seeds} seeds) already reaches every point within {old_farthest:.3} m"
+        );
+        let (seeds, farthest, closest_pair) = reach(0.05);
+        assert!(
+            farthest <= 0.05,
+            "{seeds} seeds leave a point {farthest:.3} m from the nearest"
+        );
+        assert!(closest_pair >= 0.05, "two seeds {closest_pair:.3} m apart");
+        assert!(seeds > old_seeds, "{seeds} seeds against {old_seeds}");
     }
 
     #[test]
