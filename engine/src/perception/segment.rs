@@ -645,15 +645,11 @@ pub fn drop_small_regions(mask: &Mask, min_pixels: usize, connectivity: Connecti
         image::Luma([u8::from(mask.data[v as usize * w + u as usize])])
     });
     let labels = connected_components(&image, connectivity, image::Luma([0u8]));
-    let mut size = Vec::new();
+    // Labels run 1, 2, … (0: not in the mask): pixels per label.
+    let regions = labels.pixels().map(|l| l.0[0] as usize).max().unwrap_or(0);
+    let mut size = vec![0usize; regions + 1];
     for label in labels.pixels() {
-        let l = label.0[0] as usize;
-        if l > 0 {
-            if size.len() <= l {
-                size.resize(l + 1, 0usize);
-            }
-            size[l] += 1;
-        }
+        size[label.0[0] as usize] += 1;
     }
     let mut out = mask.clone();
     for (keep, label) in out.data.iter_mut().zip(labels.pixels()) {

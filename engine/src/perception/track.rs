@@ -1684,6 +1684,15 @@ fn interleave<T: Clone>(items: &mut Vec<T>) {
 mod tests {
     use super::*;
 
+    /// The rendered pixels of the objects `ids`: what the segment stage would keep of them.
+    fn mask_of(frame: &Frame, ids: &[u16]) -> Mask {
+        Mask {
+            width: frame.width(),
+            height: frame.height(),
+            data: frame.mask().iter().map(|id| ids.contains(id)).collect(),
+        }
+    }
+
     /// A bar of `size` (m) at `world_from_tool` on a table, with `others` (mesh, pose, instance
     /// id) beside it, seen from 45 cm behind and 55 cm above: the tool, the camera, the
     /// observation and the rendered frame (its instance ids for masks).
@@ -1739,11 +1748,7 @@ mod tests {
         );
         let (tool, camera, observation, frame) = bar_on_a_table([0.12, 0.05, 0.012], world_from_tool, &[]);
         let k = camera.intrinsics.clone();
-        let mask = Mask {
-            width: frame.width(),
-            height: frame.height(),
-            data: frame.mask().iter().map(|&id| id == 1).collect(),
-        };
+        let mask = mask_of(&frame, &[1]);
         let camera_from_world = camera.world_from_camera.inverse();
         let truth = camera_from_world * world_from_tool;
         let slid = Pose::from_parts(
@@ -1841,11 +1846,7 @@ mod tests {
         );
         let k = camera.intrinsics.clone();
         // The segment stage keeps whatever stands above the table: the bar and the finger.
-        let mask = Mask {
-            width: frame.width(),
-            height: frame.height(),
-            data: frame.mask().iter().map(|&id| id == 1 || id == 3).collect(),
-        };
+        let mask = mask_of(&frame, &[1, 3]);
         let truth = camera.world_from_camera.inverse() * world_from_tool;
         let points = tool.mesh.sample_surface(300, 5);
         let mut errors = Vec::new();
@@ -1895,11 +1896,7 @@ mod tests {
             &[(arm, Pose::from_translation(0.05, 0.12, 0.04), 3)],
         );
         let k = camera.intrinsics.clone();
-        let mask = Mask {
-            width: frame.width(),
-            height: frame.height(),
-            data: frame.mask().iter().map(|&id| id == 1 || id == 3).collect(),
-        };
+        let mask = mask_of(&frame, &[1, 3]);
         let reach = |spacing: f64| {
             let config = TrackerConfig {
                 seeds: 200,
