@@ -121,6 +121,68 @@ fn registration_from_an_unknown_start_converges() {
     }
 }
 
+/// Two copies of a tool on the table: one registration cannot say which is "the" tool, so its
+/// distinct hypotheses must hold both (anchor tracks start from each and the clip decides).
+#[test]
+fn registration_hypotheses_are_distinct_and_hold_both_copies_of_a_tool() {
+    let tool = model(ToolCategory::Hammer);
+    let k = Intrinsics::d435(320, 240);
+    let copies = [
+        tool_on_table(&tool, 0.06, -0.12, 0.5, 0.0),
+        tool_on_table(&tool, -0.02, 0.13, -2.2, 0.0),
+    ];
+    let mut scene = Scene::new();
+    let table = box_mesh([1.6, 1.6, 0.04]).unwrap();
+    scene
+        .add(&table, Pose::from_translation(0.0, 0.0, -0.02), 2, [120, 110, 100])
+        .unwrap();
+    for (i, pose) in copies.iter().enumerate() {
+        scene.add(&tool.mesh, *pose, 3 + i as u16, [200, 60, 40]).unwrap();
+    }
+    let camera = Camera::new(k.clone(), camera_from_world().inverse());
+    let mut frame = Frame::new(k.width, k.height);
+    Renderer::new().render(&scene, &camera, &mut frame).unwrap();
+    let obs = Observation {
+        t: 0.0,
+        rgb: frame.rgb().to_vec(),
+        depth: Some(frame.depth().to_vec()),
+        world_from_camera: Some(camera.world_from_camera),
+    };
+    let mask = candidates(&obs);
+    let config = TrackerConfig {
+        anchor_hypotheses: 3,
+        ..TrackerConfig::default()
+    };
+    let mut tracker = Tracker::new(&tool, &k, config).unwrap();
+    let hypotheses = tracker.register_hypotheses(&obs, &mask).unwrap();
+    let (best, _) = tracker.register(&obs, &mask).unwrap();
+    assert!(hypotheses.len() >= 2, "{} hypotheses", hypotheses.len());
+    assert!(hypotheses.len() <= TrackerConfig::default().finalists);
+    assert_eq!(hypotheses[0].0, best, "the first hypothesis is the registration's pose");
+    for pair in hypotheses.windows(2) {
+        assert!(pair[0].1.rank() >= pair[1].1.rank(), "not best first");
+    }
+    for (i, a) in hypotheses.iter().enumerate() {
+        for b in &hypotheses[i + 1..] {
+            let apart = tracker.pose_distance(&a.0, &b.0);
+            assert!(apart >= 0.02, "two hypotheses {:.1} mm apart", apart * 1e3);
+        }
+    }
+    for (c, copy) in copies.iter().enumerate() {
+        let gt = camera_from_world() * *copy;
+        let nearest = hypotheses
+            .iter()
+            .map(|(pose, _)| add_s(&tool, pose, &gt))
+            .fold(f64::INFINITY, f64::min);
+        assert!(
+            nearest < 0.01,
+            "copy {c}: the nearest of {} hypotheses is {:.1} mm off",
+            hypotheses.len(),
+            nearest * 1e3
+        );
+    }
+}
+
 #[test]
 fn tracking_follows_a_moving_tool_and_flags_a_lost_track() {
     let tool = model(ToolCategory::Hammer);

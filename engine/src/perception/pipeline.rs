@@ -300,10 +300,17 @@ enum AnyTracker {
 }
 
 impl AnyTracker {
-    fn register(&mut self, frame: &Observation, mask: &Mask) -> Result<(Pose, f64), PerceptionError> {
+    /// Up to `most` distinct registered poses with their confidence, best first (the RGB-only
+    /// tracker gives its best alone).
+    fn register(&mut self, frame: &Observation, mask: &Mask, most: usize) -> Result<Vec<(Pose, f64)>, PerceptionError> {
         match self {
-            Self::Depth(t) => t.register(frame, mask).map(|(p, c)| (p, c.confidence())),
-            Self::Rgb(t) => t.register(frame, mask).map(|(p, s)| (p, s.confidence())),
+            Self::Depth(t) => Ok(t
+                .register_hypotheses(frame, mask)?
+                .into_iter()
+                .take(most.max(1))
+                .map(|(p, c)| (p, c.confidence()))
+                .collect()),
+            Self::Rgb(t) => t.register(frame, mask).map(|(p, s)| vec![(p, s.confidence())]),
         }
     }
 
@@ -367,14 +374,19 @@ pub fn track_clip(
     // forward from it to the end, then backward from it to the start.
     let started = Instant::now();
     let tries = config.track.anchor_frames.clamp(1, n.max(1));
+    // Each anchor frame's best registration, and every hypothesis followed as an anchor track.
     let mut anchors: Vec<(usize, Pose, f64)> = Vec::new();
+    let mut hypotheses: Vec<(usize, Pose)> = Vec::new();
     for k in 0..tries {
         let index = k * n / tries;
         let (Some(frame), Some(mask)) = (clip.frames.get(index), candidates.get(index)) else {
             continue;
         };
-        let (pose, confidence) = tracker.register(frame, mask)?;
-        anchors.push((index, pose, confidence));
+        let registered = tracker.register(frame, mask, config.track.anchor_hypotheses)?;
+        if let Some(&(pose, confidence)) = registered.first() {
+            anchors.push((index, pose, confidence));
+        }
+        hypotheses.extend(registered.into_iter().map(|(pose, _)| (index, pose)));
     }
     // The most confident; the earliest of equals.
     let anchor = anchors
@@ -403,9 +415,9 @@ pub fn track_clip(
     }
     if let AnyTracker::Depth(depth) = &mut tracker
         && config.track.anchor_tracks
-        && anchors.len() > 1
+        && hypotheses.len() > 1
     {
-        choose_among_anchor_tracks(depth, clip, &candidates, &anchors, &mut estimates, cancelled)?;
+        choose_among_anchor_tracks(depth, clip, &candidates, &hypotheses, &mut estimates, cancelled)?;
     }
     out.times.track_s += started.elapsed().as_secs_f64();
     // The neighbourhood of the silhouette in which the mask IoU is measured.
@@ -447,14 +459,15 @@ pub fn track_clip(
     Ok(out)
 }
 
-/// Follows every anchor's registration through the clip (forward from its frame to the end,
-/// backward to the start; tracking only) and replaces each frame's estimate of the main track
-/// with the one [`select_tracks`] chooses among the main track and these.
+/// Follows every anchor hypothesis (a frame and a pose registered there) through the clip
+/// (forward from its frame to the end, backward to the start; tracking only) and replaces each
+/// frame's estimate of the main track with the one [`select_tracks`] chooses among the main
+/// track and these.
 fn choose_among_anchor_tracks(
     tracker: &mut Tracker,
     clip: &Clip,
     candidates: &[Mask],
-    anchors: &[(usize, Pose, f64)],
+    anchors: &[(usize, Pose)],
     estimates: &mut [Option<FrameEstimate>],
     cancelled: &dyn Fn() -> bool,
 ) -> Result<(), PerceptionError> {
@@ -470,7 +483,7 @@ fn choose_among_anchor_tracks(
             return Err(PerceptionError::Cancelled);
         }
         let mut active = Vec::new();
-        for (a, &(index, pose, _)) in anchors.iter().enumerate() {
+        for (a, &(index, pose)) in anchors.iter().enumerate() {
             let here = if forward { t >= index } else { t < index };
             if !here {
                 continue;
@@ -1325,5 +1338,21 @@ mod tests {
         expected.track.seeds = 12;
         expected.track.seed_spacing_m = 1.0;
         assert_eq!(paper_mix, expected);
+        // The all-categories config is the shipped one with the residual weighting and three
+        // hypotheses per anchor frame.
+        let all =
+            PipelineConfig::from_file(&crate::assets::asset_path("configs/pipeline_all_categories.toml")).unwrap();
+        let mut expected = PipelineConfig::default();
+        expected.track.match_sigma_m = 0.003;
+        expected.track.anchor_hypotheses = 3;
+        assert_eq!(all, expected);
+        for (toml, field) in [
+            ("[track]\nmatch_sigma_m = 0.02\n", "track.match_sigma_m"),
+            ("[track]\nanchor_hypotheses = 0\n", "track.anchor_hypotheses"),
+        ] {
+            let bad: PipelineConfig = toml::from_str(toml).unwrap();
+            let message = bad.validate().unwrap_err().to_string();
+            assert!(message.contains(field), "{message}");
+        }
     }
 }

@@ -46,6 +46,9 @@ use super::clip::Observation;
 use super::mesh::ToolModel;
 use super::segment::{Mask, back_project};
 
+/// Registration finalists and anchor hypotheses nearer than this (m, mean surface distance) are one.
+const DISTINCT_M: f64 = 0.02;
+
 /// Settings of the [`Tracker`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -63,6 +66,12 @@ pub struct TrackerConfig {
     pub huber_m: f64,
     /// Render-and-compare: observed and rendered depth agree within this (m).
     pub match_tolerance_m: f64,
+    /// Render-and-compare: each matched pixel counts toward [`Comparison::explained`] by a
+    /// Gaussian of its depth residual with this standard deviation (m; 0 counts every matched
+    /// pixel fully). A tool laid along a forearm matches within the tolerance but 2–3 mm off
+    /// everywhere; the tool where it is matches to the sensor's noise. Set it near the depth
+    /// camera's noise at the working distance, not below.
+    pub match_sigma_m: f64,
     /// Below this confidence the track is lost and the frame is registered afresh.
     pub lost_confidence: f64,
     /// Registration viewpoints (Fibonacci sphere).
@@ -85,6 +94,10 @@ pub struct TrackerConfig {
     pub retry_after_frames: usize,
     /// Evenly spaced frames of a clip registered to choose the one the track starts from.
     pub anchor_frames: usize,
+    /// Of each anchor frame's registration, this many of its best distinct poses (at least 2 cm
+    /// apart) are followed as anchor tracks: a frame where a wrong pose outranks the truth by a
+    /// little still starts a track from the truth, and the whole clip decides between them.
+    pub anchor_hypotheses: usize,
     /// Weight of the contour term in ICP (0 turns it off): the model's outline points are
     /// pulled onto the observed outline (depth edges), which point-to-plane alone cannot do for
     /// a flat tool sliding in its own plane.
@@ -118,6 +131,7 @@ impl Default for TrackerConfig {
             gate_m: [0.03, 0.008],
             huber_m: 0.004,
             match_tolerance_m: 0.01,
+            match_sigma_m: 0.0,
             lost_confidence: 0.4,
             views: 42,
             in_plane: 8,
@@ -128,6 +142,7 @@ impl Default for TrackerConfig {
             finalists: 4,
             retry_after_frames: 10,
             anchor_frames: 6,
+            anchor_hypotheses: 1,
             edge_weight: 1.0,
             anchor_tracks: true,
             switch_cost: 2.0,
@@ -170,6 +185,13 @@ impl TrackerConfig {
                 "must be in (0, 0.2) m",
             );
         }
+        if !(self.match_sigma_m >= 0.0 && self.match_sigma_m <= self.match_tolerance_m) {
+            return bad(
+                "track.match_sigma_m",
+                self.match_sigma_m.to_string(),
+                "must be in [0, match_tolerance_m]",
+            );
+        }
         if !(self.edge_weight >= 0.0 && self.edge_weight <= 100.0) {
             return bad("track.edge_weight", self.edge_weight.to_string(), "must be in [0, 100]");
         }
@@ -195,6 +217,13 @@ impl TrackerConfig {
                 "track.switch_cost",
                 self.switch_cost.to_string(),
                 "must be in [0, 1000]",
+            );
+        }
+        if !(1..=16).contains(&self.anchor_hypotheses) {
+            return bad(
+                "track.anchor_hypotheses",
+                self.anchor_hypotheses.to_string(),
+                "must be in 1..=16",
             );
         }
         if !(0.0..1.0).contains(&self.lost_confidence) {
@@ -246,8 +275,9 @@ pub struct Comparison {
     /// the model lies *on* a larger surface (a forearm, a table) rather than being the object.
     pub continued: usize,
     /// Matched pixels weighted by how much of their observed segment (a patch of one colour
-    /// and continuous depth) the model covers: a model lying on part of a larger patch (the
-    /// sleeve of a forearm) explains little of it.
+    /// and continuous depth) the model covers — a model lying on part of a larger patch (the
+    /// sleeve of a forearm) explains little of it — and by how closely each matches
+    /// ([`TrackerConfig::match_sigma_m`]).
     pub explained: f64,
 }
 
@@ -753,6 +783,20 @@ impl Tracker {
         self.register_segmented(frame, candidates, None)
     }
 
+    /// [`Tracker::register`]'s finalists, best first: up to [`TrackerConfig::finalists`] poses
+    /// at least 2 cm apart (mean surface distance, symmetry-aware), each refined in full and
+    /// scored (with [`TrackerConfig::anchor_hypotheses`] at 1, the best hypotheses are refined
+    /// as they come and near-duplicates then merged, so there may be only one). The first is
+    /// what [`Tracker::register`] returns.
+    pub fn register_hypotheses(
+        &mut self,
+        frame: &Observation,
+        candidates: &Mask,
+    ) -> Result<Vec<(Pose, Comparison)>, PerceptionError> {
+        self.prepare(frame, candidates)?;
+        self.registration_finalists(frame, candidates, None)
+    }
+
     /// [`Tracker::register`] on a frame whose segments are computed; `track`, the tracked pose
     /// of this frame when a track is being re-registered, joins the hypotheses refined in full.
     fn register_segmented(
@@ -761,11 +805,31 @@ impl Tracker {
         candidates: &Mask,
         track: Option<Pose>,
     ) -> Result<(Pose, Comparison), PerceptionError> {
+        match self
+            .registration_finalists(frame, candidates, track)?
+            .into_iter()
+            .next()
+        {
+            Some(best) => Ok(best),
+            None => {
+                let pose = Pose::from_translation(0.0, 0.0, 0.5);
+                Ok((pose, self.compare(frame, &pose)?))
+            }
+        }
+    }
+
+    /// The registration's distinct finalists, best first (see [`Tracker::register_hypotheses`]).
+    fn registration_finalists(
+        &mut self,
+        frame: &Observation,
+        candidates: &Mask,
+        track: Option<Pose>,
+    ) -> Result<Vec<(Pose, Comparison)>, PerceptionError> {
         let seeds = self.seeds(frame, candidates);
         if seeds.is_empty() {
             // Nothing to explain: any pose is as bad as another.
             let pose = self.previous.unwrap_or(Pose::from_translation(0.0, 0.0, 0.5));
-            return Ok((pose, self.compare(frame, &pose)?));
+            return Ok(vec![(pose, self.compare(frame, &pose)?)]);
         }
         let tree = rstar::RTree::bulk_load(self.candidate_points(frame, candidates, 4000));
         // Coarse: every hypothesis, a few ICP steps on the points facing its viewpoint.
@@ -823,27 +887,49 @@ impl Tracker {
             medium.push((pose, comparison));
         }
         medium.sort_by(|a, b| b.1.rank().total_cmp(&a.1.rank()));
-        // Fine: the finalists refined further; the best score wins.
-        let mut best: Option<(Pose, Comparison)> = None;
-        for (pose, before) in medium.into_iter().take(self.config.finalists) {
+        // Fine: the best refined further; the best score wins. When several hypotheses are
+        // wanted ([`TrackerConfig::anchor_hypotheses`]), the best *distinct* ones: several seeds
+        // often converge on one pose. With one, the best as they come (near-duplicates
+        // included: one of them may refine better), as before 2026-12-24 night.
+        let distinct = self.config.anchor_hypotheses > 1;
+        let mut chosen: Vec<(Pose, Comparison)> = Vec::new();
+        for (pose, before) in medium {
+            if chosen.len() >= self.config.finalists {
+                break;
+            }
+            if distinct
+                && chosen
+                    .iter()
+                    .any(|(other, _)| self.pose_distance(&pose, other) < DISTINCT_M)
+            {
+                continue;
+            }
+            chosen.push((pose, before));
+        }
+        let mut finalists: Vec<(Pose, Comparison)> = Vec::with_capacity(chosen.len());
+        for (pose, before) in chosen {
             let refined = self.refine(frame, candidates, pose, self.config.track_iterations)?;
             let after = self.compare(frame, &refined)?;
-            let (pose, comparison) = if after.rank() >= before.rank() {
+            let finalist = if after.rank() >= before.rank() {
                 (refined, after)
             } else {
                 (pose, before)
             };
-            if best.as_ref().is_none_or(|(_, b)| comparison.rank() > b.rank()) {
-                best = Some((pose, comparison));
+            // Refined onto a better-ranked finalist: that one stands for both.
+            if let Some(other) = finalists
+                .iter_mut()
+                .find(|(other, _)| self.pose_distance(&finalist.0, other) < DISTINCT_M)
+            {
+                if finalist.1.rank() > other.1.rank() {
+                    *other = finalist;
+                }
+                continue;
             }
+            finalists.push(finalist);
         }
-        match best {
-            Some(b) => Ok(b),
-            None => {
-                let pose = Pose::from_translation(0.0, 0.0, 0.5);
-                Ok((pose, self.compare(frame, &pose)?))
-            }
-        }
+        // Best first; the earliest of equals (a stable sort).
+        finalists.sort_by(|a, b| b.1.rank().total_cmp(&a.1.rank()));
+        Ok(finalists)
     }
 
     /// Up to [`TrackerConfig::seeds`] observed candidate points, spread out: the one nearest the
@@ -1259,8 +1345,9 @@ impl Tracker {
         let tol = self.config.match_tolerance_m as f32;
         let mut c = Comparison::default();
         let mut residuals = Vec::new();
-        let mut per_segment: std::collections::HashMap<u32, usize> = std::collections::HashMap::new();
-        let (mut unsegmented, use_segments) = (0usize, self.segments.id.len() == w * self.intrinsics.height as usize);
+        let mut per_segment: std::collections::HashMap<u32, f32> = std::collections::HashMap::new();
+        let (mut unsegmented, use_segments) = (0f32, self.segments.id.len() == w * self.intrinsics.height as usize);
+        let sigma = self.config.match_sigma_m as f32;
         let view = self.view.frame();
         for (i, (&rendered, &id)) in view.depth().iter().zip(view.mask()).enumerate() {
             if id != TOOL_INSTANCE || rendered <= 0.0 {
@@ -1279,9 +1366,14 @@ impl Tracker {
                     } else {
                         c.matched += 1;
                         residuals.push(dz.abs());
+                        let weight = if sigma > 0.0 {
+                            (-(dz * dz) / (2.0 * sigma * sigma)).exp()
+                        } else {
+                            1.0
+                        };
                         match self.segments.id.get(i) {
-                            Some(&s) if use_segments && s != u32::MAX => *per_segment.entry(s).or_default() += 1,
-                            _ => unsegmented += 1,
+                            Some(&s) if use_segments && s != u32::MAX => *per_segment.entry(s).or_default() += weight,
+                            _ => unsegmented += weight,
                         }
                     }
                 }
@@ -1289,16 +1381,17 @@ impl Tracker {
         }
         c.explained = if use_segments {
             // Pixels outside every segment (matched but not candidates) count a quarter.
-            0.25 * unsegmented as f64
+            0.25 * f64::from(unsegmented)
                 + per_segment
                     .iter()
                     .map(|(&s, &m)| {
-                        let size = self.segments.size.get(s as usize).copied().unwrap_or(m).max(m);
-                        m as f64 * m as f64 / size as f64
+                        let m = f64::from(m);
+                        let size = (self.segments.size.get(s as usize).copied().unwrap_or(0) as f64).max(m);
+                        m * m / size
                     })
                     .sum::<f64>()
         } else {
-            c.matched as f64
+            f64::from(unsegmented)
         };
         // The outline: rendered pixels with a 4-neighbour the model does not cover; the
         // observation two pixels outside says whether the surface ends there.
@@ -1876,6 +1969,42 @@ mod tests {
             "the shipped threshold moved the bar {:.2} mm (the old one {:.2} mm)",
             errors[1] * 1e3,
             errors[0] * 1e3
+        );
+    }
+
+    /// The bar 6 mm nearer the camera than where it lies still matches within the 1 cm
+    /// tolerance at every pixel (a tool laid along a forearm does the same): counted plainly
+    /// it explains the frame as well as the truth; weighted by its residual it does not.
+    #[test]
+    fn a_pose_matching_a_few_millimetres_off_explains_less_than_the_truth() {
+        let world_from_tool = Pose::from_translation(0.0, 0.0, 0.006);
+        let (tool, camera, observation, frame) = bar_on_a_table([0.14, 0.05, 0.012], world_from_tool, &[]);
+        let mask = mask_of(&frame, &[1]);
+        let truth = camera.world_from_camera.inverse() * world_from_tool;
+        let nearer = Pose::from_translation(0.0, 0.0, -0.006) * truth;
+        let mut ratios = Vec::new();
+        for match_sigma_m in [0.0, 0.003] {
+            let config = TrackerConfig {
+                match_sigma_m,
+                ..TrackerConfig::default()
+            };
+            let mut tracker = Tracker::new(&tool, &camera.intrinsics, config).unwrap();
+            tracker.prepare(&observation, &mask).unwrap();
+            let at_truth = tracker.compare(&observation, &truth).unwrap();
+            let off = tracker.compare(&observation, &nearer).unwrap();
+            assert!(at_truth.explained > 100.0, "{at_truth:?}");
+            ratios.push((off.explained / at_truth.explained, off.rank() < at_truth.rank()));
+        }
+        assert!(
+            ratios[0].0 > 0.8,
+            "counted plainly the nearer pose explains {:.2} of the truth's: the offset does not test the weighting",
+            ratios[0].0
+        );
+        assert!(
+            ratios[1].0 < 0.3 && ratios[1].1,
+            "weighted, the nearer pose still explains {:.2} of the truth's (ranked below it: {})",
+            ratios[1].0,
+            ratios[1].1
         );
     }
 
