@@ -47,14 +47,24 @@ fn camera_from_world() -> Pose {
 
 /// Renders the tool at `world_from_tool` over a table (top at z = 0) into an observation.
 fn observe(tool: &ToolModel, world_from_tool: &Pose, show_tool: bool) -> Observation {
+    let shown: &[Pose] = if show_tool {
+        std::slice::from_ref(world_from_tool)
+    } else {
+        &[]
+    };
+    observe_copies(tool, shown)
+}
+
+/// Renders a copy of the tool at each of `world_from_tool` over a table (top at z = 0).
+fn observe_copies(tool: &ToolModel, world_from_tool: &[Pose]) -> Observation {
     let k = Intrinsics::d435(320, 240);
     let mut scene = Scene::new();
     let table = box_mesh([1.6, 1.6, 0.04]).unwrap();
     scene
         .add(&table, Pose::from_translation(0.0, 0.0, -0.02), 2, [120, 110, 100])
         .unwrap();
-    if show_tool {
-        scene.add(&tool.mesh, *world_from_tool, 1, [200, 60, 40]).unwrap();
+    for pose in world_from_tool {
+        scene.add(&tool.mesh, *pose, 1, [200, 60, 40]).unwrap();
     }
     let camera = Camera::new(k.clone(), camera_from_world().inverse());
     let mut frame = Frame::new(k.width, k.height);
@@ -131,23 +141,7 @@ fn registration_hypotheses_are_distinct_and_hold_both_copies_of_a_tool() {
         tool_on_table(&tool, 0.06, -0.12, 0.5, 0.0),
         tool_on_table(&tool, -0.02, 0.13, -2.2, 0.0),
     ];
-    let mut scene = Scene::new();
-    let table = box_mesh([1.6, 1.6, 0.04]).unwrap();
-    scene
-        .add(&table, Pose::from_translation(0.0, 0.0, -0.02), 2, [120, 110, 100])
-        .unwrap();
-    for (i, pose) in copies.iter().enumerate() {
-        scene.add(&tool.mesh, *pose, 3 + i as u16, [200, 60, 40]).unwrap();
-    }
-    let camera = Camera::new(k.clone(), camera_from_world().inverse());
-    let mut frame = Frame::new(k.width, k.height);
-    Renderer::new().render(&scene, &camera, &mut frame).unwrap();
-    let obs = Observation {
-        t: 0.0,
-        rgb: frame.rgb().to_vec(),
-        depth: Some(frame.depth().to_vec()),
-        world_from_camera: Some(camera.world_from_camera),
-    };
+    let obs = observe_copies(&tool, &copies);
     let mask = candidates(&obs);
     let config = TrackerConfig {
         anchor_hypotheses: 3,
