@@ -662,6 +662,43 @@ fn sim_human_with_the_balanced_mix_covers_every_category_and_names_a_bad_mix() {
 }
 
 #[test]
+fn sim_human_with_depth_noise_changes_only_the_depth_and_names_a_bad_setting() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |name: &str| dir.path().join(name).to_str().unwrap().to_owned();
+    let plain = sim_human(1, "32x24", &d("plain"), &[]);
+    let noisy = sim_human(1, "32x24", &d("noisy"), &["--depth-noise", "d435"]);
+    let again = sim_human(1, "32x24", &d("again"), &["--depth-noise", "d435"]);
+    let file = |out: &Value| std::fs::read(out["files"][0].as_str().unwrap()).unwrap();
+    assert_ne!(file(&plain), file(&noisy), "the noise changed nothing");
+    assert_eq!(
+        file(&noisy),
+        file(&again),
+        "the noise of a clip is drawn from its seed alone"
+    );
+    assert_eq!(plain["frames"], noisy["frames"], "{plain} {noisy}");
+
+    let bad = dir.path().join("noise.toml");
+    std::fs::write(&bad, "correlated_share = 2.0\n").unwrap();
+    let args = ["sim", "human", "--depth-noise", bad.to_str().unwrap(), "-o", &d("bad")];
+    bad_input(&args, "depth_noise.correlated_share");
+    std::fs::write(&bad, "baseline = 0.05\n").unwrap();
+    bad_input(&args, "noise.toml");
+    bad_input(&args, "baseline");
+    let missing = dir.path().join("missing.toml");
+    bad_input(
+        &[
+            "sim",
+            "human",
+            "--depth-noise",
+            missing.to_str().unwrap(),
+            "-o",
+            &d("bad"),
+        ],
+        "missing.toml",
+    );
+}
+
+#[test]
 fn demo_collects_evaluates_and_writes_recordings() {
     let dir = tempfile::tempdir().unwrap();
     let out = json(&[

@@ -374,6 +374,7 @@ pub fn run_pipeline(args: PipelineArgs, quiet: bool) -> Result<(), Failure> {
         seed: args.seed,
         mix: None,
         size: "320x240".into(),
+        depth_noise: None,
         overwrite: false,
         json: true,
     };

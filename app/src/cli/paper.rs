@@ -304,6 +304,7 @@ fn ablation(args: &AblationArgs, quiet: bool) -> Result<(), Failure> {
                 seed: args.seed,
                 mix: None,
                 size: "320x240".into(),
+                depth_noise: None,
                 overwrite: true,
                 json: true,
             };

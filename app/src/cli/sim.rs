@@ -8,6 +8,7 @@ use anyhow::anyhow;
 use clap::{Args, Subcommand};
 
 use p2pt_engine::sim::collect::{CollectConfig, CollectReport, RecordOptions, collect};
+use p2pt_engine::sim::depth_noise::StereoDepthNoise;
 use p2pt_engine::sim::eval::{EvalConfig, EvalReport, RolloutOptions, evaluate};
 use p2pt_engine::sim::human::{self, HumanClipConfig};
 use p2pt_engine::sim::policy::{PolicySpec, parse_tasks};
@@ -85,6 +86,12 @@ pub struct HumanArgs {
     /// Image resolution WIDTHxHEIGHT.
     #[arg(long, default_value = "320x240")]
     pub size: String,
+    /// Depth like a stereo camera's instead of the renderer's exact depth: `d435` (disparity
+    /// noise, about 1 mm at 0.5 m and 3.6 mm at 1 m, the stereo shadow, 1 mm steps) or a TOML
+    /// file of `p2pt_engine::sim::depth_noise::StereoDepthNoise` settings (missing keys: the
+    /// D435's).
+    #[arg(long, value_name = "d435|FILE")]
+    pub depth_noise: Option<String>,
     /// Replace clips of this corpus that exist in the output folder already (without it the
     /// command refuses before it starts and lists them).
     #[arg(long)]
@@ -266,9 +273,20 @@ fn run_human(args: HumanArgs, quiet: bool) -> Result<(), Failure> {
 /// Runs `sim human` and returns its report.
 pub fn human_report(args: &HumanArgs, quiet: bool) -> Result<human::CorpusReport, Failure> {
     let (width, height) = parse_size(&args.size)?;
+    let depth_noise = match args.depth_noise.as_deref() {
+        None => None,
+        Some("d435") => Some(StereoDepthNoise::default()),
+        Some(file) => {
+            let path = Path::new(file);
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| bad_input(anyhow!("--depth-noise {}: {e}", path.display())))?;
+            Some(toml::from_str(&text).map_err(|e| bad_input(anyhow!("--depth-noise {}: {e}", path.display())))?)
+        }
+    };
     let config = HumanClipConfig {
         width,
         height,
+        depth_noise,
         ..HumanClipConfig::default()
     };
     let library = ToolLibrary::try_builtin().map_err(other)?;

@@ -1321,6 +1321,9 @@ mod tests {
         let bad: PipelineConfig = toml::from_str("[track]\noccluder_gate_fraction = 2.0\n").unwrap();
         let message = bad.validate().unwrap_err().to_string();
         assert!(message.contains("track.occluder_gate_fraction"), "{message}");
+        let bad: PipelineConfig = toml::from_str("[track]\ntight_occluder_m = -0.001\n").unwrap();
+        let message = bad.validate().unwrap_err().to_string();
+        assert!(message.contains("track.tight_occluder_m"), "{message}");
         let bad: PipelineConfig = toml::from_str("[track]\nseed_spacing_m = 0.0\n").unwrap();
         let message = bad.validate().unwrap_err().to_string();
         assert!(message.contains("track.seed_spacing_m"), "{message}");

@@ -15,7 +15,8 @@
 //!   projective data association (each visible model point meets the observed point at its
 //!   pixel; an observation farther in front of the model point than the occluder threshold,
 //!   `occluder_m` or `occluder_gate_fraction` of the gate, is an occluder, e.g. the hand, and is
-//!   skipped), visibility from a
+//!   skipped; with `tight_occluder_m` every start is refined under that fixed threshold too, and
+//!   the better-ranked refinement kept), visibility from a
 //!   render of the model at the current estimate, Geman–McClure weights, a shrinking association
 //!   gate. A contour term joins it: the model's outline points (visible, surface seen edge-on)
 //!   are pulled onto the observed outline through a distance transform of the candidate mask's
@@ -120,6 +121,13 @@ pub struct TrackerConfig {
     /// Before 2026-12-24 the threshold was half the gate, at least 1 cm: fingers wrapped round a
     /// handle lie nearer than that and pulled the model onto the hand.
     pub occluder_gate_fraction: f64,
+    /// Also refine every tracked frame with this fixed occluder threshold (m, no share of the
+    /// gate) and keep the better-ranked of the two refinements; 0 turns it off. The loose rule
+    /// above keeps hold of a tool that moved toward the camera but lets fingers wrapped round a
+    /// handle pass for its surface (a knife pulled 9 mm onto the hand from its true pose); a
+    /// tight one holds the handle to the millimetre but lets a track run off when too few points
+    /// are left. Render-and-compare tells which went wrong, frame by frame.
+    pub tight_occluder_m: f64,
 }
 
 impl Default for TrackerConfig {
@@ -149,6 +157,7 @@ impl Default for TrackerConfig {
             motion_guess: false,
             occluder_m: 0.01,
             occluder_gate_fraction: 0.5,
+            tight_occluder_m: 0.0,
         }
     }
 }
@@ -204,6 +213,13 @@ impl TrackerConfig {
         }
         if !(self.occluder_m > 0.0 && self.occluder_m < 0.2) {
             return bad("track.occluder_m", self.occluder_m.to_string(), "must be in (0, 0.2) m");
+        }
+        if !(self.tight_occluder_m >= 0.0 && self.tight_occluder_m < 0.2) {
+            return bad(
+                "track.tight_occluder_m",
+                self.tight_occluder_m.to_string(),
+                "must be in [0, 0.2) m (0: off)",
+            );
         }
         if !(0.0..=1.0).contains(&self.occluder_gate_fraction) {
             return bad(
@@ -577,6 +593,21 @@ impl std::fmt::Debug for Tracker {
 /// The tool's instance id in the trackers' renders.
 pub(crate) const TOOL_INSTANCE: u16 = 1;
 
+/// Where an observation in front of a model point stops being its surface and becomes an
+/// occluder (the hand): `metres`, or `gate_fraction` of the current association gate if larger.
+#[derive(Debug, Clone, Copy)]
+struct Occluder {
+    metres: f64,
+    gate_fraction: f64,
+}
+
+impl Occluder {
+    /// The threshold (m) at association gate `gate`.
+    fn at(&self, gate: f64) -> f64 {
+        (self.gate_fraction * gate).max(self.metres)
+    }
+}
+
 /// How a model point finds its observed partner.
 #[derive(Clone, Copy)]
 enum Association<'a> {
@@ -736,10 +767,21 @@ impl Tracker {
         let motion = before
             .filter(|_| self.config.motion_guess)
             .map(|before| constant_motion(&before, &last));
+        let configured = self.occluder();
         let pose = self.refine(frame, candidates, last, iterations)?;
         let mut best = (pose, self.compare(frame, &pose)?);
+        let tight = (self.config.tight_occluder_m > 0.0).then_some(Occluder {
+            metres: self.config.tight_occluder_m,
+            gate_fraction: 0.0,
+        });
+        // Every start refined under the configured rule, and under the tight one when set.
+        let mut tries: Vec<(Pose, Occluder)> = tight.map(|rule| (last, rule)).into_iter().collect();
         for &start in motion.iter().chain(guesses) {
-            let pose = self.refine(frame, candidates, start, iterations)?;
+            tries.push((start, configured));
+            tries.extend(tight.map(|rule| (start, rule)));
+        }
+        for (start, rule) in tries {
+            let pose = self.refine_with(frame, candidates, start, iterations, Association::Projective, rule)?;
             let comparison = self.compare(frame, &pose)?;
             if comparison.rank() > best.1.rank() {
                 best = (pose, comparison);
@@ -832,6 +874,7 @@ impl Tracker {
             return Ok(vec![(pose, self.compare(frame, &pose)?)]);
         }
         let tree = rstar::RTree::bulk_load(self.candidate_points(frame, candidates, 4000));
+        let coarse_occluder = self.occluder();
         // Coarse: every hypothesis, a few ICP steps on the points facing its viewpoint.
         let mut coarse: Vec<(f64, Pose)> = Vec::new();
         for view in 0..self.model.views.len() {
@@ -859,6 +902,7 @@ impl Tracker {
                             gate,
                             150,
                             Association::Nearest(&tree),
+                            coarse_occluder,
                         ) {
                             pose = next;
                         }
@@ -879,6 +923,7 @@ impl Tracker {
                 pose,
                 self.config.track_iterations,
                 Association::Nearest(&tree),
+                self.occluder(),
             )?;
             // Then a few projective steps: the nearest observed point pulls a thin tool toward
             // whatever is beside it (the hand), the point at its pixel does not.
@@ -1002,7 +1047,17 @@ impl Tracker {
         pose: Pose,
         iterations: usize,
     ) -> Result<Pose, PerceptionError> {
-        self.refine_with(frame, candidates, pose, iterations, Association::Projective)
+        let rule = self.occluder();
+        self.refine_with(frame, candidates, pose, iterations, Association::Projective, rule)
+    }
+
+    /// The configured occluder rule ([`TrackerConfig::occluder_m`],
+    /// [`TrackerConfig::occluder_gate_fraction`]).
+    fn occluder(&self) -> Occluder {
+        Occluder {
+            metres: self.config.occluder_m,
+            gate_fraction: self.config.occluder_gate_fraction,
+        }
     }
 
     fn refine_with(
@@ -1012,6 +1067,7 @@ impl Tracker {
         mut pose: Pose,
         iterations: usize,
         association: Association<'_>,
+        occluder: Occluder,
     ) -> Result<Pose, PerceptionError> {
         let rounds = 2;
         let per_round = iterations.div_ceil(rounds);
@@ -1036,6 +1092,7 @@ impl Tracker {
                     gate,
                     self.config.max_points,
                     association,
+                    occluder,
                 ) {
                     Some(next) => pose = next,
                     None => break,
@@ -1129,6 +1186,7 @@ impl Tracker {
         gate: f64,
         max_points: usize,
         association: Association<'_>,
+        occluder: Occluder,
     ) -> Option<Pose> {
         let k = &self.intrinsics;
         let w = k.width as usize;
@@ -1143,7 +1201,7 @@ impl Tracker {
         let sigma = huber.max(0.25 * gate);
         // How far in front of a model point the observation may be and still be its surface
         // (the tool has moved toward the camera), rather than an occluder.
-        let occluder = (self.config.occluder_gate_fraction * gate).max(self.config.occluder_m);
+        let occluder = occluder.at(gate);
         for &i in indices.iter().step_by(stride) {
             let s = &self.model.samples[i];
             let c = pose.transform_point(&s.point);
@@ -1883,6 +1941,7 @@ mod tests {
                         gate,
                         500,
                         Association::Projective,
+                        tracker.occluder(),
                     )
                     .expect("enough points");
             }
@@ -1922,11 +1981,13 @@ mod tests {
 
     /// A bar on the table with a finger 1 mm above one end of it, 5 mm thick: seen from 39°
     /// off vertical, the finger lies about 8 mm in front of the bar's face along the rays — nearer
-    /// than the threshold of before 2026-12-24 (half the gate, at least 1 cm), farther than
-    /// `occluder_m`. Tracking from the true pose on this one frame by the depth term alone (the
-    /// contour term is off: it is pulled by the finger's outline whatever the threshold), the old
-    /// threshold takes the finger for the bar's own surface and drags the bar off by centimetres
-    /// (47 mm ADD when written); the shipped one leaves it within a millimetre or so (0.95 mm).
+    /// than the default threshold (half the gate, at least 1 cm), farther than 6.5 mm
+    /// (`pipeline_paper_mix.toml`). Tracking from the true pose on this one frame by the depth
+    /// term alone (the contour term is off: it is pulled by the finger's outline whatever the
+    /// threshold), the default takes the finger for the bar's own surface and drags the bar off
+    /// by centimetres (47 mm ADD when written); 6.5 mm leaves it within a millimetre or so
+    /// (0.95 mm); and the default with `tight_occluder_m` = 6.5 mm keeps the better-ranked of the
+    /// two refinements, the tight one.
     #[test]
     fn a_finger_just_above_the_tool_is_an_occluder_not_its_surface() {
         let world_from_tool = Pose::from_translation(0.0, 0.0, 0.006);
@@ -1943,10 +2004,13 @@ mod tests {
         let truth = camera.world_from_camera.inverse() * world_from_tool;
         let points = tool.mesh.sample_surface(300, 5);
         let mut errors = Vec::new();
-        for (occluder_m, occluder_gate_fraction) in [(0.01, 0.5), (0.0065, 0.0)] {
+        for (occluder_m, occluder_gate_fraction, tight_occluder_m) in
+            [(0.01, 0.5, 0.0), (0.0065, 0.0, 0.0), (0.01, 0.5, 0.0065)]
+        {
             let config = TrackerConfig {
                 occluder_m,
                 occluder_gate_fraction,
+                tight_occluder_m,
                 edge_weight: 0.0,
                 // Tracking only: the finger hides a third of the bar, and a re-registration
                 // would test something else.
@@ -1961,14 +2025,19 @@ mod tests {
         }
         assert!(
             errors[0] > 10e-3,
-            "the old threshold moved the bar only {:.2} mm: the finger does not test it",
+            "the default threshold moved the bar only {:.2} mm: the finger does not test it",
             errors[0] * 1e3
         );
         assert!(
             errors[1] < 0.1 * errors[0] && errors[1] < 1.5e-3,
-            "the shipped threshold moved the bar {:.2} mm (the old one {:.2} mm)",
+            "the 6.5 mm threshold moved the bar {:.2} mm (the default {:.2} mm)",
             errors[1] * 1e3,
             errors[0] * 1e3
+        );
+        assert!(
+            errors[2] < 1.5e-3,
+            "with the tight refinement beside the default one the bar moved {:.2} mm",
+            errors[2] * 1e3
         );
     }
 

@@ -14,6 +14,7 @@
 //!   Stage-1 corpus with the paper's long-tail category mix; [`hand`]: the hand model.
 
 pub mod collect;
+pub mod depth_noise;
 pub mod eval;
 pub mod expert;
 pub mod hand;

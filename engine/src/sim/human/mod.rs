@@ -35,6 +35,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use super::depth_noise::StereoDepthNoise;
 use super::hand::{HandError, HandModel, HandPosture, skin_tone};
 use crate::episode::{
     EpisodeError, EpisodeMeta, EpisodeWriter, ImageFormat, Intrinsics, Record, Source, WriterOptions,
@@ -209,6 +210,9 @@ pub struct HumanClipConfig {
     /// Nearest and farthest allocentric camera from the work area (m); a camera is moved back
     /// further when the tool's motion would not fit in its view.
     pub camera_distance_m: [f64; 2],
+    /// A stereo depth camera's errors on the depth images (`None`: the renderer's exact depth,
+    /// in millimetres). The noise of clip `seed` is drawn from that seed alone.
+    pub depth_noise: Option<StereoDepthNoise>,
 }
 
 impl Default for HumanClipConfig {
@@ -221,6 +225,7 @@ impl Default for HumanClipConfig {
             duration_s: [3.0, 6.0],
             egocentric_fraction: 0.4,
             camera_distance_m: [0.6, 1.2],
+            depth_noise: None,
         }
     }
 }
@@ -275,6 +280,13 @@ impl HumanClipConfig {
                 format!("{:?}", self.camera_distance_m),
                 "0.2 ≤ nearest ≤ farthest ≤ 5 m",
             );
+        }
+        if let Some(noise) = &self.depth_noise {
+            noise.validate().map_err(|e| HumanError::Config {
+                field: e.field,
+                value: e.value,
+                reason: e.reason,
+            })?;
         }
         Ok(())
     }
@@ -498,6 +510,7 @@ pub struct HumanClip {
     tool_objects: Vec<(ObjectId, Pose)>,
     hand_objects: Vec<ObjectId>,
     props: Vec<(ObjectId, Curve)>,
+    depth_noise: Option<StereoDepthNoise>,
 }
 
 impl fmt::Debug for HumanClip {
@@ -850,6 +863,7 @@ pub fn generate_clip(
         tool_objects,
         hand_objects,
         props,
+        depth_noise: config.depth_noise.clone(),
     };
     // The tripod that sees the most of the tool in its worst sampled frame: a camera that the
     // hand or arm would hide the tool from is one a person filming would move.
@@ -867,6 +881,9 @@ pub fn generate_clip(
     }
     Ok(clip)
 }
+
+/// Mixed into a clip's seed for its depth noise's random stream.
+const DEPTH_NOISE_STREAM: u64 = 0xD435_D435_D435_D435;
 
 /// Candidate static cameras drawn per allocentric clip.
 const ALLOCENTRIC_CANDIDATES: usize = 4;
@@ -909,8 +926,20 @@ fn write_frames(clip: &mut HumanClip, writer: &EpisodeWriter) -> Result<(), Huma
         intrinsics: clip.intrinsics.clone(),
     })?;
     let mut frame = Frame::new(width, height);
+    // The sensor noise's own stream: the clip's geometry does not change with it.
+    let mut noise_rng = ChaCha8Rng::seed_from_u64(clip.id.seed ^ DEPTH_NOISE_STREAM);
     for index in 0..clip.frames.len() {
         clip.render_frame(index, &mut frame)?;
+        let mut millimetres = frame.depth_millimetres();
+        if let Some(noise) = &clip.depth_noise {
+            noise.apply(
+                &mut millimetres,
+                width as usize,
+                height as usize,
+                clip.intrinsics.fx,
+                &mut noise_rng,
+            );
+        }
         let Some(&ClipFrame {
             t,
             world_from_tool,
@@ -938,7 +967,7 @@ fn write_frames(clip: &mut HumanClip, writer: &EpisodeWriter) -> Result<(), Huma
             camera: CAMERA.into(),
             width,
             height,
-            millimetres: frame.depth_millimetres(),
+            millimetres,
         })?;
         writer.write(Record::ToolPose {
             t,
