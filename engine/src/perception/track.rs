@@ -767,20 +767,20 @@ impl Tracker {
         let motion = before
             .filter(|_| self.config.motion_guess)
             .map(|before| constant_motion(&before, &last));
-        let configured = self.occluder();
-        let pose = self.refine(frame, candidates, last, iterations)?;
-        let mut best = (pose, self.compare(frame, &pose)?);
         let tight = (self.config.tight_occluder_m > 0.0).then_some(Occluder {
             metres: self.config.tight_occluder_m,
             gate_fraction: 0.0,
         });
-        // Every start refined under the configured rule, and under the tight one when set.
-        let mut tries: Vec<(Pose, Occluder)> = tight.map(|rule| (last, rule)).into_iter().collect();
-        for &start in motion.iter().chain(guesses) {
-            tries.push((start, configured));
-            tries.extend(tight.map(|rule| (start, rule)));
-        }
-        for (start, rule) in tries {
+        let rules: Vec<Occluder> = std::iter::once(self.occluder()).chain(tight).collect();
+        // Every start refined under every rule: the configured one, and the tight one when set.
+        // The first, the previous pose under the configured rule, is where the best starts.
+        let starts = std::iter::once(last).chain(motion).chain(guesses.iter().copied());
+        let tries: Vec<(Pose, Occluder)> = starts
+            .flat_map(|start| rules.iter().map(move |&rule| (start, rule)))
+            .collect();
+        let pose = self.refine(frame, candidates, last, iterations)?;
+        let mut best = (pose, self.compare(frame, &pose)?);
+        for (start, rule) in tries.into_iter().skip(1) {
             let pose = self.refine_with(frame, candidates, start, iterations, Association::Projective, rule)?;
             let comparison = self.compare(frame, &pose)?;
             if comparison.rank() > best.1.rank() {
@@ -874,7 +874,7 @@ impl Tracker {
             return Ok(vec![(pose, self.compare(frame, &pose)?)]);
         }
         let tree = rstar::RTree::bulk_load(self.candidate_points(frame, candidates, 4000));
-        let coarse_occluder = self.occluder();
+        let occluder = self.occluder();
         // Coarse: every hypothesis, a few ICP steps on the points facing its viewpoint.
         let mut coarse: Vec<(f64, Pose)> = Vec::new();
         for view in 0..self.model.views.len() {
@@ -902,7 +902,7 @@ impl Tracker {
                             gate,
                             150,
                             Association::Nearest(&tree),
-                            coarse_occluder,
+                            occluder,
                         ) {
                             pose = next;
                         }
@@ -923,7 +923,7 @@ impl Tracker {
                 pose,
                 self.config.track_iterations,
                 Association::Nearest(&tree),
-                self.occluder(),
+                occluder,
             )?;
             // Then a few projective steps: the nearest observed point pulls a thin tool toward
             // whatever is beside it (the hand), the point at its pixel does not.
