@@ -1324,6 +1324,9 @@ mod tests {
         let bad: PipelineConfig = toml::from_str("[track]\ntight_occluder_m = -0.001\n").unwrap();
         let message = bad.validate().unwrap_err().to_string();
         assert!(message.contains("track.tight_occluder_m"), "{message}");
+        let bad: PipelineConfig = toml::from_str("[track]\nborder_floor = 1.5\n").unwrap();
+        let message = bad.validate().unwrap_err().to_string();
+        assert!(message.contains("track.border_floor"), "{message}");
         let bad: PipelineConfig = toml::from_str("[track]\nseed_spacing_m = 0.0\n").unwrap();
         let message = bad.validate().unwrap_err().to_string();
         assert!(message.contains("track.seed_spacing_m"), "{message}");

@@ -128,6 +128,12 @@ pub struct TrackerConfig {
     /// tight one holds the handle to the millimetre but lets a track run off when too few points
     /// are left. Render-and-compare tells which went wrong, frame by frame.
     pub tight_occluder_m: f64,
+    /// The held-tool prior (1 turns it off): a matched pixel counts toward the rank by how far
+    /// along the observed surface it lies from the image border, relative to the farthest pixel
+    /// of that surface, but at least this much. A hand-held tool is at the far end of the arm
+    /// that enters the picture; a tool laid along the forearm or the sleeve is not. Surfaces
+    /// that do not reach the border (a tool on the table) count in full.
+    pub border_floor: f64,
 }
 
 impl Default for TrackerConfig {
@@ -158,6 +164,7 @@ impl Default for TrackerConfig {
             occluder_m: 0.01,
             occluder_gate_fraction: 0.5,
             tight_occluder_m: 0.0,
+            border_floor: 1.0,
         }
     }
 }
@@ -219,6 +226,13 @@ impl TrackerConfig {
                 "track.tight_occluder_m",
                 self.tight_occluder_m.to_string(),
                 "must be in [0, 0.2) m (0: off)",
+            );
+        }
+        if !(0.0..=1.0).contains(&self.border_floor) {
+            return bad(
+                "track.border_floor",
+                self.border_floor.to_string(),
+                "must be in [0, 1] (1: off)",
             );
         }
         if !(0.0..=1.0).contains(&self.occluder_gate_fraction) {
@@ -482,6 +496,102 @@ impl Segments {
     }
 }
 
+/// The held-tool prior of every pixel (see [`TrackerConfig::border_floor`]): candidate pixels
+/// with depth are joined to their 4-neighbours on a continuous surface (depth within 3 cm); on
+/// each surface that reaches the image border, a pixel's weight is its breadth-first distance
+/// from the border over the surface's largest, at least `floor`; elsewhere 1.
+fn border_reach(frame: &Observation, candidates: &Mask, w: usize, h: usize, floor: f32) -> Vec<f32> {
+    const UNSEEN: u32 = u32::MAX;
+    let n = w * h;
+    // Depth of every usable pixel (a candidate with a reading), 0 elsewhere.
+    let z: Vec<f32> = (0..n)
+        .map(|i| match frame.depth_at(w, i % w, i / w) {
+            Some(d) if candidates.data.get(i).copied().unwrap_or(false) => d,
+            _ => 0.0,
+        })
+        .collect();
+    let joined = |a: usize, b: usize| z[b] > 0.0 && (z[a] - z[b]).abs() <= 0.03;
+    let neighbours = |i: usize| {
+        let (u, v) = (i % w, i / w);
+        [
+            (u > 0).then(|| i - 1),
+            (u + 1 < w).then(|| i + 1),
+            (v > 0).then(|| i - w),
+            (v + 1 < h).then(|| i + w),
+        ]
+    };
+    // Breadth-first from every usable border pixel at once; each pixel reached remembers the
+    // border pixel its surface was entered from.
+    let mut distance = vec![UNSEEN; n];
+    let mut source = vec![UNSEEN; n];
+    let mut queue = std::collections::VecDeque::new();
+    let border = (0..w)
+        .flat_map(|u| [u, (h - 1) * w + u])
+        .chain((1..h.saturating_sub(1)).flat_map(|v| [v * w, v * w + w - 1]));
+    for i in border {
+        if z[i] > 0.0 && distance[i] == UNSEEN {
+            distance[i] = 0;
+            source[i] = i as u32;
+            queue.push_back(i);
+        }
+    }
+    if queue.is_empty() {
+        return vec![1.0; n];
+    }
+    while let Some(i) = queue.pop_front() {
+        for j in neighbours(i).into_iter().flatten() {
+            if distance[j] == UNSEEN && joined(i, j) {
+                distance[j] = distance[i] + 1;
+                source[j] = source[i];
+                queue.push_back(j);
+            }
+        }
+    }
+    // Border pixels of one surface start apart: join them where the pixels they reached meet.
+    let mut root: Vec<u32> = (0..n as u32).collect();
+    fn find(root: &mut [u32], mut i: u32) -> u32 {
+        while root[i as usize] != i {
+            let next = root[root[i as usize] as usize];
+            root[i as usize] = next;
+            i = next;
+        }
+        i
+    }
+    for i in 0..n {
+        if source[i] == UNSEEN {
+            continue;
+        }
+        // Right and down only: each pair of neighbours once.
+        for j in [(i % w + 1 < w).then(|| i + 1), (i / w + 1 < h).then(|| i + w)]
+            .into_iter()
+            .flatten()
+        {
+            if source[j] != UNSEEN && source[j] != source[i] && joined(i, j) {
+                let (a, b) = (find(&mut root, source[i]), find(&mut root, source[j]));
+                if a != b {
+                    root[a.max(b) as usize] = a.min(b);
+                }
+            }
+        }
+    }
+    let mut farthest = vec![0u32; n];
+    for i in 0..n {
+        if source[i] != UNSEEN {
+            let r = find(&mut root, source[i]) as usize;
+            farthest[r] = farthest[r].max(distance[i]);
+        }
+    }
+    (0..n)
+        .map(|i| {
+            if source[i] == UNSEEN {
+                return 1.0;
+            }
+            let r = find(&mut root, source[i]) as usize;
+            (distance[i] as f32 / farthest[r].max(1) as f32).max(floor)
+        })
+        .collect()
+}
+
 /// The distance (px) from every pixel to the nearest observed outline pixel: a candidate pixel
 /// with depth on the near side of an edge (a 4-neighbour off the candidates, without depth, or
 /// farther than the match tolerance). The image border is not an outline.
@@ -582,6 +692,9 @@ pub struct Tracker {
     segments: Segments,
     /// The current frame's outline distances, for the contour term of ICP.
     edges: EdgeField,
+    /// The current frame's held-tool prior per pixel ([`TrackerConfig::border_floor`]; empty
+    /// when off).
+    reach: Vec<f32>,
 }
 
 impl std::fmt::Debug for Tracker {
@@ -678,6 +791,7 @@ impl Tracker {
             cooldown: 0,
             segments: Segments::default(),
             edges: EdgeField::default(),
+            reach: Vec::new(),
         })
     }
 
@@ -796,6 +910,11 @@ impl Tracker {
         let (w, h) = (self.intrinsics.width as usize, self.intrinsics.height as usize);
         self.segments = Segments::of(frame, candidates, w, h);
         self.edges = EdgeField::of(frame, candidates, w, h, self.config.match_tolerance_m as f32);
+        self.reach = if self.config.border_floor < 1.0 {
+            border_reach(frame, candidates, w, h, self.config.border_floor as f32)
+        } else {
+            Vec::new()
+        };
         Ok(())
     }
 
@@ -1313,7 +1432,9 @@ impl Tracker {
         let tol = self.config.match_tolerance_m;
         let stride = indices.len().div_ceil(200).max(1);
         let mut score = 0.0;
-        let mut per_segment: std::collections::HashMap<u32, (usize, f64)> = std::collections::HashMap::new();
+        // Ordered, so the sums below add in the same order on every run (a hash map's order
+        // changes per process and, with it, the last bits of near-tied scores).
+        let mut per_segment: std::collections::BTreeMap<u32, (usize, f64, f64)> = std::collections::BTreeMap::new();
         for &i in indices.iter().step_by(stride) {
             let c = pose.transform_point(&self.model.samples[i].point);
             if c.z <= 1e-3 {
@@ -1329,13 +1450,15 @@ impl Tracker {
             let Some(z) = frame.depth_at(w, u, v) else { continue };
             let dz = f64::from(z) - c.z;
             if dz.abs() < tol {
+                let reach = f64::from(self.reach.get(v * w + u).copied().unwrap_or(1.0));
                 match self.segments.id.get(v * w + u) {
                     Some(&s) if s != u32::MAX => {
-                        let entry = per_segment.entry(s).or_insert((0usize, 0.0f64));
+                        let entry = per_segment.entry(s).or_insert((0usize, 0.0f64, 0.0f64));
                         entry.0 += 1;
                         entry.1 += c.z;
+                        entry.2 += reach;
                     }
-                    _ => score += 0.25,
+                    _ => score += 0.25 * reach,
                 }
             } else if dz > tol {
                 score -= 0.5;
@@ -1347,12 +1470,13 @@ impl Tracker {
         }
         // Matched samples weighted by the share of their segment the model would cover, from
         // the pixels one sample stands for at its depth (surface area per sample, projected).
-        for (s, (m, z_sum)) in per_segment {
+        // Each counts by its held-tool prior (1 when off).
+        for (s, (m, z_sum, weighted)) in per_segment {
             let z = z_sum / m as f64;
             let pixels_per_sample = self.model.area_per_sample * stride as f64 * (k.fx / z).powi(2) * 0.6;
             let size = self.segments.size.get(s as usize).copied().unwrap_or(1).max(1) as f64;
             let coverage = (m as f64 * pixels_per_sample / size).min(1.0);
-            score += m as f64 * coverage;
+            score += weighted * coverage;
         }
         score
     }
@@ -1403,7 +1527,8 @@ impl Tracker {
         let tol = self.config.match_tolerance_m as f32;
         let mut c = Comparison::default();
         let mut residuals = Vec::new();
-        let mut per_segment: std::collections::HashMap<u32, f32> = std::collections::HashMap::new();
+        // Ordered for a sum that is the same on every run (see `point_score`).
+        let mut per_segment: std::collections::BTreeMap<u32, f32> = std::collections::BTreeMap::new();
         let (mut unsegmented, use_segments) = (0f32, self.segments.id.len() == w * self.intrinsics.height as usize);
         let sigma = self.config.match_sigma_m as f32;
         let view = self.view.frame();
@@ -1428,7 +1553,7 @@ impl Tracker {
                             (-(dz * dz) / (2.0 * sigma * sigma)).exp()
                         } else {
                             1.0
-                        };
+                        } * self.reach.get(i).copied().unwrap_or(1.0);
                         match self.segments.id.get(i) {
                             Some(&s) if use_segments && s != u32::MAX => *per_segment.entry(s).or_default() += weight,
                             _ => unsegmented += weight,
@@ -2041,6 +2166,92 @@ mod tests {
         );
     }
 
+    /// What `off` explains of what `truth` explains in `frame` (observation and candidate mask)
+    /// under `config`, and whether it ranks below the truth; the truth must explain something.
+    fn explained_against_truth(
+        tool: &ToolModel,
+        k: &Intrinsics,
+        config: TrackerConfig,
+        (observation, mask): (&Observation, &Mask),
+        truth: Pose,
+        off: Pose,
+    ) -> (f64, bool) {
+        let mut tracker = Tracker::new(tool, k, config).unwrap();
+        tracker.prepare(observation, mask).unwrap();
+        let at_truth = tracker.compare(observation, &truth).unwrap();
+        let off = tracker.compare(observation, &off).unwrap();
+        assert!(at_truth.explained > 50.0, "{at_truth:?}");
+        (off.explained / at_truth.explained, off.rank() < at_truth.rank())
+    }
+
+    /// A bar (14 cm, 3 × 3 cm across: a handle) at the end of a slab of its cross-section that
+    /// runs out of the picture (the forearm), all of one colour, so that only depth tells them
+    /// apart: the bar moved 25 cm along the slab, inside it, matches the frame as well as the
+    /// truth does. The held-tool prior weighs each matched pixel by its reach from the border
+    /// along the surface: the far end of the bar counts in full, the slab near the border at
+    /// the floor, a block off the arm in full; and the truth then explains clearly more.
+    #[test]
+    fn the_held_tool_prior_prefers_the_far_end_of_the_arm() {
+        let world_from_tool = Pose::from_parts(
+            Vector3::new(0.0, 0.0, 0.015),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2),
+        );
+        let arm = crate::mesh::primitives::box_mesh([0.03, 0.73, 0.03]).unwrap();
+        let block = crate::mesh::primitives::box_mesh([0.05, 0.05, 0.05]).unwrap();
+        let (tool, camera, mut observation, frame) = bar_on_a_table(
+            [0.14, 0.03, 0.03],
+            world_from_tool,
+            &[
+                (arm, Pose::from_translation(0.0, -0.435, 0.015), 3),
+                (block, Pose::from_translation(0.1, 0.25, 0.025), 4),
+            ],
+        );
+        for px in &mut observation.rgb {
+            *px = [150, 150, 150];
+        }
+        let k = camera.intrinsics.clone();
+        let mask = mask_of(&frame, &[1, 3, 4]);
+        let (w, h) = (k.width as usize, k.height as usize);
+        let reach = border_reach(&observation, &mask, w, h, 0.1);
+        let pixel = |x: f64, y: f64, z: f64| {
+            let [u, v] = camera.project(&Point3::new(x, y, z)).unwrap();
+            (v.round() as usize) * w + u.round() as usize
+        };
+        let (near_border, along, far_end, off_arm) = (
+            reach[pixel(0.0, -0.34, 0.03)],
+            reach[pixel(0.0, -0.15, 0.03)],
+            reach[pixel(0.0, 0.065, 0.03)],
+            reach[pixel(0.1, 0.25, 0.05)],
+        );
+        assert!(
+            near_border < 0.2 && near_border < along && along < far_end && far_end > 0.9 && off_arm == 1.0,
+            "reach near the border {near_border:.2}, along the arm {along:.2}, at the far end {far_end:.2}, off the arm {off_arm:.2}"
+        );
+        let truth = camera.world_from_camera.inverse() * world_from_tool;
+        let along_arm = camera.world_from_camera.inverse() * Pose::from_translation(0.0, -0.25, 0.0) * world_from_tool;
+        let ratios: Vec<(f64, bool)> = [1.0, 0.1]
+            .into_iter()
+            .map(|border_floor| {
+                let config = TrackerConfig {
+                    border_floor,
+                    ..TrackerConfig::default()
+                };
+                explained_against_truth(&tool, &k, config, (&observation, &mask), truth, along_arm)
+            })
+            .collect();
+        assert!(
+            ratios[0].0 > 0.8,
+            "without the prior the bar along the arm explains {:.2} of the truth's: the scene does not test it",
+            ratios[0].0
+        );
+        assert!(
+            ratios[1].0 < 0.6 && ratios[1].1,
+            "with the prior the bar along the arm still explains {:.2} of the truth's (ranked below it: {})",
+            ratios[1].0,
+            ratios[1].1
+        );
+    }
+
     /// The bar 6 mm nearer the camera than where it lies still matches within the 1 cm
     /// tolerance at every pixel (a tool laid along a forearm does the same): counted plainly
     /// it explains the frame as well as the truth; weighted by its residual it does not.
@@ -2051,19 +2262,16 @@ mod tests {
         let mask = mask_of(&frame, &[1]);
         let truth = camera.world_from_camera.inverse() * world_from_tool;
         let nearer = Pose::from_translation(0.0, 0.0, -0.006) * truth;
-        let mut ratios = Vec::new();
-        for match_sigma_m in [0.0, 0.003] {
-            let config = TrackerConfig {
-                match_sigma_m,
-                ..TrackerConfig::default()
-            };
-            let mut tracker = Tracker::new(&tool, &camera.intrinsics, config).unwrap();
-            tracker.prepare(&observation, &mask).unwrap();
-            let at_truth = tracker.compare(&observation, &truth).unwrap();
-            let off = tracker.compare(&observation, &nearer).unwrap();
-            assert!(at_truth.explained > 100.0, "{at_truth:?}");
-            ratios.push((off.explained / at_truth.explained, off.rank() < at_truth.rank()));
-        }
+        let ratios: Vec<(f64, bool)> = [0.0, 0.003]
+            .into_iter()
+            .map(|match_sigma_m| {
+                let config = TrackerConfig {
+                    match_sigma_m,
+                    ..TrackerConfig::default()
+                };
+                explained_against_truth(&tool, &camera.intrinsics, config, (&observation, &mask), truth, nearer)
+            })
+            .collect();
         assert!(
             ratios[0].0 > 0.8,
             "counted plainly the nearer pose explains {:.2} of the truth's: the offset does not test the weighting",
