@@ -2167,20 +2167,21 @@ mod tests {
     }
 
     /// What `off` explains of what `truth` explains in `frame` (observation and candidate mask)
-    /// under `config`, and whether it ranks below the truth; the truth must explain something.
+    /// under `config`, and whether it ranks below the truth; the truth must explain more than
+    /// `at_least`.
     fn explained_against_truth(
         tool: &ToolModel,
         k: &Intrinsics,
         config: TrackerConfig,
         (observation, mask): (&Observation, &Mask),
-        truth: Pose,
-        off: Pose,
+        (truth, off): (Pose, Pose),
+        at_least: f64,
     ) -> (f64, bool) {
         let mut tracker = Tracker::new(tool, k, config).unwrap();
         tracker.prepare(observation, mask).unwrap();
         let at_truth = tracker.compare(observation, &truth).unwrap();
         let off = tracker.compare(observation, &off).unwrap();
-        assert!(at_truth.explained > 50.0, "{at_truth:?}");
+        assert!(at_truth.explained > at_least, "{at_truth:?}");
         (off.explained / at_truth.explained, off.rank() < at_truth.rank())
     }
 
@@ -2236,7 +2237,7 @@ mod tests {
                     border_floor,
                     ..TrackerConfig::default()
                 };
-                explained_against_truth(&tool, &k, config, (&observation, &mask), truth, along_arm)
+                explained_against_truth(&tool, &k, config, (&observation, &mask), (truth, along_arm), 50.0)
             })
             .collect();
         assert!(
@@ -2269,7 +2270,14 @@ mod tests {
                     match_sigma_m,
                     ..TrackerConfig::default()
                 };
-                explained_against_truth(&tool, &camera.intrinsics, config, (&observation, &mask), truth, nearer)
+                explained_against_truth(
+                    &tool,
+                    &camera.intrinsics,
+                    config,
+                    (&observation, &mask),
+                    (truth, nearer),
+                    100.0,
+                )
             })
             .collect();
         assert!(
