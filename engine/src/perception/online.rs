@@ -174,6 +174,10 @@ pub struct OnlineConfig {
     pub seeds: usize,
     /// Registration hypotheses rendered, refined and scored in full (replaces `track.refine_top`).
     pub refine_top: usize,
+    /// The tight occluder refinement beside the default (replaces `track.tight_occluder_m`; 0:
+    /// off). Off by default: with it, the knife of `engine/tests/online.rs`, first registered on
+    /// a prop, is not found again once the gripper lifts it (docs/pipeline.md).
+    pub tight_occluder_m: f64,
 }
 
 impl Default for OnlineConfig {
@@ -181,6 +185,7 @@ impl Default for OnlineConfig {
         Self {
             seeds: 6,
             refine_top: 24,
+            tight_occluder_m: 0.0,
         }
     }
 }
@@ -196,6 +201,13 @@ impl OnlineConfig {
                     reason: "must be at least 1",
                 });
             }
+        }
+        if !(self.tight_occluder_m >= 0.0 && self.tight_occluder_m < 0.2) {
+            return Err(PerceptionError::Config {
+                field: "online.tight_occluder_m",
+                value: self.tight_occluder_m.to_string(),
+                reason: "must be in [0, 0.2) m (0: off)",
+            });
         }
         Ok(())
     }
@@ -227,6 +239,7 @@ impl OnlineTracker {
         // A registration must fit between two plans: the narrower search of `[online]`.
         track.seeds = config.online.seeds;
         track.refine_top = config.online.refine_top;
+        track.tight_occluder_m = config.online.tight_occluder_m;
         Ok(Self {
             tracker: Tracker::new(tool, &camera.intrinsics, track)?,
             segmenter: DepthSegmenter::new(config.segment.clone())?,

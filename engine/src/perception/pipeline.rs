@@ -1318,6 +1318,9 @@ mod tests {
         let bad: PipelineConfig = toml::from_str("[online]\nrefine_top = 0\n").unwrap();
         let message = bad.validate().unwrap_err().to_string();
         assert!(message.contains("online.refine_top"), "{message}");
+        let bad: PipelineConfig = toml::from_str("[online]\ntight_occluder_m = 0.5\n").unwrap();
+        let message = bad.validate().unwrap_err().to_string();
+        assert!(message.contains("online.tight_occluder_m"), "{message}");
         let bad: PipelineConfig = toml::from_str("[track]\noccluder_gate_fraction = 2.0\n").unwrap();
         let message = bad.validate().unwrap_err().to_string();
         assert!(message.contains("track.occluder_gate_fraction"), "{message}");
@@ -1343,6 +1346,7 @@ mod tests {
         expected.segment.background_quantile = 0.9;
         expected.track.seeds = 12;
         expected.track.seed_spacing_m = 1.0;
+        expected.track.tight_occluder_m = 0.0;
         assert_eq!(paper_mix, expected);
         // The all-categories config is the shipped one with the residual weighting and three
         // hypotheses per anchor frame.
@@ -1351,6 +1355,7 @@ mod tests {
         let mut expected = PipelineConfig::default();
         expected.track.match_sigma_m = 0.003;
         expected.track.anchor_hypotheses = 3;
+        expected.track.tight_occluder_m = 0.0;
         assert_eq!(all, expected);
         for (toml, field) in [
             ("[track]\nmatch_sigma_m = 0.02\n", "track.match_sigma_m"),

@@ -7,9 +7,10 @@
 //!   few point-to-plane ICP steps (nearest observed point; a model point with an observation
 //!   well in front of it at its pixel, the hand holding the tool, is skipped: its nearest point
 //!   would be the hand's); the best ones are rendered, refined further and scored by
-//!   render-and-compare; the best score wins. A re-registration during a track refines the
-//!   tracked pose alongside its best hypotheses, so a track that is nearly right competes on
-//!   equal terms with poses found afresh.
+//!   render-and-compare (with [`TrackerConfig::flip_top`], the best few also turned half a turn
+//!   about each principal axis of the mesh); the best score wins. A re-registration during a
+//!   track refines the tracked pose alongside its best hypotheses, so a track that is nearly
+//!   right competes on equal terms with poses found afresh.
 //! - **Tracking**: from the previous pose (and with `motion_guess` from that pose moved on by the
 //!   last frame's translation, the better-ranked refinement kept), point-to-plane ICP with
 //!   projective data association (each visible model point meets the observed point at its
@@ -126,7 +127,8 @@ pub struct TrackerConfig {
     /// above keeps hold of a tool that moved toward the camera but lets fingers wrapped round a
     /// handle pass for its surface (a knife pulled 9 mm onto the hand from its true pose); a
     /// tight one holds the handle to the millimetre but lets a track run off when too few points
-    /// are left. Render-and-compare tells which went wrong, frame by frame.
+    /// are left. Render-and-compare tells which went wrong, frame by frame. 6.5 mm by default
+    /// since 2026-12-25 (off before): it won on every whole-pipeline set it was run on.
     pub tight_occluder_m: f64,
     /// The held-tool prior (1 turns it off): a matched pixel counts toward the rank by how far
     /// along the observed surface it lies from the image border, relative to the farthest pixel
@@ -134,6 +136,12 @@ pub struct TrackerConfig {
     /// that enters the picture; a tool laid along the forearm or the sleeve is not. Surfaces
     /// that do not reach the border (a tool on the table) count in full.
     pub border_floor: f64,
+    /// The best this many registration hypotheses (after their first refinement) are also tried
+    /// turned half a turn about each of the mesh's principal axes through its centroid, each
+    /// refined and ranked with the others (0 turns it off). A knife whose handle is in the hand
+    /// shows little more than its blade, and a blade fits the place the wrong way round as well
+    /// as the right one: the coarse search seldom holds both.
+    pub flip_top: usize,
 }
 
 impl Default for TrackerConfig {
@@ -163,8 +171,9 @@ impl Default for TrackerConfig {
             motion_guess: false,
             occluder_m: 0.01,
             occluder_gate_fraction: 0.5,
-            tight_occluder_m: 0.0,
+            tight_occluder_m: 0.0065,
             border_floor: 1.0,
+            flip_top: 0,
         }
     }
 }
@@ -674,6 +683,9 @@ struct Model {
     diameter: f64,
     /// Surface area one sample stands for (m²).
     area_per_sample: f64,
+    /// Half turns about the principal axes of the samples through their centroid, in the tool
+    /// frame ([`TrackerConfig::flip_top`]).
+    flips: [Pose; 3],
 }
 
 /// Follows one tool through the frames of one camera. Keep one per clip.
@@ -773,6 +785,7 @@ impl Tracker {
             })
             .collect();
         let area_per_sample = tool.mesh.surface_area() / samples.len().max(1) as f64;
+        let flips = half_turns(&samples);
         super::clip::check_intrinsics(std::path::Path::new("intrinsics"), intrinsics)?;
         Ok(Self {
             config,
@@ -784,6 +797,7 @@ impl Tracker {
                 symmetries: Symmetries::of(tool)?,
                 diameter: tool.mesh.diameter(),
                 area_per_sample,
+                flips,
             },
             view: ModelView::new(tool, intrinsics)?,
             previous: None,
@@ -1051,6 +1065,13 @@ impl Tracker {
             medium.push((pose, comparison));
         }
         medium.sort_by(|a, b| b.1.rank().total_cmp(&a.1.rank()));
+        // The best few turned end for end (and over), each refined as the others were.
+        let originals: Vec<Pose> = medium.iter().take(self.config.flip_top).map(|m| m.0).collect();
+        if !originals.is_empty() {
+            let flipped = self.turned_over(frame, candidates, &tree, &originals)?;
+            medium.extend(flipped);
+            medium.sort_by(|a, b| b.1.rank().total_cmp(&a.1.rank()));
+        }
         // Fine: the best refined further; the best score wins. When several hypotheses are
         // wanted ([`TrackerConfig::anchor_hypotheses`]), the best *distinct* ones: several seeds
         // often converge on one pose. With one, the best as they come (near-duplicates
@@ -1094,6 +1115,41 @@ impl Tracker {
         // Best first; the earliest of equals (a stable sort).
         finalists.sort_by(|a, b| b.1.rank().total_cmp(&a.1.rank()));
         Ok(finalists)
+    }
+
+    /// `originals` turned half a turn about each of the mesh's principal axes
+    /// ([`TrackerConfig::flip_top`]), each refined as a registration hypothesis is and compared.
+    /// A turn that lands on a symmetric equivalent of its original (within 2 mm) is not tried;
+    /// a knife turned over about its length moves by less than 2 cm and is.
+    fn turned_over(
+        &mut self,
+        frame: &Observation,
+        candidates: &Mask,
+        tree: &rstar::RTree<[f64; 3]>,
+        originals: &[Pose],
+    ) -> Result<Vec<(Pose, Comparison)>, PerceptionError> {
+        let occluder = self.occluder();
+        let mut turned = Vec::new();
+        for original in originals {
+            for flip in self.model.flips {
+                let start = *original * flip;
+                if self.pose_distance(&start, original) < 0.002 {
+                    continue;
+                }
+                let pose = self.refine_with(
+                    frame,
+                    candidates,
+                    start,
+                    self.config.track_iterations,
+                    Association::Nearest(tree),
+                    occluder,
+                )?;
+                let pose = self.refine(frame, candidates, pose, self.config.track_iterations / 2)?;
+                let comparison = self.compare(frame, &pose)?;
+                turned.push((pose, comparison));
+            }
+        }
+        Ok(turned)
     }
 
     /// Up to [`TrackerConfig::seeds`] observed candidate points, spread out: the one nearest the
@@ -1927,6 +1983,24 @@ fn lerp(a: f64, b: f64, i: usize, n: usize) -> f64 {
     a + (b - a) * (i as f64 / (n - 1) as f64).min(1.0)
 }
 
+/// Half turns about the three principal axes of `samples` (area-uniform surface points) through
+/// their centroid, as tool-frame transforms: the end-for-end and face-over flips of a long tool.
+fn half_turns(samples: &[SurfaceSample]) -> [Pose; 3] {
+    let n = samples.len().max(1) as f64;
+    let centroid = samples.iter().fold(Vector3::zeros(), |acc, s| acc + s.point.coords) / n;
+    let covariance = samples.iter().fold(nalgebra::Matrix3::zeros(), |acc, s| {
+        let d = s.point.coords - centroid;
+        acc + d * d.transpose()
+    }) / n;
+    let axes = nalgebra::SymmetricEigen::new(covariance).eigenvectors;
+    std::array::from_fn(|k| {
+        let axis = nalgebra::Unit::new_normalize(axes.column(k).into_owned());
+        let rotation = UnitQuaternion::from_axis_angle(&axis, std::f64::consts::PI);
+        // About the centroid: x -> c + R (x - c).
+        Pose::from_parts(centroid - rotation * centroid, rotation)
+    })
+}
+
 /// `n` unit vectors spread evenly over the sphere (golden-angle spiral).
 pub fn fibonacci_sphere(n: usize) -> Vec<Vector3<f64>> {
     let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
@@ -1977,13 +2051,22 @@ mod tests {
         world_from_tool: Pose,
         others: &[(crate::mesh::TriMesh, Pose, u16)],
     ) -> (ToolModel, Camera, Observation, Frame) {
-        let k = Intrinsics::d435(320, 240);
         let tool = ToolModel {
             origin: "bar".into(),
             category: None,
             mesh: crate::mesh::primitives::box_mesh(size).unwrap(),
             symmetry: Default::default(),
         };
+        tool_on_a_table(tool, world_from_tool, others)
+    }
+
+    /// [`bar_on_a_table`] with any tool.
+    fn tool_on_a_table(
+        tool: ToolModel,
+        world_from_tool: Pose,
+        others: &[(crate::mesh::TriMesh, Pose, u16)],
+    ) -> (ToolModel, Camera, Observation, Frame) {
+        let k = Intrinsics::d435(320, 240);
         let camera = Camera::look_at(
             k.clone(),
             Point3::new(-0.45, 0.0, 0.55),
@@ -2251,6 +2334,68 @@ mod tests {
             ratios[1].0,
             ratios[1].1
         );
+    }
+
+    /// A table knife seen flat, registered the wrong way round: its blade's place taken by the
+    /// handle and the other way about. Refined from there it stays wrong; turned half a turn
+    /// about one of its short principal axes (through its middle, in its own frame) and refined,
+    /// it is where it lies. One of the three turns is about its length.
+    #[test]
+    fn a_knife_registered_end_for_end_is_turned_back() {
+        use crate::perception::mesh::MeshSource;
+        use crate::tool::{ToolCategory, ToolLibrary};
+        let knife = MeshSource::Template(None)
+            .load(&ToolLibrary::builtin(), ToolCategory::Knife)
+            .unwrap();
+        let world_from_tool = Pose::from_parts(
+            Vector3::new(-0.08, 0.02, 0.03),
+            UnitQuaternion::from_euler_angles(std::f64::consts::FRAC_PI_2, 0.0, 0.4),
+        );
+        let (tool, camera, observation, frame) = tool_on_a_table(knife, world_from_tool, &[]);
+        let k = camera.intrinsics.clone();
+        let mask = mask_of(&frame, &[1]);
+        let truth = camera.world_from_camera.inverse() * world_from_tool;
+        let mut tracker = Tracker::new(&tool, &k, TrackerConfig::default()).unwrap();
+        tracker.prepare(&observation, &mask).unwrap();
+
+        let flips = tracker.model.flips;
+        let along = flips
+            .iter()
+            .filter(|f| f.rotation().axis().is_some_and(|a| a.x.abs() > 0.99))
+            .count();
+        assert_eq!(along, 1, "one half turn about the knife's length (its x): {flips:?}");
+        for flip in &flips {
+            assert!(
+                (flip.rotation().angle() - std::f64::consts::PI).abs() < 1e-9,
+                "{flip:?}"
+            );
+        }
+
+        let tree = rstar::RTree::bulk_load(tracker.candidate_points(&observation, &mask, 4000));
+        let occluder = tracker.occluder();
+        for flip in flips
+            .iter()
+            .filter(|f| f.rotation().axis().is_some_and(|a| a.x.abs() < 0.5))
+        {
+            let wrong = truth * *flip;
+            let stays = tracker
+                .refine_with(&observation, &mask, wrong, 12, Association::Nearest(&tree), occluder)
+                .unwrap();
+            let stays = tracker.refine(&observation, &mask, stays, 6).unwrap();
+            assert!(
+                tracker.pose_distance(&stays, &truth) > 0.03,
+                "refined, the knife end for end comes within {:.1} mm of the truth: the scene does not test the turn",
+                tracker.pose_distance(&stays, &truth) * 1e3
+            );
+            let turned = tracker.turned_over(&observation, &mask, &tree, &[wrong]).unwrap();
+            let best = turned.iter().max_by(|a, b| a.1.rank().total_cmp(&b.1.rank())).unwrap();
+            let off = tracker.pose_distance(&best.0, &truth);
+            assert!(
+                off < 0.003,
+                "turned back, the best-ranked pose is {:.1} mm off",
+                off * 1e3
+            );
+        }
     }
 
     /// The bar 6 mm nearer the camera than where it lies still matches within the 1 cm
