@@ -1050,19 +1050,7 @@ impl Tracker {
         // Medium: the best coarse ones refined with rendered visibility and scored in full.
         let mut medium: Vec<(Pose, Comparison)> = Vec::new();
         for pose in coarse.iter().take(self.config.refine_top).map(|c| c.1).chain(track) {
-            let pose = self.refine_with(
-                frame,
-                candidates,
-                pose,
-                self.config.track_iterations,
-                Association::Nearest(&tree),
-                occluder,
-            )?;
-            // Then a few projective steps: the nearest observed point pulls a thin tool toward
-            // whatever is beside it (the hand), the point at its pixel does not.
-            let pose = self.refine(frame, candidates, pose, self.config.track_iterations / 2)?;
-            let comparison = self.compare(frame, &pose)?;
-            medium.push((pose, comparison));
+            medium.push(self.refine_hypothesis(frame, candidates, &tree, pose)?);
         }
         medium.sort_by(|a, b| b.1.rank().total_cmp(&a.1.rank()));
         // The best few turned end for end (and over), each refined as the others were.
@@ -1117,8 +1105,33 @@ impl Tracker {
         Ok(finalists)
     }
 
+    /// A registration hypothesis refined with rendered visibility and compared: ICP on the
+    /// nearest observed points, then a few projective steps (the nearest observed point pulls a
+    /// thin tool toward whatever is beside it, the hand; the point at its pixel does not).
+    fn refine_hypothesis(
+        &mut self,
+        frame: &Observation,
+        candidates: &Mask,
+        tree: &rstar::RTree<[f64; 3]>,
+        pose: Pose,
+    ) -> Result<(Pose, Comparison), PerceptionError> {
+        let occluder = self.occluder();
+        let pose = self.refine_with(
+            frame,
+            candidates,
+            pose,
+            self.config.track_iterations,
+            Association::Nearest(tree),
+            occluder,
+        )?;
+        let pose = self.refine(frame, candidates, pose, self.config.track_iterations / 2)?;
+        let comparison = self.compare(frame, &pose)?;
+        Ok((pose, comparison))
+    }
+
     /// `originals` turned half a turn about each of the mesh's principal axes
-    /// ([`TrackerConfig::flip_top`]), each refined as a registration hypothesis is and compared.
+    /// ([`TrackerConfig::flip_top`]), each refined as a registration hypothesis
+    /// ([`Tracker::refine_hypothesis`]).
     /// A turn that lands on a symmetric equivalent of its original (within 2 mm) is not tried;
     /// a knife turned over about its length moves by less than 2 cm and is.
     fn turned_over(
@@ -1128,7 +1141,6 @@ impl Tracker {
         tree: &rstar::RTree<[f64; 3]>,
         originals: &[Pose],
     ) -> Result<Vec<(Pose, Comparison)>, PerceptionError> {
-        let occluder = self.occluder();
         let mut turned = Vec::new();
         for original in originals {
             for flip in self.model.flips {
@@ -1136,17 +1148,7 @@ impl Tracker {
                 if self.pose_distance(&start, original) < 0.002 {
                     continue;
                 }
-                let pose = self.refine_with(
-                    frame,
-                    candidates,
-                    start,
-                    self.config.track_iterations,
-                    Association::Nearest(tree),
-                    occluder,
-                )?;
-                let pose = self.refine(frame, candidates, pose, self.config.track_iterations / 2)?;
-                let comparison = self.compare(frame, &pose)?;
-                turned.push((pose, comparison));
+                turned.push(self.refine_hypothesis(frame, candidates, tree, start)?);
             }
         }
         Ok(turned)
