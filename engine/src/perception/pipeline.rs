@@ -1347,6 +1347,7 @@ mod tests {
         expected.track.seeds = 12;
         expected.track.seed_spacing_m = 1.0;
         expected.track.tight_occluder_m = 0.0;
+        expected.track.flip_top = 0;
         assert_eq!(paper_mix, expected);
         // The all-categories config is the shipped one with the residual weighting and three
         // hypotheses per anchor frame.
@@ -1356,6 +1357,7 @@ mod tests {
         expected.track.match_sigma_m = 0.003;
         expected.track.anchor_hypotheses = 3;
         expected.track.tight_occluder_m = 0.0;
+        expected.track.flip_top = 0;
         assert_eq!(all, expected);
         for (toml, field) in [
             ("[track]\nmatch_sigma_m = 0.02\n", "track.match_sigma_m"),
