@@ -57,6 +57,7 @@ fn every_subcommand_has_help() {
         &["pipeline"],
         &["pipeline", "run"],
         &["pipeline", "bench"],
+        &["pipeline", "decide"],
         &["doctor"],
         &["info"],
         &["recover"],
@@ -271,6 +272,11 @@ fn bad_input_exits_with_2() {
             dir.path().to_str().unwrap(),
         ],
         "not a world-model checkpoint",
+    );
+    // A folder that is not a pipeline output has nothing to decide.
+    bad_input(
+        &["pipeline", "decide", dir.path().to_str().unwrap()],
+        "not a `p2pt pipeline run` output folder",
     );
     // Clap's own usage errors are 2 as well.
     let out = p2pt().args(["robot", "frobnicate"]).output().unwrap();

@@ -485,6 +485,49 @@ fn the_pipeline_tracks_simulated_clips_and_leaves_bad_ones_aside() {
             assert_eq!(restored[name].note, entry.note, "{name}");
         }
     }
+    // Decided again under other thresholds, without tracking again: the quality is the one the
+    // run measured, the decisions follow the thresholds, and the person's review stays.
+    let mut strict = pipeline_config.clone();
+    strict.qc.accept_confidence = 1.0;
+    strict.qc.reject_confidence = 1.0;
+    let decided = pipeline::redecide(&out, &strict).unwrap();
+    assert!(decided.failed.is_empty(), "{:?}", decided.failed);
+    assert_eq!(decided.processed.len(), 2);
+    for clip in &decided.processed {
+        let earlier = run.processed.iter().find(|c| c.output == clip.output).unwrap();
+        assert_eq!(clip.quality.frames, earlier.quality.frames);
+        assert!((clip.quality.mean_confidence - earlier.quality.mean_confidence).abs() < 1e-9);
+        assert!((clip.quality.median_mask_iou - earlier.quality.median_mask_iou).abs() < 1e-9);
+        assert_eq!(clip.quality.jumps, earlier.quality.jumps);
+        assert_eq!(
+            clip.decision,
+            p2pt_engine::episode::Verification::Rejected,
+            "{}",
+            clip.note
+        );
+        assert!(clip.note.starts_with("auto: confidence"), "{}", clip.note);
+    }
+    let record = p2pt_engine::episode::dataset::read_sidecar(&out).unwrap();
+    assert_eq!(record[&first].note, "by hand");
+    for (name, entry) in &record {
+        if *name != first {
+            assert_eq!(entry.status, p2pt_engine::episode::Verification::Rejected, "{name}");
+        }
+    }
+    // The summaries on disk were rewritten: a rerun reads the new decisions back.
+    let reread = run_once();
+    assert!(
+        reread
+            .skipped
+            .iter()
+            .all(|c| c.decision == p2pt_engine::episode::Verification::Rejected)
+    );
+    // A folder that is not a pipeline output is refused by name.
+    let message = pipeline::redecide(&clips, &strict).unwrap_err().to_string();
+    assert!(
+        message.contains("clips") && message.contains("pipeline.json"),
+        "{message}"
+    );
 }
 
 /// A brush held in a hand, seen with the forearm that holds it (a simulated human clip on which

@@ -31,6 +31,22 @@ pub enum PipelineCommand {
     /// accuracy and time per frame, and (--export) the exchange files
     /// `scripts/bench_track_open3d.py` runs Open3D's ICP on, side by side.
     BenchTrack(BenchTrackArgs),
+    /// Decide the clips of a `pipeline run` or `bench` output folder again under the config's
+    /// [qc] thresholds, without tracking them again (a person's review is kept).
+    Decide(DecideArgs),
+}
+
+/// Arguments of `pipeline decide`.
+#[derive(Debug, Args)]
+pub struct DecideArgs {
+    /// The output folder of `p2pt pipeline run` or `bench`.
+    pub dir: PathBuf,
+    /// Settings (default: assets/configs/pipeline.toml); only [qc] is used.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Print JSON.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// Arguments of `pipeline run`.
@@ -214,7 +230,14 @@ pub fn run(command: PipelineCommand, quiet: bool) -> Result<(), Failure> {
         PipelineCommand::Run(args) => run_pipeline(args, quiet),
         PipelineCommand::Bench(args) => run_bench(args, quiet),
         PipelineCommand::BenchTrack(args) => run_bench_track(args, quiet),
+        PipelineCommand::Decide(args) => run_decide(args),
     }
+}
+
+fn run_decide(args: DecideArgs) -> Result<(), Failure> {
+    let config = load_config(args.config.as_deref())?;
+    let report = pipeline::redecide(&args.dir, &config).map_err(perception_error)?;
+    print_report(&report, &args.dir, args.json)
 }
 
 fn run_bench_track(args: BenchTrackArgs, quiet: bool) -> Result<(), Failure> {
@@ -413,9 +436,14 @@ pub fn pipeline_report(args: &RunArgs, quiet: bool) -> Result<(PipelineReport, P
 
 fn run_pipeline(args: RunArgs, quiet: bool) -> Result<(), Failure> {
     let (report, out) = pipeline_report(&args, quiet)?;
+    print_report(&report, &out, args.json)
+}
+
+/// The clip and category tables (or JSON) of a run's report, then its failures.
+fn print_report(report: &PipelineReport, out: &Path, json: bool) -> Result<(), Failure> {
     let clips: Vec<_> = report.clips().collect();
     let (rows, total) = pipeline::category_table(&clips).map_err(other)?;
-    if args.json {
+    if json {
         #[derive(Serialize)]
         struct Out<'a> {
             folder: &'a Path,
@@ -425,17 +453,17 @@ fn run_pipeline(args: RunArgs, quiet: bool) -> Result<(), Failure> {
             total: &'a CategoryRow,
         }
         print_json(&Out {
-            folder: &out,
-            report: &report,
+            folder: out,
+            report,
             categories: &rows,
             total: &total,
         })?;
     } else {
-        print!("{}", pipeline::clip_table(&report));
+        print!("{}", pipeline::clip_table(report));
         print!("{}", pipeline::category_table_text(&rows, &total));
         println!("outputs in {}", out.display());
     }
-    failures(&report)
+    failures(report)
 }
 
 /// Fails (after the summary is printed) when a clip failed: exit code 2 when an input was at

@@ -32,7 +32,8 @@ pub struct TrackedClip {
     pub times: Vec<f64>,
     /// Tracked `frame_from_tool` per image frame.
     pub poses: Vec<Pose>,
-    /// Frames the tracker marked lost (`/quality` `lost`).
+    /// Frames the tracker marked lost or where the pose jumped (`/quality` `lost`, `jump`): a
+    /// training window holds none.
     pub lost: Vec<bool>,
     /// The simulator's ground truth per frame, only for scoring (empty without it).
     pub truth: Vec<Option<Pose>>,
@@ -78,7 +79,7 @@ impl TrackedClip {
                     }
                 }
                 Record::Quality { t, values } => {
-                    let is_lost = values.iter().any(|(k, v)| k == "lost" && *v > 0.5);
+                    let is_lost = values.iter().any(|(k, v)| (k == "lost" || k == "jump") && *v > 0.5);
                     lost.push((t, is_lost));
                 }
                 _ => {}

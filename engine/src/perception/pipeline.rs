@@ -38,7 +38,7 @@ use super::import::{
 };
 use super::mesh::{MeshSource, ToolModel};
 use super::online::OnlineConfig;
-use super::qc::{ClipQuality, FrameQuality, QcThresholds, fill_jitter, median};
+use super::qc::{ClipQuality, FrameQuality, QcThresholds, fill_jitter, fill_jumps, median};
 use super::rgb::{RgbTracker, RgbTrackerConfig};
 use super::segment::{
     ColourSegmenter, ColourSegmenterConfig, DepthSegmenter, DepthSegmenterConfig, Mask, MaskFolder, Segmenter,
@@ -443,8 +443,7 @@ pub fn track_clip(
             },
             lost: f64::from(u8::from(estimate.lost)),
             registered: f64::from(u8::from(estimate.registered)),
-            jitter_m_s2: 0.0,
-            jitter_rad_s2: 0.0,
+            ..FrameQuality::default()
         });
         out.camera_from_tool.push(estimate.camera_from_tool);
         out.masks.push(estimate.visible);
@@ -455,6 +454,9 @@ pub fn track_clip(
         1.0 / 30.0
     };
     fill_jitter(&out.camera_from_tool, dt, &mut out.quality);
+    if let Some(centroid) = tool.mesh.surface_centroid() {
+        fill_jumps(&out.camera_from_tool, &centroid, dt, &config.qc, &mut out.quality);
+    }
     out.candidates = candidates;
     Ok(out)
 }
@@ -771,6 +773,122 @@ fn record_decision(out_dir: &Path, outcome: &ClipOutcome, skipped: bool) -> Resu
     Ok(())
 }
 
+/// Decides every clip of the pipeline output folder `out_dir` again under `config`'s `[qc]`
+/// thresholds, without tracking it again: each `<stem>.pipeline.json` with its episode's
+/// `/tool/pose` and `/quality` records and its `<stem>.tool.obj` (the jumps are found anew from
+/// the poses, the rest of the quality read back). The summaries and the folder's verification
+/// record are rewritten; a person's review is never overwritten. Clips that cannot be read are
+/// reported in `failed` and the others are decided.
+pub fn redecide(out_dir: &Path, config: &PipelineConfig) -> Result<PipelineReport, PerceptionError> {
+    config.validate()?;
+    let started = Instant::now();
+    let entries = std::fs::read_dir(out_dir).map_err(|source| PerceptionError::Io {
+        path: out_dir.to_owned(),
+        source,
+    })?;
+    let mut summaries: Vec<PathBuf> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.to_string_lossy().ends_with(".pipeline.json"))
+        .collect();
+    summaries.sort();
+    if summaries.is_empty() {
+        return Err(PerceptionError::BadInput {
+            path: out_dir.to_owned(),
+            message: "no <clip>.pipeline.json here: not a `p2pt pipeline run` output folder".into(),
+        });
+    }
+    let mut report = PipelineReport::default();
+    for summary in summaries {
+        match redecide_clip(out_dir, &summary, config) {
+            Ok(outcome) => report.processed.push(outcome),
+            Err(e) => report.failed.push(ClipFailure {
+                input: summary.clone(),
+                error: e.to_string(),
+                bad_input: e.is_bad_input(),
+            }),
+        }
+    }
+    report.wall_s = started.elapsed().as_secs_f64();
+    Ok(report)
+}
+
+fn redecide_clip(out_dir: &Path, summary: &Path, config: &PipelineConfig) -> Result<ClipOutcome, PerceptionError> {
+    let bad = |path: &Path, message: String| PerceptionError::BadInput {
+        path: path.to_owned(),
+        message,
+    };
+    let text = std::fs::read_to_string(summary).map_err(|source| PerceptionError::Io {
+        path: summary.to_owned(),
+        source,
+    })?;
+    let mut outcome: ClipOutcome =
+        serde_json::from_str(&text).map_err(|e| bad(summary, format!("not a clip summary: {e}")))?;
+    let name = summary
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let stem = name.trim_end_matches(".pipeline.json");
+    let episode = out_dir.join(format!("{stem}.mcap"));
+    let reader = EpisodeReader::open(&episode)?;
+    let mut poses: Vec<(f64, Pose)> = Vec::new();
+    let mut frames: Vec<(f64, FrameQuality)> = Vec::new();
+    for record in reader.records() {
+        match record? {
+            Record::ToolPose {
+                t,
+                frame_from_tool,
+                ground_truth: false,
+                ..
+            } => poses.push((t, frame_from_tool)),
+            Record::Quality { t, values } => frames.push((t, FrameQuality::from_values(&values))),
+            _ => {}
+        }
+    }
+    // An episode's own `/quality` (a robot episode's success values) comes after its last frame
+    // and has no pose: only the per-frame records at a pose's time are the tracker's.
+    let at_pose = |t: f64| poses.iter().any(|(s, _)| (s - t).abs() < 5e-4);
+    frames.retain(|(t, _)| at_pose(*t));
+    if poses.is_empty() || frames.len() != poses.len() {
+        return Err(bad(
+            &episode,
+            format!(
+                "{} tracked poses on /tool/pose and {} /quality records at their times: not a pipeline output",
+                poses.len(),
+                frames.len()
+            ),
+        ));
+    }
+    poses.sort_by(|a, b| a.0.total_cmp(&b.0));
+    frames.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let mesh_path = out_dir.join(format!("{stem}.tool.obj"));
+    let mesh = crate::mesh::load_mesh(&mesh_path, crate::mesh::LengthUnit::Metre)?;
+    let centroid = mesh
+        .surface_centroid()
+        .ok_or_else(|| bad(&mesh_path, "the tracked mesh has no area".into()))?;
+    let dt = median(poses.windows(2).map(|w| w[1].0 - w[0].0).collect()).unwrap_or(1.0 / 30.0);
+    let pose_list: Vec<Pose> = poses.iter().map(|(_, p)| *p).collect();
+    let mut quality: Vec<FrameQuality> = frames.into_iter().map(|(_, q)| q).collect();
+    fill_jumps(&pose_list, &centroid, dt, &config.qc, &mut quality);
+    outcome.quality = ClipQuality::of(&quality);
+    (outcome.decision, outcome.note) = decide(config, &outcome.quality, outcome.rgb_only);
+    let text = serde_json::to_string_pretty(&outcome).map_err(|e| bad(summary, e.to_string()))?;
+    crate::outputs::write_atomic(summary, text.as_bytes())?;
+    record_decision(out_dir, &outcome, false)?;
+    Ok(outcome)
+}
+
+/// The automatic decision on a clip's quality: `[qc]`'s, and without depth never an acceptance.
+fn decide(config: &PipelineConfig, quality: &ClipQuality, rgb_only: bool) -> (Verification, String) {
+    let (mut decision, mut note) = config.qc.decide(quality);
+    if rgb_only && decision == Verification::Accepted {
+        // The RGB-only tracker's confidence (an outline on image edges) is high on wrong poses
+        // too: without depth no clip is accepted unseen.
+        decision = Verification::NeedsReview;
+        note = format!("{note}; RGB-only: a person reviews it");
+    }
+    (decision, note)
+}
+
 /// A clip's outcome and whether it was read back from an earlier run, or its error.
 type ClipResult = Result<(ClipOutcome, bool), PerceptionError>;
 
@@ -972,13 +1090,7 @@ fn process(
     crate::mesh::write_obj(&tool.mesh, output_file(out_dir, input, ".tool.obj"))?;
     tracked.times.write_s = started.elapsed().as_secs_f64();
     let quality = ClipQuality::of(&tracked.quality);
-    let (mut decision, mut note) = config.qc.decide(&quality);
-    if !clip.has_depth() && decision == Verification::Accepted {
-        // The RGB-only tracker's confidence (an outline on image edges) is high on wrong poses
-        // too: without depth no clip is accepted unseen.
-        decision = Verification::NeedsReview;
-        note = format!("{note}; RGB-only: a person reviews it");
-    }
+    let (decision, note) = decide(config, &quality, !clip.has_depth());
     let outcome = ClipOutcome {
         input: input.to_owned(),
         output,
@@ -1120,8 +1232,8 @@ pub fn write_scene_gt(
 /// Per category: clips, decisions and (with ground truth) the ADD-S / ADD AUC over all frames.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CategoryRow {
-    /// Category.
-    pub category: ToolCategory,
+    /// Category; `None` in the row of all clips.
+    pub category: Option<ToolCategory>,
     /// Clips.
     pub clips: usize,
     /// Accepted automatically.
@@ -1164,13 +1276,17 @@ pub fn category_table(clips: &[&ClipOutcome]) -> Result<(Vec<CategoryRow>, Categ
     let mut rows = Vec::new();
     for (index, group) in &by {
         let category = ToolCategory::ALL.get(*index).copied().unwrap_or(ToolCategory::Hammer);
-        rows.push(row(category, group, paper_discard_rate(Some(category)))?);
+        rows.push(row(Some(category), group, paper_discard_rate(Some(category)))?);
     }
-    let total = row(ToolCategory::Hammer, clips, paper_discard_rate(None))?;
+    let total = row(None, clips, paper_discard_rate(None))?;
     Ok((rows, total))
 }
 
-fn row(category: ToolCategory, clips: &[&ClipOutcome], paper: Option<f64>) -> Result<CategoryRow, PerceptionError> {
+fn row(
+    category: Option<ToolCategory>,
+    clips: &[&ClipOutcome],
+    paper: Option<f64>,
+) -> Result<CategoryRow, PerceptionError> {
     let count = |s: Verification| clips.iter().filter(|c| c.decision == s).count();
     let mut add_s = Vec::new();
     let mut add = Vec::new();
@@ -1293,7 +1409,7 @@ pub fn category_table_text(rows: &[CategoryRow], total: &CategoryRow) -> String 
         )
     };
     for r in rows {
-        s.push_str(&line(r.category.name(), r));
+        s.push_str(&line(r.category.map_or("all", ToolCategory::name), r));
     }
     s.push_str(&line("all", total));
     s
