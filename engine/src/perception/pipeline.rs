@@ -529,9 +529,27 @@ fn choose_among_anchor_tracks(
                 .collect(),
         );
     }
-    let chosen = select_tracks(&tracks, tracker.config().switch_cost, &|a, b| {
-        tracker.pose_distance(a, b)
-    });
+    let centroid = tracker.centroid();
+    let dt = if clip.meta.fps > 0.0 {
+        1.0 / clip.meta.fps
+    } else {
+        1.0 / 30.0
+    };
+    let (leap_cost, leap_m) = (tracker.config().leap_cost, tracker.config().leap_m_s * dt);
+    let leap = |before: &Pose, after: &Pose| {
+        let step = (after.transform_point(&centroid) - before.transform_point(&centroid)).norm();
+        if leap_cost > 0.0 && step > leap_m {
+            leap_cost
+        } else {
+            0.0
+        }
+    };
+    let chosen = select_tracks(
+        &tracks,
+        tracker.config().switch_cost,
+        &|a, b| tracker.pose_distance(a, b),
+        &leap,
+    );
     // Re-express each stretch of one track in the symmetric equivalent nearest the frame
     // before it, so that a switch does not flip a symmetric tool.
     let mut symmetry = Pose::identity();
@@ -1464,6 +1482,7 @@ mod tests {
         expected.track.seed_spacing_m = 1.0;
         expected.track.tight_occluder_m = 0.0;
         expected.track.flip_top = 0;
+        expected.track.leap_cost = 0.0;
         assert_eq!(paper_mix, expected);
         // The all-categories config is the shipped one with the residual weighting and three
         // hypotheses per anchor frame.
@@ -1474,6 +1493,7 @@ mod tests {
         expected.track.anchor_hypotheses = 3;
         expected.track.tight_occluder_m = 0.0;
         expected.track.flip_top = 0;
+        expected.track.leap_cost = 0.0;
         assert_eq!(all, expected);
         for (toml, field) in [
             ("[track]\nmatch_sigma_m = 0.02\n", "track.match_sigma_m"),

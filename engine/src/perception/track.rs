@@ -143,6 +143,14 @@ pub struct TrackerConfig {
     /// as the right one: the coarse search seldom holds both. 4 by default since 2026-12-25 (off
     /// before): on the held-out seed-7 clips it raised the ADD-S AUC from 0.832 to 0.869.
     pub flip_top: usize,
+    /// Choosing among anchor tracks, a step of the tool's centroid faster than `leap_m_s`
+    /// between consecutive frames costs this many frames of best rank, within a track as
+    /// between two (0 turns it off). A hand moves a tool smoothly; a track that leaps onto the
+    /// forearm and back after a re-registration does not. 5 by default since 2026-12-25 (off
+    /// before).
+    pub leap_cost: f64,
+    /// The speed above which a step is a leap (m/s).
+    pub leap_m_s: f64,
 }
 
 impl Default for TrackerConfig {
@@ -175,6 +183,8 @@ impl Default for TrackerConfig {
             tight_occluder_m: 0.0065,
             border_floor: 1.0,
             flip_top: 4,
+            leap_cost: 5.0,
+            leap_m_s: 4.0,
         }
     }
 }
@@ -251,6 +261,16 @@ impl TrackerConfig {
                 self.occluder_gate_fraction.to_string(),
                 "must be in [0, 1]",
             );
+        }
+        if !(self.leap_cost >= 0.0 && self.leap_cost <= 1000.0) {
+            return bad(
+                "track.leap_cost",
+                self.leap_cost.to_string(),
+                "must be in [0, 1000] (0: off)",
+            );
+        }
+        if !(self.leap_m_s > 0.0 && self.leap_m_s.is_finite()) {
+            return bad("track.leap_m_s", self.leap_m_s.to_string(), "must be positive");
         }
         if !(self.switch_cost >= 0.0 && self.switch_cost <= 1000.0) {
             return bad(
@@ -1746,6 +1766,19 @@ impl Tracker {
         })
     }
 
+    /// The centroid of the model's surface samples (tool frame): where every symmetric
+    /// equivalent of a pose puts the tool.
+    pub fn centroid(&self) -> Point3<f64> {
+        let n = self.model.samples.len().max(1) as f64;
+        Point3::from(
+            self.model
+                .samples
+                .iter()
+                .fold(Vector3::zeros(), |acc, s| acc + s.point.coords)
+                / n,
+        )
+    }
+
     /// Mean distance (m) between the model's surface at `a` and at the symmetric equivalent of
     /// `b` nearest `a`, over 64 of its sample points.
     pub fn pose_distance(&self, a: &Pose, b: &Pose) -> f64 {
@@ -1784,13 +1817,15 @@ pub struct TrackFrame {
 /// frame's ranks divided by the magnitude of its best (so that every frame counts alike, a
 /// small distant tool as a large near one; a rank of "explains nothing" counts as −2), less
 /// `switch_cost` for every switch between tracks whose poses at the switch lie 2 cm or more
-/// apart (`distance`, in metres) and in proportion below that. `tracks[s][t]` is track `s` at
-/// frame `t` (`None`: not followed there). Returns the chosen track per frame (track 0 where
-/// no track has the frame).
+/// apart (`distance`, in metres) and in proportion below that, less `leap(before, after)` for
+/// every step from a pose on one frame to the chosen pose on the next (within a track or
+/// across). `tracks[s][t]` is track `s` at frame `t` (`None`: not followed there). Returns the
+/// chosen track per frame (track 0 where no track has the frame).
 pub fn select_tracks(
     tracks: &[Vec<Option<TrackFrame>>],
     switch_cost: f64,
     distance: &dyn Fn(&Pose, &Pose) -> f64,
+    leap: &dyn Fn(&Pose, &Pose) -> f64,
 ) -> Vec<usize> {
     let n = tracks.iter().map(Vec::len).max().unwrap_or(0);
     let states = tracks.len();
@@ -1819,7 +1854,7 @@ pub fn select_tracks(
                 if v.is_infinite() {
                     continue;
                 }
-                let cost = if p == s {
+                let switch = if p == s {
                     0.0
                 } else {
                     match at(p, t) {
@@ -1827,6 +1862,8 @@ pub fn select_tracks(
                         None => switch_cost,
                     }
                 };
+                let step = at(p, t - 1).map_or(0.0, |before| leap(&before.pose, &here.pose));
+                let cost = switch + step;
                 if v - cost > best_prev.0 {
                     best_prev = (v - cost, p);
                 }
@@ -2560,28 +2597,53 @@ mod tests {
         (a.translation() - b.translation()).norm()
     }
 
+    fn no_leap(_: &Pose, _: &Pose) -> f64 {
+        0.0
+    }
+
+    #[test]
+    fn a_track_that_leaps_away_and_back_loses_to_one_that_stays() {
+        // Track 0 leaps 40 cm away on frames 4..8 where it ranks a little higher than track 1,
+        // which stays where both are on the other frames.
+        let mut tracks = tracks_of(&[vec![100.0; 12], vec![90.0; 12]], &[0.0, 0.0]);
+        for frame in tracks[0].iter_mut().take(8).skip(4) {
+            frame.as_mut().unwrap().pose = Pose::from_translation(0.4, 0.0, 0.5);
+        }
+        for frame in tracks[1].iter_mut().take(8).skip(4) {
+            frame.as_mut().unwrap().rank = 80.0;
+        }
+        // Without a leap cost the higher rank wins (the tracks agree elsewhere: no switch cost).
+        assert_eq!(select_tracks(&tracks, 2.0, &apart, &no_leap), vec![0; 12]);
+        let leap = |a: &Pose, b: &Pose| if apart(a, b) > 0.1 { 3.0 } else { 0.0 };
+        let chosen = select_tracks(&tracks, 2.0, &apart, &leap);
+        assert_eq!(&chosen[4..8], &[1, 1, 1, 1], "{chosen:?}");
+    }
+
     #[test]
     fn a_better_track_is_taken_over_a_stretch_but_not_for_one_frame() {
         let good_late = [vec![-50.0; 5], vec![100.0; 5]].concat();
         let good_early = [vec![100.0; 5], vec![-50.0; 5]].concat();
         // Against a track good throughout, the late one is never taken.
         let tracks = tracks_of(&[vec![100.0; 10], good_late.clone()], &[0.0, 0.1]);
-        assert_eq!(select_tracks(&tracks, 2.0, &apart), vec![0; 10]);
+        assert_eq!(select_tracks(&tracks, 2.0, &apart, &no_leap), vec![0; 10]);
         // Track 1 is far better over the second half: one switch, there.
         let tracks = tracks_of(&[good_early, good_late], &[0.0, 0.1]);
-        assert_eq!(select_tracks(&tracks, 2.0, &apart), [vec![0; 5], vec![1; 5]].concat());
+        assert_eq!(
+            select_tracks(&tracks, 2.0, &apart, &no_leap),
+            [vec![0; 5], vec![1; 5]].concat()
+        );
         // One frame where the other track ranks higher is not worth two switches.
         let mut blip = vec![60.0; 10];
         blip[4] = 160.0;
         let tracks = tracks_of(&[vec![100.0; 10], blip.clone()], &[0.0, 0.1]);
-        assert_eq!(select_tracks(&tracks, 2.0, &apart), vec![0; 10]);
+        assert_eq!(select_tracks(&tracks, 2.0, &apart, &no_leap), vec![0; 10]);
         // Unless the tracks agree there: then switching costs nothing.
         let tracks = tracks_of(&[vec![100.0; 10], blip], &[0.0, 0.0]);
-        let chosen = select_tracks(&tracks, 2.0, &apart);
+        let chosen = select_tracks(&tracks, 2.0, &apart, &no_leap);
         assert_eq!(chosen[4], 1);
         // Without a switch cost every frame takes its best track.
         let tracks = tracks_of(&[vec![100.0, 10.0, 100.0], vec![10.0, 100.0, 10.0]], &[0.0, 0.5]);
-        assert_eq!(select_tracks(&tracks, 0.0, &apart), vec![0, 1, 0]);
+        assert_eq!(select_tracks(&tracks, 0.0, &apart, &no_leap), vec![0, 1, 0]);
     }
 
     #[test]
@@ -2590,12 +2652,12 @@ mod tests {
         for frame in tracks[1].iter_mut().take(3) {
             *frame = None;
         }
-        let chosen = select_tracks(&tracks, 1.0, &apart);
+        let chosen = select_tracks(&tracks, 1.0, &apart, &no_leap);
         assert_eq!(&chosen[..3], &[0, 0, 0]);
         assert_eq!(&chosen[3..], &[1, 1, 1]);
         // A pose that explains nothing (rank − 1e9) counts as −2, not as minus a billion.
         let tracks = tracks_of(&[vec![100.0, -1e9, 100.0], vec![-1e9, 100.0, -1e9]], &[0.0, 0.1]);
-        assert_eq!(select_tracks(&tracks, 2.5, &apart), vec![0, 0, 0]);
-        assert!(select_tracks(&[], 1.0, &apart).is_empty());
+        assert_eq!(select_tracks(&tracks, 2.5, &apart, &no_leap), vec![0, 0, 0]);
+        assert!(select_tracks(&[], 1.0, &apart, &no_leap).is_empty());
     }
 }
