@@ -68,6 +68,15 @@ impl Clip {
         self.intrinsics.height as usize
     }
 
+    /// Seconds between frames: from the episode's frame rate, 1/30 s when it has none.
+    pub fn frame_spacing(&self) -> f64 {
+        if self.meta.fps > 0.0 {
+            1.0 / self.meta.fps
+        } else {
+            1.0 / 30.0
+        }
+    }
+
     /// Whether every frame has depth.
     pub fn has_depth(&self) -> bool {
         !self.frames.is_empty() && self.frames.iter().all(|f| f.depth.is_some())

@@ -448,11 +448,7 @@ pub fn track_clip(
         out.camera_from_tool.push(estimate.camera_from_tool);
         out.masks.push(estimate.visible);
     }
-    let dt = if clip.meta.fps > 0.0 {
-        1.0 / clip.meta.fps
-    } else {
-        1.0 / 30.0
-    };
+    let dt = clip.frame_spacing();
     fill_jitter(&out.camera_from_tool, dt, &mut out.quality);
     if let Some(centroid) = tool.mesh.surface_centroid() {
         fill_jumps(&out.camera_from_tool, &centroid, dt, &config.qc, &mut out.quality);
@@ -530,19 +526,11 @@ fn choose_among_anchor_tracks(
         );
     }
     let centroid = tracker.centroid();
-    let dt = if clip.meta.fps > 0.0 {
-        1.0 / clip.meta.fps
-    } else {
-        1.0 / 30.0
-    };
+    let dt = clip.frame_spacing();
     let (leap_cost, leap_m) = (tracker.config().leap_cost, tracker.config().leap_m_s * dt);
     let leap = |before: &Pose, after: &Pose| {
         let step = (after.transform_point(&centroid) - before.transform_point(&centroid)).norm();
-        if leap_cost > 0.0 && step > leap_m {
-            leap_cost
-        } else {
-            0.0
-        }
+        if step > leap_m { leap_cost } else { 0.0 }
     };
     let chosen = select_tracks(
         &tracks,
