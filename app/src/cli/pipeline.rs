@@ -12,7 +12,9 @@ use p2pt_engine::outputs;
 use p2pt_engine::perception::PerceptionError;
 use p2pt_engine::perception::import::Pinhole;
 use p2pt_engine::perception::mesh::MeshSource;
-use p2pt_engine::perception::pipeline::{self, CategoryRow, ImportOptions, PipelineConfig, PipelineReport, RunOptions};
+use p2pt_engine::perception::pipeline::{
+    self, CategoryRow, ImportOptions, PipelineConfig, PipelineReport, RunOptions, TrackModels,
+};
 use p2pt_engine::tool::{ToolCategory, ToolLibrary};
 
 use super::output::{Failure, bad_input, other, output_failure, print_json};
@@ -96,6 +98,21 @@ pub struct RunArgs {
     /// m) -> mask logits [1,1,H,W]; docs/pipeline.md) instead of the built-in one.
     #[arg(long, conflicts_with = "mask_from")]
     pub segment_model: Option<PathBuf>,
+    /// An exported mesh stage (TorchScript .pt, a SAM 3D-like model: forward(rgb, mask, depth,
+    /// intrinsics [fx,fy,cx,cy]) -> triangle corners [F,3,3] in the frame's camera frame, m;
+    /// docs/pipeline.md) instead of the category template: each clip's tool is reconstructed
+    /// from its frame with the most tool pixels.
+    #[arg(long, conflicts_with_all = ["mesh", "fit_scale"])]
+    pub mesh_model: Option<PathBuf>,
+    /// An exported refiner of the registration's hypotheses (TorchScript .pt, FoundationPose-like:
+    /// forward(observed [N,7,S,S], rendered [N,4,S,S]) -> [N,6] rotation vector + translation;
+    /// docs/pipeline.md). Clips with depth.
+    #[arg(long)]
+    pub refiner_model: Option<PathBuf>,
+    /// An exported scorer of the registration's hypotheses (TorchScript .pt: forward(observed,
+    /// rendered) -> [N] scores, higher better) in place of the render-and-compare rank.
+    #[arg(long)]
+    pub scorer_model: Option<PathBuf>,
     /// Fit the template's scale to the depth under the tracked tool and track again with it
     /// (`[mesh] fit_scale` in the settings; clips with depth, templates only).
     #[arg(long)]
@@ -129,6 +146,9 @@ impl RunArgs {
             camera: None,
             rgb_only: false,
             segment_model: None,
+            mesh_model: None,
+            refiner_model: None,
+            scorer_model: None,
             fit_scale: false,
             out: Some(out),
             config: None,
@@ -155,6 +175,16 @@ pub struct BenchArgs {
     /// Fit the template's scale to each clip and track again with it (as `pipeline run`).
     #[arg(long)]
     pub fit_scale: bool,
+    /// An exported mesh stage (as `pipeline run --mesh-model`); its meshes are scored against
+    /// the ground truth after one rigid alignment per clip.
+    #[arg(long, conflicts_with = "fit_scale")]
+    pub mesh_model: Option<PathBuf>,
+    /// An exported refiner of the registration's hypotheses (as `pipeline run --refiner-model`).
+    #[arg(long)]
+    pub refiner_model: Option<PathBuf>,
+    /// An exported scorer of the registration's hypotheses (as `pipeline run --scorer-model`).
+    #[arg(long)]
+    pub scorer_model: Option<PathBuf>,
     /// Print JSON.
     #[arg(long)]
     pub json: bool,
@@ -399,6 +429,11 @@ pub fn pipeline_report(args: &RunArgs, quiet: bool) -> Result<(PipelineReport, P
         mask_from: args.mask_from.clone(),
         rgb_only: args.rgb_only,
         segment_model: args.segment_model.clone(),
+        mesh_model: args.mesh_model.clone(),
+        track_models: TrackModels {
+            refiner: args.refiner_model.clone(),
+            scorer: args.scorer_model.clone(),
+        },
         import: ImportOptions {
             tool: category,
             fps: Some(args.fps),
@@ -544,6 +579,9 @@ fn run_bench(args: BenchArgs, quiet: bool) -> Result<(), Failure> {
         camera: None,
         rgb_only: args.rgb_only,
         segment_model: None,
+        mesh_model: args.mesh_model.clone(),
+        refiner_model: args.refiner_model.clone(),
+        scorer_model: args.scorer_model.clone(),
         fit_scale: args.fit_scale,
         out: Some(out.clone()),
         config: args.config.clone(),

@@ -35,6 +35,9 @@ pub struct MeshFitConfig {
     pub scale_range: [f64; 2],
     /// A fitted scale within this fraction of 1 leaves the template as it is (no second pass).
     pub min_change: f64,
+    /// With a mesh model (`--mesh-model`): of the first this many frames, the one with the most
+    /// tool pixels is the one the model reconstructs the tool from.
+    pub model_frames: usize,
 }
 
 impl Default for MeshFitConfig {
@@ -45,6 +48,7 @@ impl Default for MeshFitConfig {
             frames: 12,
             scale_range: [0.6, 1.6],
             min_change: 0.03,
+            model_frames: 30,
         }
     }
 }
@@ -62,6 +66,9 @@ impl MeshFitConfig {
         }
         if self.frames == 0 {
             return bad("mesh.frames", "0".into(), "must be at least 1");
+        }
+        if self.model_frames == 0 {
+            return bad("mesh.model_frames", "0".into(), "must be at least 1");
         }
         let [lo, hi] = self.scale_range;
         if !(lo > 0.0 && lo < 1.0 && hi > 1.0 && hi.is_finite()) {

@@ -75,7 +75,7 @@ impl MeshSource {
 
 /// Refuses meshes the tracker cannot follow: no faces, non-finite vertices, or a size that is
 /// not a hand tool's (a unit mistake, e.g. millimetres read as metres).
-fn checked(model: ToolModel) -> Result<ToolModel, PerceptionError> {
+pub(crate) fn checked(model: ToolModel) -> Result<ToolModel, PerceptionError> {
     let bad = |message: String| PerceptionError::Mesh {
         origin: model.origin.clone(),
         message,

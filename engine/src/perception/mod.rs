@@ -20,6 +20,7 @@
 pub mod clip;
 pub mod compare;
 pub mod fit;
+pub mod hypothesis;
 pub mod import;
 pub mod mesh;
 pub mod online;

@@ -27,23 +27,25 @@ use crate::episode::{EpisodeReader, EpisodeWriter, Record, Verification, WriterO
 use crate::metrics::{self, PoseErrors};
 use crate::pose::Pose;
 use crate::progress::Progress;
+use crate::symmetry::Symmetry;
 use crate::tool::{ToolCategory, ToolLibrary};
 
 use super::PerceptionError;
 use super::clip::{Clip, Observation};
 use super::fit::{MeshFitConfig, ScaleFit, fit_scale, scaled};
+use super::hypothesis::{PoseRefiner, PoseScorer};
 use super::import::{
     ImportSettings, Imported, InputKind, Pinhole, bop_scenes, import_bop_scene, import_image_folder, import_video,
     is_video, to_bop,
 };
-use super::mesh::{MeshSource, ToolModel};
+use super::mesh::{MeshSource, ToolModel, checked};
 use super::online::OnlineConfig;
 use super::qc::{ClipQuality, FrameQuality, QcThresholds, fill_jitter, fill_jumps, median};
 use super::rgb::{RgbTracker, RgbTrackerConfig};
 use super::segment::{
     ColourSegmenter, ColourSegmenterConfig, DepthSegmenter, DepthSegmenterConfig, Mask, MaskFolder, Segmenter,
 };
-use super::torchscript::TorchScriptSegmenter;
+use super::torchscript::{TorchScriptMesher, TorchScriptRefiner, TorchScriptScorer, TorchScriptSegmenter};
 use super::track::{Comparison, FrameEstimate, TrackFrame, Tracker, TrackerConfig, select_tracks};
 
 /// Settings of the whole pipeline (`assets/configs/pipeline.toml`).
@@ -120,6 +122,55 @@ pub struct RunOptions {
     pub rgb_only: bool,
     /// An exported segmenter (TorchScript, [`super::torchscript`]) instead of the built-in one.
     pub segment_model: Option<PathBuf>,
+    /// An exported mesh stage (TorchScript, [`super::torchscript::TorchScriptMesher`]) instead of
+    /// `mesh`: it reconstructs the tool from one frame of each clip.
+    pub mesh_model: Option<PathBuf>,
+    /// Exported refiner and scorer of the registration's hypotheses.
+    pub track_models: TrackModels,
+}
+
+/// Exported models of the track stage (TorchScript, [`super::hypothesis`]): a refiner that moves
+/// every refined registration hypothesis and a scorer that orders them in place of the
+/// render-and-compare rank (clips with depth; the frame-to-frame steps stay built in).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct TrackModels {
+    /// [`super::torchscript::TorchScriptRefiner`]'s file.
+    pub refiner: Option<PathBuf>,
+    /// [`super::torchscript::TorchScriptScorer`]'s file.
+    pub scorer: Option<PathBuf>,
+}
+
+impl TrackModels {
+    /// Loads both into `tracker` (each refused, naming its file, when it is not a TorchScript
+    /// module).
+    fn install(&self, tracker: &mut Tracker) -> Result<(), PerceptionError> {
+        let refiner = match &self.refiner {
+            Some(path) => Some(Box::new(TorchScriptRefiner::load(path)?) as Box<dyn PoseRefiner>),
+            None => None,
+        };
+        let scorer = match &self.scorer {
+            Some(path) => Some(Box::new(TorchScriptScorer::load(path)?) as Box<dyn PoseScorer>),
+            None => None,
+        };
+        tracker.set_models(refiner, scorer);
+        Ok(())
+    }
+
+    /// Loads both once to refuse a bad file before any clip is tracked.
+    fn check(&self) -> Result<(), PerceptionError> {
+        if let Some(path) = &self.refiner {
+            TorchScriptRefiner::load(path)?;
+        }
+        if let Some(path) = &self.scorer {
+            TorchScriptScorer::load(path)?;
+        }
+        Ok(())
+    }
+
+    /// Whether there is a model.
+    pub fn any(&self) -> bool {
+        self.refiner.is_some() || self.scorer.is_some()
+    }
 }
 
 impl Default for RunOptions {
@@ -132,6 +183,8 @@ impl Default for RunOptions {
             import: ImportOptions::default(),
             rgb_only: false,
             segment_model: None,
+            mesh_model: None,
+            track_models: TrackModels::default(),
         }
     }
 }
@@ -329,17 +382,25 @@ impl AnyTracker {
     }
 }
 
-/// Segments and tracks every frame of `clip`: with the depth tracker when every frame has depth,
-/// else with the RGB-only tracker.
+/// Segments and tracks every frame of `clip`: with the depth tracker when every frame has depth
+/// (its registrations with `models` when given), else with the RGB-only tracker.
 pub fn track_clip(
     clip: &Clip,
     tool: &ToolModel,
     segmenter: &mut dyn Segmenter,
     config: &PipelineConfig,
+    models: &TrackModels,
     cancelled: &dyn Fn() -> bool,
 ) -> Result<TrackedClip, PerceptionError> {
     let mut tracker = if clip.has_depth() {
-        AnyTracker::Depth(Box::new(Tracker::new(tool, &clip.intrinsics, config.track.clone())?))
+        let mut tracker = Tracker::new(tool, &clip.intrinsics, config.track.clone())?;
+        models.install(&mut tracker)?;
+        AnyTracker::Depth(Box::new(tracker))
+    } else if models.any() {
+        return Err(PerceptionError::BadInput {
+            path: clip.path.clone(),
+            message: "a refiner or scorer model runs with the depth tracker: this clip is tracked without depth".into(),
+        });
     } else {
         AnyTracker::Rgb(Box::new(RgbTracker::new(
             tool,
@@ -575,18 +636,7 @@ fn choose_among_anchor_tracks(
 /// Scores a tracked clip against its ground truth (`None` without one). Errors are measured in
 /// the camera frame over 1000 surface points of the mesh; the AUCs run from 0 to 10 cm.
 pub fn score(clip: &Clip, tracked: &TrackedClip, tool: &ToolModel) -> Result<Option<ClipErrors>, PerceptionError> {
-    if clip.ground_truth.is_empty() {
-        return Ok(None);
-    }
-    let mut preds = Vec::new();
-    let mut gts = Vec::new();
-    for (index, pred) in tracked.camera_from_tool.iter().enumerate() {
-        let Some(gt_in_camera) = clip.ground_truth_in_camera(index) else {
-            continue;
-        };
-        preds.push(*pred);
-        gts.push(gt_in_camera);
-    }
+    let (preds, gts) = scored_frames(clip, tracked);
     if preds.is_empty() {
         return Ok(None);
     }
@@ -598,14 +648,89 @@ pub fn score(clip: &Clip, tracked: &TrackedClip, tool: &ToolModel) -> Result<Opt
             origin: tool.origin.clone(),
             message: format!("symmetry: {e}"),
         })?;
-    let errors = metrics::evaluate_sequence(&preds, &gts, &points, &symmetries, 0.1)?;
+    errors_of(&preds, &gts, &points, &symmetries).map(Some)
+}
+
+/// [`score`] for a mesh in a frame of its own (a mesh model's): the ground truth, of the
+/// category's template, is moved into the mesh's frame by the one rigid transform that best
+/// aligns the clip's tracked poses with it (least squares over the mesh's points on every frame,
+/// as a trajectory is aligned before its absolute error is taken). What is left is the tracking's
+/// error and the mesh's shape error, not where the mesh's frame happens to lie.
+pub fn score_aligned(
+    clip: &Clip,
+    tracked: &TrackedClip,
+    tool: &ToolModel,
+) -> Result<Option<ClipErrors>, PerceptionError> {
+    let (preds, gts) = scored_frames(clip, tracked);
+    if preds.is_empty() {
+        return Ok(None);
+    }
+    let points = tool.mesh.sample_surface(1000, 11);
+    let truth_from_tool = align_frames(&preds, &gts, &points);
+    let gts: Vec<Pose> = gts.iter().map(|g| *g * truth_from_tool).collect();
+    errors_of(&preds, &gts, &points, &[Pose::identity()]).map(Some)
+}
+
+/// The tracked and true `camera_from_tool` of every frame with ground truth.
+fn scored_frames(clip: &Clip, tracked: &TrackedClip) -> (Vec<Pose>, Vec<Pose>) {
+    if clip.ground_truth.is_empty() {
+        return (Vec::new(), Vec::new());
+    }
+    tracked
+        .camera_from_tool
+        .iter()
+        .enumerate()
+        .filter_map(|(index, pred)| Some((*pred, clip.ground_truth_in_camera(index)?)))
+        .unzip()
+}
+
+fn errors_of(
+    preds: &[Pose],
+    gts: &[Pose],
+    points: &[nalgebra::Point3<f64>],
+    symmetries: &[Pose],
+) -> Result<ClipErrors, PerceptionError> {
+    let errors = metrics::evaluate_sequence(preds, gts, points, symmetries, 0.1)?;
     let median = |v: &[f64]| median(v.to_vec()).unwrap_or(f64::NAN);
-    Ok(Some(ClipErrors {
+    Ok(ClipErrors {
         mean_add_s_m: errors.add_s_m.iter().sum::<f64>() / errors.add_s_m.len() as f64,
         median_rotation_error_sym_deg: median(&errors.rotation_error_sym_deg),
         median_translation_error_m: median(&errors.translation_error_sym_m),
         errors,
-    }))
+    })
+}
+
+/// The rigid `truth_from_tool` that minimises `Σ_i Σ_p |preds[i]·p − truths[i]·X·p|²` over the
+/// `points` of the tool (Kabsch on every `truths[i]⁻¹·preds[i]·p` against `p`): how a frame of
+/// its own sits in the ground truth's frame, judged by the whole clip.
+pub fn align_frames(preds: &[Pose], truths: &[Pose], points: &[nalgebra::Point3<f64>]) -> Pose {
+    use nalgebra::{Matrix3, Vector3};
+    let n = (preds.len().min(truths.len()) * points.len()) as f64;
+    if n == 0.0 {
+        return Pose::identity();
+    }
+    let moved = || {
+        preds.iter().zip(truths).flat_map(move |(p, t)| {
+            let truth_from_pred = t.inverse() * *p;
+            points
+                .iter()
+                .map(move |x| (x.coords, truth_from_pred.transform_point(x).coords))
+        })
+    };
+    let (sum_p, sum_q) = moved().fold((Vector3::zeros(), Vector3::zeros()), |(a, b), (p, q)| (a + p, b + q));
+    let (mean_p, mean_q) = (sum_p / n, sum_q / n);
+    let cross = moved().fold(Matrix3::zeros(), |h, (p, q)| {
+        h + (p - mean_p) * (q - mean_q).transpose()
+    });
+    let svd = cross.svd(true, true);
+    let (Some(u), Some(v_t)) = (svd.u, svd.v_t) else {
+        return Pose::identity();
+    };
+    let v = v_t.transpose();
+    let d = (v * u.transpose()).determinant().signum();
+    let rotation = v * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d)) * u.transpose();
+    let translation = mean_q - rotation * mean_p;
+    Pose::from_rotation_matrix(translation, &rotation)
 }
 
 /// The inputs named by `inputs`: files as episodes; a folder by its episodes (`*.mcap`,
@@ -699,6 +824,16 @@ pub fn run(
         // Refused once, naming the file, rather than once per clip.
         TorchScriptSegmenter::load(model)?;
     }
+    if let Some(model) = &options.mesh_model {
+        if let MeshSource::File { path, .. } = &options.mesh {
+            return Err(PerceptionError::BadInput {
+                path: path.clone(),
+                message: "a mesh file and a mesh model are two mesh stages: give one".into(),
+            });
+        }
+        TorchScriptMesher::load(model)?;
+    }
+    options.track_models.check()?;
     let started = Instant::now();
     let files = expand_inputs(inputs)?;
     std::fs::create_dir_all(out_dir).map_err(|source| PerceptionError::Io {
@@ -949,6 +1084,89 @@ fn process_or_skip(
     Ok((result?, false))
 }
 
+/// The segment stage `options` and `config` ask for on `clip`: masks from a folder, an exported
+/// model, or the built-in segmenter of depth (colour without depth); on a robot episode with the
+/// built-in one, the robot's own pixels are left out.
+fn segmenter_for(
+    input: &Path,
+    clip: &Clip,
+    frame_names: &[String],
+    options: &RunOptions,
+    config: &PipelineConfig,
+) -> Result<Box<dyn Segmenter>, PerceptionError> {
+    let mut segmenter: Box<dyn Segmenter> = match (&options.mask_from, &options.segment_model) {
+        (Some(dir), _) => Box::new(MaskFolder::new(dir, frame_names.to_vec())?),
+        (None, Some(model)) => Box::new(TorchScriptSegmenter::load(model)?),
+        (None, None) if !clip.has_depth() => Box::new(ColourSegmenter::new(config.segment_rgb.clone())?),
+        (None, None) => Box::new(DepthSegmenter::new(config.segment.clone())?),
+    };
+    // A robot episode: the arm and gripper, rendered at the recorded joint angles, are not the
+    // tool (the built-in segmenter would take them for it; masks given are the user's).
+    if clip.robot.iter().any(Option::is_some) && options.mask_from.is_none() && options.segment_model.is_none() {
+        let assets = crate::sim::world::SimAssets::load().map_err(|e| PerceptionError::BadInput {
+            path: input.to_owned(),
+            message: format!("a robot episode, but the robot's model cannot be loaded to filter it out: {e}"),
+        })?;
+        let filter = super::online::RobotSelfFilter::new(assets)?;
+        segmenter = Box::new(super::online::WithoutRobot::new(segmenter, filter, clip.robot.clone()));
+    }
+    Ok(segmenter)
+}
+
+/// The mesh stage of an exported model: of the first `frames` frames of `clip`, the one with the
+/// most tool pixels goes to the model with its mask, and the mesh it gives in that frame's camera
+/// frame is moved to its surface centroid (the camera's axes kept) to be the tool frame. No
+/// symmetry is known of it.
+pub fn model_mesh(
+    model: &Path,
+    clip: &Clip,
+    segmenter: &mut dyn Segmenter,
+    frames: usize,
+) -> Result<ToolModel, PerceptionError> {
+    let mut mesher = TorchScriptMesher::load(model)?;
+    let count = frames.clamp(1, clip.frames.len().max(1));
+    let keyframes = clip.frames.get(..count).unwrap_or(&clip.frames);
+    segmenter.prepare(&clip.frames, &clip.intrinsics)?;
+    let mut best: Option<(usize, Mask, usize)> = None;
+    for (index, frame) in keyframes.iter().enumerate() {
+        let (mask, _) = segmenter.segment(index, frame, &clip.intrinsics)?;
+        let area = mask.data.iter().filter(|&&m| m).count();
+        if area > best.as_ref().map_or(0, |b| b.2) {
+            best = Some((index, mask, area));
+        }
+    }
+    let Some((index, mask, _)) = best else {
+        return Err(PerceptionError::BadInput {
+            path: clip.path.clone(),
+            message: format!(
+                "no tool pixels on the first {count} frames ([mesh] model_frames): the mesh model has nothing to reconstruct"
+            ),
+        });
+    };
+    let in_camera = mesher.mesh(index, &clip.frames[index], &mask, &clip.intrinsics)?;
+    let bad = |message: String| PerceptionError::Mesh {
+        origin: model.display().to_string(),
+        message,
+    };
+    let centroid = in_camera
+        .surface_centroid()
+        .ok_or_else(|| bad(format!("frame {index}: the mesh has no area")))?;
+    if centroid.z <= 0.0 {
+        return Err(bad(format!(
+            "frame {index}: the mesh's centre is at z = {:.3} m, behind the camera (the contract is the frame's camera frame: x right, y down, z forward, metres)",
+            centroid.z
+        )));
+    }
+    let camera_from_tool = Pose::from_translation(centroid.x, centroid.y, centroid.z);
+    let mesh = in_camera.transformed(&camera_from_tool.inverse());
+    checked(ToolModel {
+        origin: format!("{} (frame {index})", mesher.name()),
+        category: None,
+        mesh,
+        symmetry: Symmetry::none(),
+    })
+}
+
 /// Imports a BOP scene or image folder into `episode` (over a partial earlier import).
 fn import(source: &Path, kind: InputKind, options: &RunOptions, episode: &Path) -> Result<Imported, PerceptionError> {
     let what = match kind {
@@ -1014,8 +1232,6 @@ fn process(
     let started = Instant::now();
     let mut clip = Clip::read(input, options.camera.as_deref())?;
     let read_s = started.elapsed().as_secs_f64();
-    let template = options.mesh.load(library, clip.meta.tool)?;
-    let mut tool = template.clone();
     if options.rgb_only || !clip.has_depth() {
         // Depth on some frames only is not used either: one tracker follows the whole clip.
         for frame in &mut clip.frames {
@@ -1026,23 +1242,24 @@ fn process(
         Some(i) if i.frame_names.len() == clip.frames.len() => i.frame_names.clone(),
         _ => MaskFolder::numbered(clip.frames.len()),
     };
-    let mut segmenter: Box<dyn Segmenter> = match (&options.mask_from, &options.segment_model) {
-        (Some(dir), _) => Box::new(MaskFolder::new(dir, frame_names.clone())?),
-        (None, Some(model)) => Box::new(TorchScriptSegmenter::load(model)?),
-        (None, None) if !clip.has_depth() => Box::new(ColourSegmenter::new(config.segment_rgb.clone())?),
-        (None, None) => Box::new(DepthSegmenter::new(config.segment.clone())?),
+    let mut segmenter = segmenter_for(input, &clip, &frame_names, options, config)?;
+    let template = match &options.mesh_model {
+        Some(model) => {
+            // A segmenter of its own: the track's sees the clip from its first frame.
+            let mut keyframe_segmenter = segmenter_for(input, &clip, &frame_names, options, config)?;
+            model_mesh(model, &clip, keyframe_segmenter.as_mut(), config.mesh.model_frames)?
+        }
+        None => options.mesh.load(library, clip.meta.tool)?,
     };
-    // A robot episode: the arm and gripper, rendered at the recorded joint angles, are not the
-    // tool (the built-in segmenter would take them for it; masks given are the user's).
-    if clip.robot.iter().any(Option::is_some) && options.mask_from.is_none() && options.segment_model.is_none() {
-        let assets = crate::sim::world::SimAssets::load().map_err(|e| PerceptionError::BadInput {
-            path: input.to_owned(),
-            message: format!("a robot episode, but the robot's model cannot be loaded to filter it out: {e}"),
-        })?;
-        let filter = super::online::RobotSelfFilter::new(assets)?;
-        segmenter = Box::new(super::online::WithoutRobot::new(segmenter, filter, clip.robot.clone()));
-    }
-    let mut tracked = track_clip(&clip, &tool, segmenter.as_mut(), config, cancelled)?;
+    let mut tool = template.clone();
+    let mut tracked = track_clip(
+        &clip,
+        &tool,
+        segmenter.as_mut(),
+        config,
+        &options.track_models,
+        cancelled,
+    )?;
     // The mesh stage's fit: the template's scale from the first pass's depth, then a second pass
     // with the scaled template, kept when it tracks at least as confidently.
     let mut scale_fit = None;
@@ -1060,7 +1277,14 @@ fn process(
         )?;
         if let Some(fit) = scale_fit.filter(|f| (f.scale - 1.0).abs() > config.mesh.min_change) {
             let resized = scaled(&tool, fit.scale);
-            let mut again = track_clip(&clip, &resized, segmenter.as_mut(), config, cancelled)?;
+            let mut again = track_clip(
+                &clip,
+                &resized,
+                segmenter.as_mut(),
+                config,
+                &options.track_models,
+                cancelled,
+            )?;
             let mean =
                 |t: &TrackedClip| t.quality.iter().map(|q| q.confidence).sum::<f64>() / t.quality.len().max(1) as f64;
             again.times.segment_s += tracked.times.segment_s;
@@ -1075,8 +1299,12 @@ fn process(
     }
     tracked.times.read_s = read_s;
     // Scored on the mesh the ground truth is of: a scaled template's points would scale the
-    // errors with it.
-    let errors = score(&clip, &tracked, &template)?;
+    // errors with it. A model's mesh is in a frame of its own: its ground truth is the
+    // template's, moved by the one rigid transform that best aligns the clip.
+    let errors = match options.mesh_model {
+        Some(_) => score_aligned(&clip, &tracked, &template)?,
+        None => score(&clip, &tracked, &template)?,
+    };
     let started = Instant::now();
     let output = output_file(out_dir, input, ".mcap");
     write_episode(&clip, &tracked, &output)?;
@@ -1424,6 +1652,57 @@ pub fn category_table_text(rows: &[CategoryRow], total: &CategoryRow) -> String 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_frames_of_a_clip_are_aligned_by_the_one_transform_between_them() {
+        use nalgebra::{UnitQuaternion, Vector3};
+        // A mesh frame of its own: truth_from_tool, tracked with a little noise per frame.
+        let truth_from_tool = Pose::from_parts(
+            Vector3::new(0.03, -0.05, 0.11),
+            UnitQuaternion::from_scaled_axis(Vector3::new(0.4, -1.9, 0.7)),
+        );
+        let points: Vec<nalgebra::Point3<f64>> = (0..50)
+            .map(|i| {
+                let f = f64::from(i);
+                nalgebra::Point3::new(0.1 * (f * 0.37).sin(), 0.02 * (f * 1.3).cos(), 0.01 * (f * 0.7).sin())
+            })
+            .collect();
+        let truths: Vec<Pose> = (0..20)
+            .map(|i| {
+                let f = f64::from(i);
+                Pose::from_parts(
+                    Vector3::new(0.1 * f.sin(), 0.05 * f, 0.6 + 0.01 * f),
+                    UnitQuaternion::from_scaled_axis(Vector3::new(0.1 * f, 0.3, -0.05 * f)),
+                )
+            })
+            .collect();
+        let noise = |i: usize| {
+            let f = i as f64;
+            Pose::from_parts(
+                Vector3::new(
+                    0.001 * (3.0 * f).sin(),
+                    0.001 * (5.0 * f).cos(),
+                    -0.001 * (7.0 * f).sin(),
+                ),
+                UnitQuaternion::from_scaled_axis(Vector3::new(0.004 * (2.0 * f).cos(), 0.0, 0.003 * f.sin())),
+            )
+        };
+        let preds: Vec<Pose> = truths
+            .iter()
+            .enumerate()
+            .map(|(i, t)| *t * truth_from_tool * noise(i))
+            .collect();
+        let found = align_frames(&preds, &truths, &points);
+        let off = found.inverse() * truth_from_tool;
+        assert!(off.translation().norm() < 1e-3, "{:?}", off.translation());
+        assert!(off.rotation().angle() < 3e-3, "{}", off.rotation().angle());
+        // Exact poses give the transform exactly; a turned frame is not mistaken for a mirror.
+        let exact: Vec<Pose> = truths.iter().map(|t| *t * truth_from_tool).collect();
+        let found = align_frames(&exact, &truths, &points);
+        let off = found.inverse() * truth_from_tool;
+        assert!(off.translation().norm() < 1e-9 && off.rotation().angle() < 1e-7);
+        assert!(found.rotation_matrix().determinant() > 0.0);
+    }
 
     #[test]
     fn the_shipped_config_holds_the_defaults_and_names_a_bad_online_value() {

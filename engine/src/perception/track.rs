@@ -45,6 +45,9 @@ use crate::render::{Camera, Frame, ObjectId, Renderer, Scene};
 
 use super::PerceptionError;
 use super::clip::Observation;
+use super::hypothesis::{
+    CropWindow, HypothesisModels, OBSERVED_CHANNELS, PoseCrop, PoseRefiner, PoseScorer, RENDERED_CHANNELS, crop,
+};
 use super::mesh::ToolModel;
 use super::segment::{Mask, back_project};
 
@@ -151,6 +154,11 @@ pub struct TrackerConfig {
     pub leap_cost: f64,
     /// The speed above which a step is a leap (m/s).
     pub leap_m_s: f64,
+    /// With model-backed hypothesis stages (`--refiner-model`, `--scorer-model`,
+    /// [`super::hypothesis`]): the side of the crops they see (px).
+    pub model_crop_px: usize,
+    /// ... and the refiner's steps per registration hypothesis.
+    pub model_refine_iterations: usize,
 }
 
 impl Default for TrackerConfig {
@@ -185,6 +193,8 @@ impl Default for TrackerConfig {
             flip_top: 4,
             leap_cost: 5.0,
             leap_m_s: 4.0,
+            model_crop_px: 160,
+            model_refine_iterations: 4,
         }
     }
 }
@@ -271,6 +281,20 @@ impl TrackerConfig {
         }
         if !(self.leap_m_s > 0.0 && self.leap_m_s.is_finite()) {
             return bad("track.leap_m_s", self.leap_m_s.to_string(), "must be positive");
+        }
+        if !(8..=1024).contains(&self.model_crop_px) {
+            return bad(
+                "track.model_crop_px",
+                self.model_crop_px.to_string(),
+                "must be in [8, 1024]",
+            );
+        }
+        if self.model_refine_iterations > 50 {
+            return bad(
+                "track.model_refine_iterations",
+                self.model_refine_iterations.to_string(),
+                "must be at most 50",
+            );
         }
         if !(self.switch_cost >= 0.0 && self.switch_cost <= 1000.0) {
             return bad(
@@ -707,6 +731,10 @@ struct Model {
     /// Half turns about the principal axes of the samples through their centroid, in the tool
     /// frame ([`TrackerConfig::flip_top`]).
     flips: [Pose; 3],
+    /// The centroid of the samples (tool frame) and the farthest sample from it (m): the crops
+    /// of the model-backed stages are centred on it and cover it.
+    centre: Point3<f64>,
+    radius: f64,
 }
 
 /// Follows one tool through the frames of one camera. Keep one per clip.
@@ -728,6 +756,8 @@ pub struct Tracker {
     /// The current frame's held-tool prior per pixel ([`TrackerConfig::border_floor`]; empty
     /// when off).
     reach: Vec<f32>,
+    /// Model-backed refiner and scorer of the registration's hypotheses (none by default).
+    models: HypothesisModels,
 }
 
 impl std::fmt::Debug for Tracker {
@@ -807,6 +837,9 @@ impl Tracker {
             .collect();
         let area_per_sample = tool.mesh.surface_area() / samples.len().max(1) as f64;
         let flips = half_turns(&samples);
+        let centre =
+            Point3::from(samples.iter().fold(Vector3::zeros(), |acc, s| acc + s.point.coords) / samples.len() as f64);
+        let radius = samples.iter().map(|s| (s.point - centre).norm()).fold(0.0, f64::max);
         super::clip::check_intrinsics(std::path::Path::new("intrinsics"), intrinsics)?;
         Ok(Self {
             config,
@@ -819,6 +852,8 @@ impl Tracker {
                 diameter: tool.mesh.diameter(),
                 area_per_sample,
                 flips,
+                centre,
+                radius,
             },
             view: ModelView::new(tool, intrinsics)?,
             previous: None,
@@ -827,7 +862,20 @@ impl Tracker {
             segments: Segments::default(),
             edges: EdgeField::default(),
             reach: Vec::new(),
+            models: HypothesisModels::default(),
         })
+    }
+
+    /// Runs `refiner` and `scorer` on the registration's refined hypotheses from now on
+    /// (with the crop size and refiner steps of the tracker's config); `None` for both returns
+    /// to the built-in rank alone.
+    pub fn set_models(&mut self, refiner: Option<Box<dyn PoseRefiner>>, scorer: Option<Box<dyn PoseScorer>>) {
+        self.models = HypothesisModels {
+            refiner,
+            scorer,
+            iterations: self.config.model_refine_iterations,
+            crop_px: self.config.model_crop_px,
+        };
     }
 
     /// Forgets the track: the next frame is registered afresh.
@@ -1081,6 +1129,13 @@ impl Tracker {
             medium.extend(flipped);
             medium.sort_by(|a, b| b.1.rank().total_cmp(&a.1.rank()));
         }
+        // Model-backed: every refined hypothesis moved by the refiner, and ordered by the scorer.
+        if self.models.any() {
+            let mut models = std::mem::take(&mut self.models);
+            let moved = self.model_stage(&mut models, frame, candidates, medium);
+            self.models = models;
+            medium = moved?;
+        }
         // Fine: the best refined further; the best score wins. When several hypotheses are
         // wanted ([`TrackerConfig::anchor_hypotheses`]), the best *distinct* ones: several seeds
         // often converge on one pose. With one, the best as they come (near-duplicates
@@ -1121,9 +1176,109 @@ impl Tracker {
             }
             finalists.push(finalist);
         }
-        // Best first; the earliest of equals (a stable sort).
+        // Best first; the earliest of equals (a stable sort). The scorer's order when there is one.
         finalists.sort_by(|a, b| b.1.rank().total_cmp(&a.1.rank()));
+        if self.models.scorer.is_some() {
+            let mut models = std::mem::take(&mut self.models);
+            let scored = self.scored(&mut models, frame, candidates, finalists);
+            self.models = models;
+            finalists = scored?;
+        }
         Ok(finalists)
+    }
+
+    /// The model-backed stages on `hypotheses`: the refiner's steps (each hypothesis compared
+    /// again after), then the scorer's order (the rank's without one).
+    fn model_stage(
+        &mut self,
+        models: &mut HypothesisModels,
+        frame: &Observation,
+        candidates: &Mask,
+        hypotheses: Vec<(Pose, Comparison)>,
+    ) -> Result<Vec<(Pose, Comparison)>, PerceptionError> {
+        let mut hypotheses = hypotheses;
+        if let Some(refiner) = models.refiner.as_mut()
+            && models.iterations > 0
+        {
+            let mut poses: Vec<Pose> = hypotheses.iter().map(|h| h.0).collect();
+            for _ in 0..models.iterations {
+                let crops = self.crops(frame, candidates, &poses, models.crop_px)?;
+                let updates = refiner.refine(&crops)?;
+                poses = poses
+                    .iter()
+                    .zip(&updates)
+                    .zip(&crops)
+                    .map(|((pose, update), crop)| update.apply(pose, &crop.centre))
+                    .collect();
+            }
+            hypotheses = poses
+                .into_iter()
+                .map(|pose| Ok((pose, self.compare(frame, &pose)?)))
+                .collect::<Result<_, PerceptionError>>()?;
+            hypotheses.sort_by(|a, b| b.1.rank().total_cmp(&a.1.rank()));
+        }
+        if models.scorer.is_some() {
+            hypotheses = self.scored(models, frame, candidates, hypotheses)?;
+        }
+        Ok(hypotheses)
+    }
+
+    /// `hypotheses` in the scorer's order, best first (a stable sort: the earlier of equals).
+    fn scored(
+        &mut self,
+        models: &mut HypothesisModels,
+        frame: &Observation,
+        candidates: &Mask,
+        hypotheses: Vec<(Pose, Comparison)>,
+    ) -> Result<Vec<(Pose, Comparison)>, PerceptionError> {
+        let Some(scorer) = models.scorer.as_mut() else {
+            return Ok(hypotheses);
+        };
+        let poses: Vec<Pose> = hypotheses.iter().map(|h| h.0).collect();
+        let crops = self.crops(frame, candidates, &poses, models.crop_px)?;
+        let scores = scorer.score(&crops)?;
+        let mut order: Vec<(f64, (Pose, Comparison))> = scores.into_iter().zip(hypotheses).collect();
+        order.sort_by(|a, b| b.0.total_cmp(&a.0));
+        Ok(order.into_iter().map(|(_, h)| h).collect())
+    }
+
+    /// The crop pair of each pose ([`super::hypothesis::crop`]), `size` pixels square.
+    pub fn crops(
+        &mut self,
+        frame: &Observation,
+        candidates: &Mask,
+        poses: &[Pose],
+        size: usize,
+    ) -> Result<Vec<PoseCrop>, PerceptionError> {
+        let mut out = Vec::with_capacity(poses.len());
+        for pose in poses {
+            let centre = pose.transform_point(&self.model.centre);
+            let window = CropWindow::around(&centre, self.model.radius, &self.intrinsics, size);
+            let view = self.view.render(pose)?;
+            out.push(match window {
+                Some(window) => {
+                    let mask = view.mask();
+                    let tool = |i: usize| mask.get(i) == Some(&TOOL_INSTANCE);
+                    crop(
+                        frame,
+                        candidates,
+                        view.depth(),
+                        &tool,
+                        &self.intrinsics,
+                        &window,
+                        centre,
+                    )
+                }
+                // Behind the camera: nothing to see in either view.
+                None => PoseCrop {
+                    size,
+                    observed: vec![0.0; OBSERVED_CHANNELS * size * size],
+                    rendered: vec![0.0; RENDERED_CHANNELS * size * size],
+                    centre,
+                },
+            });
+        }
+        Ok(out)
     }
 
     /// A registration hypothesis refined with rendered visibility and compared: ICP on the
@@ -1769,14 +1924,7 @@ impl Tracker {
     /// The centroid of the model's surface samples (tool frame): where every symmetric
     /// equivalent of a pose puts the tool.
     pub fn centroid(&self) -> Point3<f64> {
-        let n = self.model.samples.len().max(1) as f64;
-        Point3::from(
-            self.model
-                .samples
-                .iter()
-                .fold(Vector3::zeros(), |acc, s| acc + s.point.coords)
-                / n,
-        )
+        self.model.centre
     }
 
     /// Mean distance (m) between the model's surface at `a` and at the symmetric equivalent of
