@@ -475,7 +475,18 @@ fn the_pipeline_tracks_a_mesh_an_exported_model_made() {
     let builtin = run(None, "template");
     let auc = made.errors.as_ref().unwrap().errors.auc_add_s;
     let template_auc = builtin.errors.as_ref().unwrap().errors.auc_add_s;
-    eprintln!("ADD-S AUC {auc:.3} with the model's mesh, {template_auc:.3} with the template");
+    let mesh_error = made.errors.as_ref().unwrap().mesh_error_m.unwrap();
+    eprintln!(
+        "ADD-S AUC {auc:.3} with the model's mesh (aligned; {:.1} mm from the template's surface), {template_auc:.3} with the template",
+        mesh_error * 1e3
+    );
+    // The template's own shape: only the samples and the alignment part it from itself.
+    assert!(
+        mesh_error < 0.005,
+        "the model's mesh {:.1} mm from the template",
+        mesh_error * 1e3
+    );
+    assert!(builtin.errors.as_ref().unwrap().mesh_error_m.is_none());
     assert!(made.mesh.contains("mesher.pt"), "{}", made.mesh);
     // The mesh written beside the episode is the model's: the template's size and faces.
     let obj = made.output.with_extension("tool.obj");
@@ -493,9 +504,9 @@ fn the_pipeline_tracks_a_mesh_an_exported_model_made() {
         error.contains("behind.pt") && error.contains("behind the camera"),
         "{error}"
     );
-    // 0.805 against 0.479 when written: the alignment takes out any error the same on every
-    // frame (of a 15-frame clip, most of it), so an aligned score is not comparable with a
-    // template's; it must only not lose the tool.
+    // 0.754 against 0.479 when written (1.5 mm from the template's surface): the alignment takes
+    // out any error the same on every frame (of a 15-frame clip, much of it), so an aligned score
+    // is not comparable with a template's; it must only not lose the tool.
     assert!(
         auc > 0.3 && auc >= template_auc - 0.15,
         "ADD-S AUC {auc:.3} with the model's mesh, {template_auc:.3} with the template"
@@ -724,6 +735,16 @@ fn the_pipeline_registers_with_an_exported_refiner_and_scorer() {
     let builtin_auc = without.processed[0].errors.as_ref().unwrap().errors.auc_add_s;
     eprintln!("ADD-S AUC {auc:.3} with the exported refiner and scorer, {builtin_auc:.3} without");
     assert!(auc > 0.3, "ADD-S AUC {auc:.3} with the exported refiner and scorer");
+    // The models are run: a refiner that breaks the contract fails the clip, naming its file.
+    let five = TrackModels {
+        refiner: Some(trace_crops(&dir.path().join("five.pt"), 32, |o, _| {
+            o.narrow(1, 0, 5).mean_dim(&[2i64, 3][..], false, tch::Kind::Float)
+        })),
+        scorer: None,
+    };
+    let broken = run(five, false, "broken");
+    assert!(broken.processed.is_empty());
+    assert!(broken.failed[0].error.contains("five.pt"), "{}", broken.failed[0].error);
     // Without depth they cannot run: the clip fails, naming itself, and nothing is tracked.
     let rgb = run(models, true, "rgb");
     assert!(rgb.processed.is_empty());

@@ -3,7 +3,8 @@
 //! render, a [`PoseRefiner`] moves the hypotheses and a [`PoseScorer`] ranks them.
 //!
 //! The crop of a hypothesis is centred on the projection of the tool's centre at that pose and
-//! is [`CROP_RATIO`] times the tool's projected radius across each way (FoundationPose's choice),
+//! reaches [`CROP_RATIO`] times the tool's projected radius each way (the whole tool and some of
+//! what is around it),
 //! resampled to `size × size` pixels (nearest neighbour; a frame pixel's centre is at its integer
 //! coordinates, as the engine projects). Point maps are in the camera frame,
 //! relative to the tool's centre at the hypothesis, so that a network sees the same numbers for
@@ -20,12 +21,13 @@ use crate::pose::Pose;
 /// Half the crop's side over the tool's projected radius.
 pub const CROP_RATIO: f64 = 1.4;
 
-/// Channels of [`PoseCrop::observed`]: RGB in `[0, 1]`, the observed point (x, y, z, m, relative
-/// to the hypothesis' tool centre; 0 without depth), and the segment stage's candidate mask.
+/// Channels of [`PoseCrop::observed`]: RGB in `[0, 1]`, the observed point (x, y, z in metres,
+/// relative to the hypothesis' tool centre; 0 without depth), and the segment stage's candidate
+/// mask.
 pub const OBSERVED_CHANNELS: usize = 7;
 
-/// Channels of [`PoseCrop::rendered`]: the rendered point (x, y, z, m, relative to the tool's
-/// centre; 0 off the tool) and the rendered silhouette (1 on the tool).
+/// Channels of [`PoseCrop::rendered`]: the rendered point (x, y, z in metres, relative to the
+/// tool's centre; 0 off the tool) and the rendered silhouette (1 on the tool).
 pub const RENDERED_CHANNELS: usize = 4;
 
 /// One hypothesis' crop pair, channel-major (`channels × size × size`, row-major within each).

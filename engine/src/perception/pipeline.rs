@@ -298,6 +298,10 @@ pub struct ClipErrors {
     pub median_rotation_error_sym_deg: f64,
     /// Median symmetry-aware translation error (m).
     pub median_translation_error_m: f64,
+    /// With a mesh model's mesh: its mean distance from the template's surface once aligned
+    /// ([`score_aligned`], m); `None` for the template or a mesh file.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mesh_error_m: Option<f64>,
 }
 
 /// A clip that failed, and why.
@@ -641,25 +645,23 @@ pub fn score(clip: &Clip, tracked: &TrackedClip, tool: &ToolModel) -> Result<Opt
         return Ok(None);
     }
     let points = tool.mesh.sample_surface(1000, 11);
-    let symmetries = tool
-        .symmetry
-        .transformations(1f64.to_radians())
-        .map_err(|e| PerceptionError::Mesh {
-            origin: tool.origin.clone(),
-            message: format!("symmetry: {e}"),
-        })?;
-    errors_of(&preds, &gts, &points, &symmetries).map(Some)
+    errors_of(&preds, &gts, &points, &symmetries_of(tool)?).map(Some)
 }
 
-/// [`score`] for a mesh in a frame of its own (a mesh model's): the ground truth, of the
-/// category's template, is moved into the mesh's frame by the one rigid transform that best
-/// aligns the clip's tracked poses with it (least squares over the mesh's points on every frame,
-/// as a trajectory is aligned before its absolute error is taken). What is left is the tracking's
-/// error and the mesh's shape error, not where the mesh's frame happens to lie.
+/// [`score`] for a mesh in a frame of its own (a mesh model's), against ground truth that is
+/// of `truth_model` (the category's template): the one rigid transform that best aligns the
+/// clip's tracked poses with the truth (least squares over the mesh's points on every frame, as a
+/// trajectory is aligned before its absolute error is taken) carries the tracked poses into the
+/// template's frame, and they are scored there on the template's points and symmetries. The
+/// aligned mesh's distance from the template's surface is [`ClipErrors::mesh_error_m`]: the
+/// alignment takes out any error the same on every frame, the shape's included, so the ADD-S
+/// alone would not see a wrong mesh; the mesh is laid onto the template's surface from that
+/// alignment ([`fit_surface`]) before its distance is taken.
 pub fn score_aligned(
     clip: &Clip,
     tracked: &TrackedClip,
     tool: &ToolModel,
+    truth_model: &ToolModel,
 ) -> Result<Option<ClipErrors>, PerceptionError> {
     let (preds, gts) = scored_frames(clip, tracked);
     if preds.is_empty() {
@@ -667,8 +669,46 @@ pub fn score_aligned(
     }
     let points = tool.mesh.sample_surface(1000, 11);
     let truth_from_tool = align_frames(&preds, &gts, &points);
-    let gts: Vec<Pose> = gts.iter().map(|g| *g * truth_from_tool).collect();
-    errors_of(&preds, &gts, &points, &[Pose::identity()]).map(Some)
+    let tool_from_truth = truth_from_tool.inverse();
+    let preds: Vec<Pose> = preds.iter().map(|p| *p * tool_from_truth).collect();
+    let truth_points = truth_model.mesh.sample_surface(1000, 11);
+    let mut errors = errors_of(&preds, &gts, &truth_points, &symmetries_of(truth_model)?)?;
+    // The shape: the mesh laid onto the template from the clip's alignment, so that the
+    // tracking's errors do not count in it.
+    let fitted = fit_surface(&points, &truth_points, truth_from_tool);
+    let aligned: Vec<nalgebra::Point3<f64>> = points.iter().map(|p| fitted.transform_point(p)).collect();
+    errors.mesh_error_m = Some(surface_distance(&aligned, &truth_points));
+    Ok(Some(errors))
+}
+
+/// The symmetric mean distance between two point samples of surfaces (m): each point's distance
+/// to the nearest of the other sample, averaged over both.
+pub fn surface_distance(a: &[nalgebra::Point3<f64>], b: &[nalgebra::Point3<f64>]) -> f64 {
+    let one_way = |from: &[nalgebra::Point3<f64>], to: &[nalgebra::Point3<f64>]| {
+        from.iter()
+            .map(|p| {
+                to.iter()
+                    .map(|q| (p - q).norm_squared())
+                    .fold(f64::INFINITY, f64::min)
+                    .sqrt()
+            })
+            .sum::<f64>()
+            / from.len().max(1) as f64
+    };
+    if a.is_empty() || b.is_empty() {
+        return f64::NAN;
+    }
+    0.5 * (one_way(a, b) + one_way(b, a))
+}
+
+/// The transforms that leave `tool` looking the same, at 1° steps about continuous axes.
+fn symmetries_of(tool: &ToolModel) -> Result<Vec<Pose>, PerceptionError> {
+    tool.symmetry
+        .transformations(1f64.to_radians())
+        .map_err(|e| PerceptionError::Mesh {
+            origin: tool.origin.clone(),
+            message: format!("symmetry: {e}"),
+        })
 }
 
 /// The tracked and true `camera_from_tool` of every frame with ground truth.
@@ -693,6 +733,7 @@ fn errors_of(
     let errors = metrics::evaluate_sequence(preds, gts, points, symmetries, 0.1)?;
     let median = |v: &[f64]| median(v.to_vec()).unwrap_or(f64::NAN);
     Ok(ClipErrors {
+        mesh_error_m: None,
         mean_add_s_m: errors.add_s_m.iter().sum::<f64>() / errors.add_s_m.len() as f64,
         median_rotation_error_sym_deg: median(&errors.rotation_error_sym_deg),
         median_translation_error_m: median(&errors.translation_error_sym_m),
@@ -704,11 +745,6 @@ fn errors_of(
 /// `points` of the tool (Kabsch on every `truths[i]⁻¹·preds[i]·p` against `p`): how a frame of
 /// its own sits in the ground truth's frame, judged by the whole clip.
 pub fn align_frames(preds: &[Pose], truths: &[Pose], points: &[nalgebra::Point3<f64>]) -> Pose {
-    use nalgebra::{Matrix3, Vector3};
-    let n = (preds.len().min(truths.len()) * points.len()) as f64;
-    if n == 0.0 {
-        return Pose::identity();
-    }
     let moved = || {
         preds.iter().zip(truths).flat_map(move |(p, t)| {
             let truth_from_pred = t.inverse() * *p;
@@ -717,9 +753,24 @@ pub fn align_frames(preds: &[Pose], truths: &[Pose], points: &[nalgebra::Point3<
                 .map(move |x| (x.coords, truth_from_pred.transform_point(x).coords))
         })
     };
-    let (sum_p, sum_q) = moved().fold((Vector3::zeros(), Vector3::zeros()), |(a, b), (p, q)| (a + p, b + q));
-    let (mean_p, mean_q) = (sum_p / n, sum_q / n);
-    let cross = moved().fold(Matrix3::zeros(), |h, (p, q)| {
+    kabsch(moved)
+}
+
+/// The rigid transform `T` that minimises `Σ |T·p − q|²` over the pairs `(p, q)` (given twice by
+/// `pairs`, once for the centres and once for the cross-covariance); the identity for none.
+fn kabsch<I>(pairs: impl Fn() -> I) -> Pose
+where
+    I: Iterator<Item = (nalgebra::Vector3<f64>, nalgebra::Vector3<f64>)>,
+{
+    use nalgebra::{Matrix3, Vector3};
+    let (sum_p, sum_q, n) = pairs().fold((Vector3::zeros(), Vector3::zeros(), 0usize), |(a, b, n), (p, q)| {
+        (a + p, b + q, n + 1)
+    });
+    if n == 0 {
+        return Pose::identity();
+    }
+    let (mean_p, mean_q) = (sum_p / n as f64, sum_q / n as f64);
+    let cross = pairs().fold(Matrix3::zeros(), |h, (p, q)| {
         h + (p - mean_p) * (q - mean_q).transpose()
     });
     let svd = cross.svd(true, true);
@@ -731,6 +782,34 @@ pub fn align_frames(preds: &[Pose], truths: &[Pose], points: &[nalgebra::Point3<
     let rotation = v * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d)) * u.transpose();
     let translation = mean_q - rotation * mean_p;
     Pose::from_rotation_matrix(translation, &rotation)
+}
+
+/// `points` laid onto the surface sampled by `target` from `start` (point-to-point ICP on the
+/// nearest target point, 30 steps): `start` refined.
+pub fn fit_surface(points: &[nalgebra::Point3<f64>], target: &[nalgebra::Point3<f64>], start: Pose) -> Pose {
+    let nearest = |p: &nalgebra::Point3<f64>| {
+        target
+            .iter()
+            .min_by(|a, b| (*a - p).norm_squared().total_cmp(&(*b - p).norm_squared()))
+            .copied()
+    };
+    let mut pose = start;
+    for _ in 0..30 {
+        let pairs: Vec<_> = points
+            .iter()
+            .filter_map(|p| {
+                let moved = pose.transform_point(p);
+                nearest(&moved).map(|q| (p.coords, q.coords))
+            })
+            .collect();
+        let next = kabsch(|| pairs.iter().copied());
+        let change = (next.inverse() * pose).translation().norm() + (next.inverse() * pose).rotation().angle() * 0.1;
+        pose = next;
+        if change < 1e-7 {
+            break;
+        }
+    }
+    pose
 }
 
 /// The inputs named by `inputs`: files as episodes; a folder by its episodes (`*.mcap`,
@@ -1143,6 +1222,17 @@ pub fn model_mesh(
             ),
         });
     };
+    if mask.data.len() != clip.width() * clip.height() {
+        return Err(PerceptionError::BadInput {
+            path: clip.path.clone(),
+            message: format!(
+                "frame {index}: the segment stage's mask has {} pixels, the frame {}×{}",
+                mask.data.len(),
+                clip.width(),
+                clip.height()
+            ),
+        });
+    }
     let in_camera = mesher.mesh(index, &clip.frames[index], &mask, &clip.intrinsics)?;
     let bad = |message: String| PerceptionError::Mesh {
         origin: model.display().to_string(),
@@ -1302,7 +1392,11 @@ fn process(
     // errors with it. A model's mesh is in a frame of its own: its ground truth is the
     // template's, moved by the one rigid transform that best aligns the clip.
     let errors = match options.mesh_model {
-        Some(_) => score_aligned(&clip, &tracked, &template)?,
+        Some(_) if !clip.ground_truth.is_empty() => {
+            let truth_model = MeshSource::Template(None).load(library, clip.meta.tool)?;
+            score_aligned(&clip, &tracked, &template, &truth_model)?
+        }
+        Some(_) => None,
         None => score(&clip, &tracked, &template)?,
     };
     let started = Instant::now();
@@ -1652,6 +1746,31 @@ pub fn category_table_text(rows: &[CategoryRow], total: &CategoryRow) -> String 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_surface_distance_is_zero_on_one_surface_and_grows_with_a_shift() {
+        let mesh = crate::mesh::primitives::box_mesh([0.2, 0.03, 0.02]).unwrap();
+        let a = mesh.sample_surface(800, 1);
+        let b = mesh.sample_surface(800, 2);
+        let same = surface_distance(&a, &a);
+        let resampled = surface_distance(&a, &b);
+        let shifted: Vec<_> = b.iter().map(|p| p + nalgebra::Vector3::new(0.0, 0.0, 0.01)).collect();
+        let off = surface_distance(&a, &shifted);
+        assert_eq!(same, 0.0);
+        assert!(resampled < 0.003, "{resampled}");
+        assert!(off > 0.004 && off < 0.011, "{off}");
+        assert!(surface_distance(&a, &[]).is_nan());
+        // Laid back onto the surface, the shifted sample is as near as a resampling.
+        let fitted = fit_surface(&shifted, &a, Pose::identity());
+        let back: Vec<_> = shifted.iter().map(|p| fitted.transform_point(p)).collect();
+        let refit = surface_distance(&back, &a);
+        assert!(refit < resampled + 0.0005, "{refit} against {resampled}");
+        assert!(
+            (fitted.translation().z + 0.01).abs() < 0.002,
+            "{:?}",
+            fitted.translation()
+        );
+    }
 
     #[test]
     fn the_frames_of_a_clip_are_aligned_by_the_one_transform_between_them() {

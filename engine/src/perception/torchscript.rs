@@ -289,16 +289,24 @@ impl TorchScriptMesher {
 }
 
 /// The crops of the hypotheses as the contract's `observed [N, 7, S, S]` and
-/// `rendered [N, 4, S, S]` tensors.
-fn crop_tensors(crops: &[PoseCrop]) -> (Tensor, Tensor) {
-    let size = crops.first().map_or(1, |c| c.size) as i64;
-    let n = crops.len() as i64;
+/// `rendered [N, 4, S, S]` tensors; `None` when the crops are not all of one size with whole
+/// channels.
+fn crop_tensors(crops: &[PoseCrop]) -> Option<(Tensor, Tensor)> {
+    let size = crops.first()?.size;
+    let plane = size * size;
+    let whole = |c: &PoseCrop| {
+        c.size == size && c.observed.len() == OBSERVED_CHANNELS * plane && c.rendered.len() == RENDERED_CHANNELS * plane
+    };
+    if !crops.iter().all(whole) {
+        return None;
+    }
+    let (n, size) = (crops.len() as i64, size as i64);
     let observed: Vec<f32> = crops.iter().flat_map(|c| c.observed.iter().copied()).collect();
     let rendered: Vec<f32> = crops.iter().flat_map(|c| c.rendered.iter().copied()).collect();
-    (
+    Some((
         Tensor::from_slice(&observed).view([n, OBSERVED_CHANNELS as i64, size, size]),
         Tensor::from_slice(&rendered).view([n, RENDERED_CHANNELS as i64, size, size]),
-    )
+    ))
 }
 
 /// Runs a crop-pair model and reads its output as `n × width` finite numbers.
@@ -317,7 +325,11 @@ fn run_on_crops(
         return Ok(Vec::new());
     }
     let n = crops.len() as i64;
-    let (observed, rendered) = crop_tensors(crops);
+    let (observed, rendered) = crop_tensors(crops).ok_or_else(|| {
+        bad(format!(
+            "the {n} crops are not all of one size with {OBSERVED_CHANNELS} observed and {RENDERED_CHANNELS} rendered channels"
+        ))
+    })?;
     let out = tch::no_grad(|| module.forward_ts(&[observed, rendered]))
         .map_err(|e| bad(format!("forward failed: {}", first_line(&e.to_string()))))?;
     let size = out.size();

@@ -1204,6 +1204,12 @@ impl Tracker {
             for _ in 0..models.iterations {
                 let crops = self.crops(frame, candidates, &poses, models.crop_px)?;
                 let updates = refiner.refine(&crops)?;
+                if updates.len() != crops.len() {
+                    return Err(PerceptionError::BadInput {
+                        path: refiner.name().into(),
+                        message: format!("{} updates for {} hypotheses", updates.len(), crops.len()),
+                    });
+                }
                 poses = poses
                     .iter()
                     .zip(&updates)
@@ -1237,6 +1243,12 @@ impl Tracker {
         let poses: Vec<Pose> = hypotheses.iter().map(|h| h.0).collect();
         let crops = self.crops(frame, candidates, &poses, models.crop_px)?;
         let scores = scorer.score(&crops)?;
+        if scores.len() != crops.len() {
+            return Err(PerceptionError::BadInput {
+                path: scorer.name().into(),
+                message: format!("{} scores for {} hypotheses", scores.len(), crops.len()),
+            });
+        }
         let mut order: Vec<(f64, (Pose, Comparison))> = scores.into_iter().zip(hypotheses).collect();
         order.sort_by(|a, b| b.0.total_cmp(&a.0));
         Ok(order.into_iter().map(|(_, h)| h).collect())
