@@ -209,13 +209,6 @@ impl std::fmt::Debug for HypothesisModels {
     }
 }
 
-impl HypothesisModels {
-    /// Whether there is a model to run.
-    pub fn any(&self) -> bool {
-        self.refiner.is_some() || self.scorer.is_some()
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

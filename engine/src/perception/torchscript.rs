@@ -56,30 +56,51 @@ use crate::mesh::TriMesh;
 /// contract.
 #[derive(Debug)]
 pub struct TorchScriptSegmenter {
+    model: Exported,
+}
+
+/// An exported module with the file it came from and the name reports give it: what every
+/// model-backed stage here holds.
+#[derive(Debug)]
+struct Exported {
     path: PathBuf,
     module: CModule,
     name: String,
 }
 
-/// Loads the TorchScript module at `path` on the CPU in eval mode, with the name reports give it;
-/// `what` says what it should be ("segmenter", "mesher") when the file is missing.
-fn load_module(path: &Path, what: &str) -> Result<(CModule, String), PerceptionError> {
-    if !path.is_file() {
-        return Err(PerceptionError::BadInput {
+impl Exported {
+    /// Loads the TorchScript module at `path` on the CPU in eval mode; `what` says what it should
+    /// be ("segmenter", "mesher") when the file is missing.
+    fn load(path: &Path, what: &str) -> Result<Self, PerceptionError> {
+        if !path.is_file() {
+            return Err(PerceptionError::BadInput {
+                path: path.to_owned(),
+                message: format!("no such {what} model (a TorchScript .pt file)"),
+            });
+        }
+        let mut module = CModule::load_on_device(path, Device::Cpu).map_err(|e| PerceptionError::BadInput {
             path: path.to_owned(),
-            message: format!("no such {what} model (a TorchScript .pt file)"),
-        });
+            message: format!("not a TorchScript module: {}", first_line(&e.to_string())),
+        })?;
+        module.set_eval();
+        let name = format!(
+            "torchscript {}",
+            path.file_name().map(|n| n.to_string_lossy()).unwrap_or_default()
+        );
+        Ok(Self {
+            path: path.to_owned(),
+            module,
+            name,
+        })
     }
-    let mut module = CModule::load_on_device(path, Device::Cpu).map_err(|e| PerceptionError::BadInput {
-        path: path.to_owned(),
-        message: format!("not a TorchScript module: {}", first_line(&e.to_string())),
-    })?;
-    module.set_eval();
-    let name = format!(
-        "torchscript {}",
-        path.file_name().map(|n| n.to_string_lossy()).unwrap_or_default()
-    );
-    Ok((module, name))
+
+    /// An error naming the file.
+    fn bad(&self, message: String) -> PerceptionError {
+        PerceptionError::BadInput {
+            path: self.path.clone(),
+            message,
+        }
+    }
 }
 
 /// A frame's colour and depth as the contracts' `[1, 3, H, W]` and `[1, 1, H, W]` tensors (depth
@@ -105,19 +126,9 @@ fn frame_tensors(frame: &Observation, w: usize, h: usize) -> (Tensor, Tensor) {
 impl TorchScriptSegmenter {
     /// Loads the module at `path` (on the CPU, in eval mode).
     pub fn load(path: &Path) -> Result<Self, PerceptionError> {
-        let (module, name) = load_module(path, "segmenter")?;
         Ok(Self {
-            path: path.to_owned(),
-            module,
-            name,
+            model: Exported::load(path, "segmenter")?,
         })
-    }
-
-    fn bad(&self, message: String) -> PerceptionError {
-        PerceptionError::BadInput {
-            path: self.path.clone(),
-            message,
-        }
     }
 }
 
@@ -128,7 +139,7 @@ fn first_line(message: &str) -> &str {
 
 impl Segmenter for TorchScriptSegmenter {
     fn name(&self) -> &str {
-        &self.name
+        &self.model.name
     }
 
     fn segment(
@@ -139,19 +150,21 @@ impl Segmenter for TorchScriptSegmenter {
     ) -> Result<(Mask, f64), PerceptionError> {
         let (w, h) = (intrinsics.width as usize, intrinsics.height as usize);
         if frame.rgb.len() != w * h {
-            return Err(self.bad(format!(
+            return Err(self.model.bad(format!(
                 "frame {index}: {} pixels, the intrinsics say {w}×{h}",
                 frame.rgb.len()
             )));
         }
         let (wi, hi) = (w as i64, h as i64);
         let (rgb, depth) = frame_tensors(frame, w, h);
-        let logits = tch::no_grad(|| self.module.forward_ts(&[rgb, depth]))
-            .map_err(|e| self.bad(format!("frame {index}: forward failed: {}", first_line(&e.to_string()))))?;
+        let logits = tch::no_grad(|| self.model.module.forward_ts(&[rgb, depth])).map_err(|e| {
+            self.model
+                .bad(format!("frame {index}: forward failed: {}", first_line(&e.to_string())))
+        })?;
         let size = logits.size();
         let ok = matches!(size.as_slice(), [1, 1, a, b] | [1, a, b] | [a, b] if *a == hi && *b == wi);
         if !ok {
-            return Err(self.bad(format!(
+            return Err(self.model.bad(format!(
                 "frame {index}: the output is {size:?}, the contract is mask logits [1, 1, {h}, {w}] (or [1, {h}, {w}], [{h}, {w}])"
             )));
         }
@@ -160,9 +173,9 @@ impl Segmenter for TorchScriptSegmenter {
             .contiguous()
             .view([-1])
             .try_into()
-            .map_err(|e: tch::TchError| self.bad(format!("frame {index}: reading the output: {e}")))?;
+            .map_err(|e: tch::TchError| self.model.bad(format!("frame {index}: reading the output: {e}")))?;
         if let Some(i) = logits.iter().position(|x| x.is_nan()) {
-            return Err(self.bad(format!(
+            return Err(self.model.bad(format!(
                 "frame {index}: the output has NaN at pixel ({}, {})",
                 i % w,
                 i / w
@@ -188,32 +201,20 @@ impl Segmenter for TorchScriptSegmenter {
 /// documentation for its contract.
 #[derive(Debug)]
 pub struct TorchScriptMesher {
-    path: PathBuf,
-    module: CModule,
-    name: String,
+    model: Exported,
 }
 
 impl TorchScriptMesher {
     /// Loads the module at `path` (on the CPU, in eval mode).
     pub fn load(path: &Path) -> Result<Self, PerceptionError> {
-        let (module, name) = load_module(path, "mesher")?;
         Ok(Self {
-            path: path.to_owned(),
-            module,
-            name,
+            model: Exported::load(path, "mesher")?,
         })
     }
 
     /// What reports call it.
     pub fn name(&self) -> &str {
-        &self.name
-    }
-
-    fn bad(&self, message: String) -> PerceptionError {
-        PerceptionError::BadInput {
-            path: self.path.clone(),
-            message,
-        }
+        &self.model.name
     }
 
     /// The tool's surface the model reconstructs from frame `index` and its mask, in that frame's
@@ -227,7 +228,7 @@ impl TorchScriptMesher {
     ) -> Result<TriMesh, PerceptionError> {
         let (w, h) = (intrinsics.width as usize, intrinsics.height as usize);
         if frame.rgb.len() != w * h || mask.data.len() != w * h {
-            return Err(self.bad(format!(
+            return Err(self.model.bad(format!(
                 "frame {index}: {} pixels and a mask of {}, the intrinsics say {w}×{h}",
                 frame.rgb.len(),
                 mask.data.len()
@@ -242,16 +243,18 @@ impl TorchScriptMesher {
             intrinsics.cx as f32,
             intrinsics.cy as f32,
         ]);
-        let out = tch::no_grad(|| self.module.forward_ts(&[rgb, mask_tensor, depth, k]))
-            .map_err(|e| self.bad(format!("frame {index}: forward failed: {}", first_line(&e.to_string()))))?;
+        let out = tch::no_grad(|| self.model.module.forward_ts(&[rgb, mask_tensor, depth, k])).map_err(|e| {
+            self.model
+                .bad(format!("frame {index}: forward failed: {}", first_line(&e.to_string())))
+        })?;
         let size = out.size();
         let &[faces, 3, 3] = size.as_slice() else {
-            return Err(self.bad(format!(
+            return Err(self.model.bad(format!(
                 "frame {index}: the output is {size:?}: the contract is the triangles' corners [F, 3, 3] (m)"
             )));
         };
         if faces == 0 {
-            return Err(self.bad(format!("frame {index}: the mesh has no faces")));
+            return Err(self.model.bad(format!("frame {index}: the mesh has no faces")));
         }
         let corners: Vec<f64> = out
             .f_to_kind(Kind::Double)
@@ -259,13 +262,13 @@ impl TorchScriptMesher {
             .and_then(|t| t.f_view([-1]))
             .and_then(Vec::<f64>::try_from)
             .map_err(|e| {
-                self.bad(format!(
+                self.model.bad(format!(
                     "frame {index}: reading the output: {}",
                     first_line(&e.to_string())
                 ))
             })?;
         if let Some(i) = corners.iter().position(|x| !x.is_finite()) {
-            return Err(self.bad(format!(
+            return Err(self.model.bad(format!(
                 "frame {index}: a corner of triangle {} is not a finite number",
                 i / 9
             )));
@@ -310,17 +313,8 @@ fn crop_tensors(crops: &[PoseCrop]) -> Option<(Tensor, Tensor)> {
 }
 
 /// Runs a crop-pair model and reads its output as `n × width` finite numbers.
-fn run_on_crops(
-    module: &CModule,
-    path: &Path,
-    crops: &[PoseCrop],
-    width: i64,
-    contract: &str,
-) -> Result<Vec<f64>, PerceptionError> {
-    let bad = |message: String| PerceptionError::BadInput {
-        path: path.to_owned(),
-        message,
-    };
+fn run_on_crops(model: &Exported, crops: &[PoseCrop], width: i64, contract: &str) -> Result<Vec<f64>, PerceptionError> {
+    let bad = |message: String| model.bad(message);
     if crops.is_empty() {
         return Ok(Vec::new());
     }
@@ -330,7 +324,7 @@ fn run_on_crops(
             "the {n} crops are not all of one size with {OBSERVED_CHANNELS} observed and {RENDERED_CHANNELS} rendered channels"
         ))
     })?;
-    let out = tch::no_grad(|| module.forward_ts(&[observed, rendered]))
+    let out = tch::no_grad(|| model.module.forward_ts(&[observed, rendered]))
         .map_err(|e| bad(format!("forward failed: {}", first_line(&e.to_string()))))?;
     let size = out.size();
     let ok = match width {
@@ -370,32 +364,26 @@ fn run_on_crops(
 /// `camera_from_tool ← T(centre + t) · R · T(−centre) · camera_from_tool`.
 #[derive(Debug)]
 pub struct TorchScriptRefiner {
-    path: PathBuf,
-    module: CModule,
-    name: String,
+    model: Exported,
 }
 
 impl TorchScriptRefiner {
     /// Loads the module at `path` (on the CPU, in eval mode).
     pub fn load(path: &Path) -> Result<Self, PerceptionError> {
-        let (module, name) = load_module(path, "refiner")?;
         Ok(Self {
-            path: path.to_owned(),
-            module,
-            name,
+            model: Exported::load(path, "refiner")?,
         })
     }
 }
 
 impl PoseRefiner for TorchScriptRefiner {
     fn name(&self) -> &str {
-        &self.name
+        &self.model.name
     }
 
     fn refine(&mut self, crops: &[PoseCrop]) -> Result<Vec<PoseUpdate>, PerceptionError> {
         let values = run_on_crops(
-            &self.module,
-            &self.path,
+            &self.model,
             crops,
             6,
             "[N, 6]: a rotation vector (rad) and a translation (m) per hypothesis",
@@ -415,35 +403,24 @@ impl PoseRefiner for TorchScriptRefiner {
 /// `[N, 1]`), the higher the better; the registration takes its hypotheses in that order.
 #[derive(Debug)]
 pub struct TorchScriptScorer {
-    path: PathBuf,
-    module: CModule,
-    name: String,
+    model: Exported,
 }
 
 impl TorchScriptScorer {
     /// Loads the module at `path` (on the CPU, in eval mode).
     pub fn load(path: &Path) -> Result<Self, PerceptionError> {
-        let (module, name) = load_module(path, "scorer")?;
         Ok(Self {
-            path: path.to_owned(),
-            module,
-            name,
+            model: Exported::load(path, "scorer")?,
         })
     }
 }
 
 impl PoseScorer for TorchScriptScorer {
     fn name(&self) -> &str {
-        &self.name
+        &self.model.name
     }
 
     fn score(&mut self, crops: &[PoseCrop]) -> Result<Vec<f64>, PerceptionError> {
-        run_on_crops(
-            &self.module,
-            &self.path,
-            crops,
-            1,
-            "[N] (or [N, 1]): one score per hypothesis",
-        )
+        run_on_crops(&self.model, crops, 1, "[N] (or [N, 1]): one score per hypothesis")
     }
 }

@@ -1130,12 +1130,8 @@ impl Tracker {
             medium.sort_by(|a, b| b.1.rank().total_cmp(&a.1.rank()));
         }
         // Model-backed: every refined hypothesis moved by the refiner, and ordered by the scorer.
-        if self.models.any() {
-            let mut models = std::mem::take(&mut self.models);
-            let moved = self.model_stage(&mut models, frame, candidates, medium);
-            self.models = models;
-            medium = moved?;
-        }
+        let medium = self.refined_by_model(frame, candidates, medium)?;
+        let medium = self.scored(frame, candidates, medium)?;
         // Fine: the best refined further; the best score wins. When several hypotheses are
         // wanted ([`TrackerConfig::anchor_hypotheses`]), the best *distinct* ones: several seeds
         // often converge on one pose. With one, the best as they come (near-duplicates
@@ -1178,31 +1174,36 @@ impl Tracker {
         }
         // Best first; the earliest of equals (a stable sort). The scorer's order when there is one.
         finalists.sort_by(|a, b| b.1.rank().total_cmp(&a.1.rank()));
-        if self.models.scorer.is_some() {
-            let mut models = std::mem::take(&mut self.models);
-            let scored = self.scored(&mut models, frame, candidates, finalists);
-            self.models = models;
-            finalists = scored?;
-        }
-        Ok(finalists)
+        self.scored(frame, candidates, finalists)
     }
 
-    /// The model-backed stages on `hypotheses`: the refiner's steps (each hypothesis compared
-    /// again after), then the scorer's order (the rank's without one).
-    fn model_stage(
+    /// Runs `f` with the model-backed stages lent out of the tracker (the crops need the tracker
+    /// itself), and puts them back whatever `f` returns.
+    fn with_models<T>(
         &mut self,
-        models: &mut HypothesisModels,
+        f: impl FnOnce(&mut Self, &mut HypothesisModels) -> Result<T, PerceptionError>,
+    ) -> Result<T, PerceptionError> {
+        let mut models = std::mem::take(&mut self.models);
+        let result = f(self, &mut models);
+        self.models = models;
+        result
+    }
+
+    /// `hypotheses` moved by the refiner's steps, each compared again after and ranked; as they
+    /// are without a refiner.
+    fn refined_by_model(
+        &mut self,
         frame: &Observation,
         candidates: &Mask,
         hypotheses: Vec<(Pose, Comparison)>,
     ) -> Result<Vec<(Pose, Comparison)>, PerceptionError> {
-        let mut hypotheses = hypotheses;
-        if let Some(refiner) = models.refiner.as_mut()
-            && models.iterations > 0
-        {
+        self.with_models(|tracker, models| {
+            let (Some(refiner), true) = (models.refiner.as_mut(), models.iterations > 0) else {
+                return Ok(hypotheses);
+            };
             let mut poses: Vec<Pose> = hypotheses.iter().map(|h| h.0).collect();
             for _ in 0..models.iterations {
-                let crops = self.crops(frame, candidates, &poses, models.crop_px)?;
+                let crops = tracker.crops(frame, candidates, &poses, models.crop_px)?;
                 let updates = refiner.refine(&crops)?;
                 if updates.len() != crops.len() {
                     return Err(PerceptionError::BadInput {
@@ -1217,41 +1218,40 @@ impl Tracker {
                     .map(|((pose, update), crop)| update.apply(pose, &crop.centre))
                     .collect();
             }
-            hypotheses = poses
+            let mut moved = poses
                 .into_iter()
-                .map(|pose| Ok((pose, self.compare(frame, &pose)?)))
-                .collect::<Result<_, PerceptionError>>()?;
-            hypotheses.sort_by(|a, b| b.1.rank().total_cmp(&a.1.rank()));
-        }
-        if models.scorer.is_some() {
-            hypotheses = self.scored(models, frame, candidates, hypotheses)?;
-        }
-        Ok(hypotheses)
+                .map(|pose| Ok((pose, tracker.compare(frame, &pose)?)))
+                .collect::<Result<Vec<_>, PerceptionError>>()?;
+            moved.sort_by(|a, b| b.1.rank().total_cmp(&a.1.rank()));
+            Ok(moved)
+        })
     }
 
-    /// `hypotheses` in the scorer's order, best first (a stable sort: the earlier of equals).
+    /// `hypotheses` in the scorer's order, best first (a stable sort: the earlier of equals); as
+    /// they are without a scorer.
     fn scored(
         &mut self,
-        models: &mut HypothesisModels,
         frame: &Observation,
         candidates: &Mask,
         hypotheses: Vec<(Pose, Comparison)>,
     ) -> Result<Vec<(Pose, Comparison)>, PerceptionError> {
-        let Some(scorer) = models.scorer.as_mut() else {
-            return Ok(hypotheses);
-        };
-        let poses: Vec<Pose> = hypotheses.iter().map(|h| h.0).collect();
-        let crops = self.crops(frame, candidates, &poses, models.crop_px)?;
-        let scores = scorer.score(&crops)?;
-        if scores.len() != crops.len() {
-            return Err(PerceptionError::BadInput {
-                path: scorer.name().into(),
-                message: format!("{} scores for {} hypotheses", scores.len(), crops.len()),
-            });
-        }
-        let mut order: Vec<(f64, (Pose, Comparison))> = scores.into_iter().zip(hypotheses).collect();
-        order.sort_by(|a, b| b.0.total_cmp(&a.0));
-        Ok(order.into_iter().map(|(_, h)| h).collect())
+        self.with_models(|tracker, models| {
+            let Some(scorer) = models.scorer.as_mut() else {
+                return Ok(hypotheses);
+            };
+            let poses: Vec<Pose> = hypotheses.iter().map(|h| h.0).collect();
+            let crops = tracker.crops(frame, candidates, &poses, models.crop_px)?;
+            let scores = scorer.score(&crops)?;
+            if scores.len() != crops.len() {
+                return Err(PerceptionError::BadInput {
+                    path: scorer.name().into(),
+                    message: format!("{} scores for {} hypotheses", scores.len(), crops.len()),
+                });
+            }
+            let mut order: Vec<(f64, (Pose, Comparison))> = scores.into_iter().zip(hypotheses).collect();
+            order.sort_by(|a, b| b.0.total_cmp(&a.0));
+            Ok(order.into_iter().map(|(_, h)| h).collect())
+        })
     }
 
     /// The crop pair of each pose ([`super::hypothesis::crop`]), `size` pixels square.
